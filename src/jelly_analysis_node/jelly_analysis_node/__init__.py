@@ -1,0 +1,2 @@
+"""jelly_analysis_node: swarm statistics (ROS-free), tracking-file readers and the analysis
+and bridge nodes."""

@@ -1,0 +1,92 @@
+"""Flow fields as agents and the tracer see them: snapshots on the MAC grid.
+
+A `FlowSnapshot` holds the face velocities at one instant and the centre fields derived from
+them (vorticity C and grad |C|). Flow sources (`flow_source`) produce snapshots at increasing
+times; the simulation interpolates linearly in time between the two that bracket t.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .grid import Grid, central_gradient
+from .params import Config
+
+
+@dataclass
+class FlowSnapshot:
+    """Velocity on MAC faces at ``time`` and derived centre fields.
+
+    u: (ny, nx+1) [m/s], v: (ny+1, nx) [m/s]; vorticity, grad_abs_vorticity_x/y: (ny, nx)
+    [1/s] and [1/(m s)]."""
+
+    time: float
+    u: np.ndarray
+    v: np.ndarray
+    vorticity: np.ndarray = field(init=False)
+    grad_abs_vorticity_x: np.ndarray = field(init=False)
+    grad_abs_vorticity_y: np.ndarray = field(init=False)
+
+    def derive(self, grid: Grid) -> FlowSnapshot:
+        self.vorticity = centre_vorticity(self.u, self.v, grid.dx)
+        self.grad_abs_vorticity_x = np.zeros_like(self.vorticity)
+        self.grad_abs_vorticity_y = np.zeros_like(self.vorticity)
+        central_gradient(np.abs(self.vorticity), grid.solid, grid.dx,
+                         self.grad_abs_vorticity_x, self.grad_abs_vorticity_y)
+        return self
+
+    def centre_velocity(self) -> tuple[np.ndarray, np.ndarray]:
+        """Face velocities averaged to cell centres, (ny, nx) each."""
+        return 0.5 * (self.u[:, :-1] + self.u[:, 1:]), 0.5 * (self.v[:-1, :] + self.v[1:, :])
+
+
+def centre_vorticity(u: np.ndarray, v: np.ndarray, dx: float) -> np.ndarray:
+    """C = dv/dx - du/dy at cell centres: the natural corner values, averaged over each cell's
+    four corners. Corners on the outer boundary take the one-sided (wall) difference."""
+    ny, nx = u.shape[0], v.shape[1]
+    # Pad with mirrored-zero ghosts so the corner stencil exists on the boundary: solid
+    # walls carry zero velocity, so the ghost is zero (no slip).
+    up = np.zeros((ny + 2, nx + 1))
+    up[1:-1] = u
+    vp = np.zeros((ny + 1, nx + 2))
+    vp[:, 1:-1] = v
+    corner = (vp[:, 1:] - vp[:, :-1]) / dx - (up[1:] - up[:-1]) / dx  # (ny+1, nx+1)
+    return 0.25 * (corner[:-1, :-1] + corner[1:, :-1] + corner[:-1, 1:] + corner[1:, 1:])
+
+
+def uniform_snapshot(grid: Grid, velocity: tuple[float, float], time: float = 0.0) -> FlowSnapshot:
+    """A spatially uniform current (for tests and idealised runs): every face carries it,
+    also next to walls, so agents and tracer feel the same U everywhere."""
+    u = np.full((grid.ny, grid.nx + 1), float(velocity[0]))
+    v = np.full((grid.ny + 1, grid.nx), float(velocity[1]))
+    return FlowSnapshot(time, u, v).derive(grid)
+
+
+def still_snapshot(grid: Grid, time: float = 0.0) -> FlowSnapshot:
+    return uniform_snapshot(grid, (0.0, 0.0), time)
+
+
+class SteadyFlow:
+    """A flow that does not change: the same snapshot at every time."""
+
+    def __init__(self, snapshot: FlowSnapshot):
+        self.snapshot = snapshot
+        self.moving = bool(np.any(snapshot.u) or np.any(snapshot.v))
+
+    def bracket(self, t: float) -> tuple[FlowSnapshot, FlowSnapshot]:
+        return self.snapshot, self.snapshot
+
+
+def flow_source(cfg: Config, grid: Grid):
+    """The flow a config asks for: an object with ``moving`` and ``bracket(t)`` -> (a, b),
+    two snapshots with a.time <= t <= b.time (equal when steady)."""
+    kind = cfg.flow.kind
+    if kind == "none":
+        return SteadyFlow(still_snapshot(grid))
+    if kind == "uniform":
+        return SteadyFlow(uniform_snapshot(grid, cfg.flow.uniform_velocity))
+    from . import navier_stokes  # the solver is only loaded (and compiled) when needed
+
+    return navier_stokes.flow_provider(cfg, grid)

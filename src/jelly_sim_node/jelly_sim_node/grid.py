@@ -1,0 +1,197 @@
+"""The tank grid: geometry, solid mask, and the spatial kernels agents use to read fields.
+
+Conventions (used everywhere):
+- The tank spans [0, size] x [0, size] m, origin at the south-west corner, y to the north.
+- Cell (j, i) is row j (south to north), column i (west to east); its centre is at
+  ((i + 1/2) dx, (j + 1/2) dx). Scalars (tracer, pressure) live at centres.
+- MAC faces: ``u[j, i]`` on the west face of cell i, at (i dx, (j + 1/2) dx), shape (ny, nx+1);
+  ``v[j, i]`` on the south face of row j, at ((i + 1/2) dx, j dx), shape (ny+1, nx).
+- The outer ring of cells is solid wall; obstacles add more solid cells.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numba as nb
+import numpy as np
+
+from .params import Config, Segment
+
+
+@dataclass(frozen=True)
+class Grid:
+    """Square tank of edge ``size`` [m] with ``cells`` x ``cells`` cells and a solid mask."""
+
+    size: float
+    cells: int
+    solid: np.ndarray = field(repr=False)  # (ny, nx) bool
+
+    def __post_init__(self) -> None:
+        if self.solid.shape != (self.cells, self.cells):
+            raise ValueError(f"solid mask shape {self.solid.shape} != ({self.cells}, {self.cells})")
+        self.solid.setflags(write=False)
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> Grid:
+        n, size = cfg.tank.cells, cfg.tank.size
+        solid = np.zeros((n, n), dtype=bool)
+        solid[0, :] = solid[-1, :] = solid[:, 0] = solid[:, -1] = True
+        dx = size / n
+        centres = (np.arange(n) + 0.5) * dx
+        for x0, y0, x1, y1 in cfg.tank.obstacles:
+            inside_x = (centres >= min(x0, x1)) & (centres <= max(x0, x1))
+            inside_y = (centres >= min(y0, y1)) & (centres <= max(y0, y1))
+            solid[np.ix_(inside_y, inside_x)] = True
+        return cls(size, n, solid)
+
+    @property
+    def nx(self) -> int:
+        return self.cells
+
+    @property
+    def ny(self) -> int:
+        return self.cells
+
+    @property
+    def dx(self) -> float:
+        """Cell edge [m]: size / cells (the paper's C_phi arithmetic uses this)."""
+        return self.size / self.cells
+
+    @property
+    def x_centres(self) -> np.ndarray:
+        return (np.arange(self.nx) + 0.5) * self.dx
+
+    @property
+    def y_centres(self) -> np.ndarray:
+        return (np.arange(self.ny) + 0.5) * self.dx
+
+    @property
+    def fluid(self) -> np.ndarray:
+        return ~self.solid
+
+    @property
+    def fluid_area(self) -> float:
+        """Area of the fluid cells [m^2]: the A of J = C_phi N Omega / (2 pi A)."""
+        return float(self.fluid.sum()) * self.dx**2
+
+    def cell_of(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(j, i) of the cells containing the points, clipped to the grid."""
+        i = np.clip(np.floor(np.asarray(x) / self.dx).astype(int), 0, self.nx - 1)
+        j = np.clip(np.floor(np.asarray(y) / self.dx).astype(int), 0, self.ny - 1)
+        return j, i
+
+    def in_solid(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """True where a point lies in a solid cell or outside the tank."""
+        x, y = np.asarray(x), np.asarray(y)
+        outside = (x < 0) | (x >= self.size) | (y < 0) | (y >= self.size) | ~np.isfinite(x + y)
+        j, i = self.cell_of(np.where(outside, 0, x), np.where(outside, 0, y))
+        return outside | self.solid[j, i]
+
+    def segment_cells(self, seg: Segment) -> np.ndarray:
+        """Indices along the wall of the boundary cells whose centre lies in the segment.
+
+        The corner cells are excluded, so a segment never touches two walls."""
+        centres = (np.arange(self.cells) + 0.5) * self.dx
+        idx = np.nonzero((centres >= seg.start) & (centres <= seg.end))[0]
+        idx = idx[(idx > 0) & (idx < self.cells - 1)]
+        if idx.size == 0:
+            raise ValueError(f"segment {seg.wall} [{seg.start}, {seg.end}] m covers no wall cell "
+                             f"(dx = {self.dx:.4g} m)")
+        return idx
+
+
+# -- kernels on plain arrays (numba) ---------------------------------------------------------
+
+@nb.njit(cache=True, inline="always")
+def corner_weights(x, y, dx, nx, ny):
+    """The square of four cell centres around (x, y) and the bilinear weights.
+
+    Returns (i0, j0, wx, wy): the south-west centre is (j0, i0); corners are clamped to the
+    grid so the indices are always valid."""
+    fx = x / dx - 0.5
+    fy = y / dx - 0.5
+    i0 = int(np.floor(fx))
+    j0 = int(np.floor(fy))
+    wx = fx - i0
+    wy = fy - j0
+    if i0 < 0:
+        i0, wx = 0, 0.0
+    elif i0 > nx - 2:
+        i0, wx = nx - 2, 1.0
+    if j0 < 0:
+        j0, wy = 0, 0.0
+    elif j0 > ny - 2:
+        j0, wy = ny - 2, 1.0
+    return i0, j0, wx, wy
+
+
+@nb.njit(cache=True, inline="always")
+def fluid_bilinear(field_, solid, i0, j0, wx, wy):
+    """Bilinear interpolation of a centre field over the fluid corners only.
+
+    Solid corners carry no value (tracer never lives in walls), so their weight is dropped
+    and the rest renormalised; with all four corners solid the result is 0."""
+    w00 = (1.0 - wx) * (1.0 - wy) * (not solid[j0, i0])
+    w10 = wx * (1.0 - wy) * (not solid[j0, i0 + 1])
+    w01 = (1.0 - wx) * wy * (not solid[j0 + 1, i0])
+    w11 = wx * wy * (not solid[j0 + 1, i0 + 1])
+    wsum = w00 + w10 + w01 + w11
+    if wsum <= 0.0:
+        return 0.0
+    return (w00 * field_[j0, i0] + w10 * field_[j0, i0 + 1]
+            + w01 * field_[j0 + 1, i0] + w11 * field_[j0 + 1, i0 + 1]) / wsum
+
+
+@nb.njit(cache=True, inline="always")
+def face_bilinear(face, x, y, dx, offset_x, offset_y):
+    """Bilinear interpolation of a MAC face array at (x, y).
+
+    ``offset_x``/``offset_y`` are the positions of face (0, 0) in cells: u has (0, 0.5),
+    v has (0.5, 0)."""
+    ny, nx = face.shape
+    fx = x / dx - offset_x
+    fy = y / dx - offset_y
+    i0 = min(max(int(np.floor(fx)), 0), nx - 2)
+    j0 = min(max(int(np.floor(fy)), 0), ny - 2)
+    wx = min(max(fx - i0, 0.0), 1.0)
+    wy = min(max(fy - j0, 0.0), 1.0)
+    return ((1.0 - wx) * (1.0 - wy) * face[j0, i0] + wx * (1.0 - wy) * face[j0, i0 + 1]
+            + (1.0 - wx) * wy * face[j0 + 1, i0] + wx * wy * face[j0 + 1, i0 + 1])
+
+
+@nb.njit(cache=True)
+def central_gradient(field_, solid, dx, gx, gy):
+    """Centre gradient of a centre field: central differences, one-sided next to solid cells,
+    zero where both neighbours along an axis are solid. Writes gx, gy (ny, nx); 0 in solid."""
+    ny, nx = field_.shape
+    for j in range(ny):
+        for i in range(nx):
+            gx[j, i] = 0.0
+            gy[j, i] = 0.0
+            if solid[j, i]:
+                continue
+            east = i + 1 < nx and not solid[j, i + 1]
+            west = i - 1 >= 0 and not solid[j, i - 1]
+            if east and west:
+                gx[j, i] = (field_[j, i + 1] - field_[j, i - 1]) / (2.0 * dx)
+            elif east:
+                gx[j, i] = (field_[j, i + 1] - field_[j, i]) / dx
+            elif west:
+                gx[j, i] = (field_[j, i] - field_[j, i - 1]) / dx
+            north = j + 1 < ny and not solid[j + 1, i]
+            south = j - 1 >= 0 and not solid[j - 1, i]
+            if north and south:
+                gy[j, i] = (field_[j + 1, i] - field_[j - 1, i]) / (2.0 * dx)
+            elif north:
+                gy[j, i] = (field_[j + 1, i] - field_[j, i]) / dx
+            elif south:
+                gy[j, i] = (field_[j, i] - field_[j - 1, i]) / dx
+
+
+@nb.njit(cache=True, inline="always")
+def cell_is_solid(x, y, dx, size, solid):
+    """True if (x, y) is in a solid cell or outside the tank."""
+    if not (x >= 0.0 and x < size and y >= 0.0 and y < size):  # also catches NaN
+        return True
+    return solid[int(y / dx), int(x / dx)]
