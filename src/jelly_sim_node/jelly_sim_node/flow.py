@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .grid import Grid, central_gradient
+from .grid import Grid, gradient
 from .params import Config
 
 
@@ -26,15 +26,17 @@ class FlowSnapshot:
     u: np.ndarray
     v: np.ndarray
     vorticity: np.ndarray = field(init=False)
+    abs_vorticity: np.ndarray = field(init=False)
     grad_abs_vorticity_x: np.ndarray = field(init=False)
     grad_abs_vorticity_y: np.ndarray = field(init=False)
 
     def derive(self, grid: Grid) -> FlowSnapshot:
         self.vorticity = centre_vorticity(self.u, self.v, grid.dx)
+        self.abs_vorticity = np.abs(self.vorticity)
         self.grad_abs_vorticity_x = np.zeros_like(self.vorticity)
         self.grad_abs_vorticity_y = np.zeros_like(self.vorticity)
-        central_gradient(np.abs(self.vorticity), grid.solid, grid.dx,
-                         self.grad_abs_vorticity_x, self.grad_abs_vorticity_y)
+        gradient(self.abs_vorticity, grid.stencil, self.grad_abs_vorticity_x,
+                 self.grad_abs_vorticity_y)
         return self
 
     def centre_velocity(self) -> tuple[np.ndarray, np.ndarray]:
@@ -57,10 +59,15 @@ def centre_vorticity(u: np.ndarray, v: np.ndarray, dx: float) -> np.ndarray:
 
 
 def uniform_snapshot(grid: Grid, velocity: tuple[float, float], time: float = 0.0) -> FlowSnapshot:
-    """A spatially uniform current (for tests and idealised runs): every face carries it,
-    also next to walls, so agents and tracer feel the same U everywhere."""
+    """A spatially uniform current (for tests and idealised runs). Faces that touch a solid
+    cell carry no normal velocity, so walls stay impermeable to water and tracer."""
+    solid = grid.solid
     u = np.full((grid.ny, grid.nx + 1), float(velocity[0]))
     v = np.full((grid.ny + 1, grid.nx), float(velocity[1]))
+    u[:, 1:-1][solid[:, 1:] | solid[:, :-1]] = 0.0
+    u[:, [0, -1]] = 0.0
+    v[1:-1, :][solid[1:, :] | solid[:-1, :]] = 0.0
+    v[[0, -1], :] = 0.0
     return FlowSnapshot(time, u, v).derive(grid)
 
 

@@ -12,6 +12,7 @@ Conventions (used everywhere):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numba as nb
 import numpy as np
@@ -65,6 +66,11 @@ class Grid:
     @property
     def y_centres(self) -> np.ndarray:
         return (np.arange(self.ny) + 0.5) * self.dx
+
+    @cached_property
+    def stencil(self) -> np.ndarray:
+        """`gradient_stencil` of this geometry (computed once)."""
+        return gradient_stencil(self.solid, self.dx)
 
     @property
     def fluid(self) -> np.ndarray:
@@ -127,20 +133,27 @@ def corner_weights(x, y, dx, nx, ny):
 
 
 @nb.njit(cache=True, inline="always")
-def fluid_bilinear(field_, solid, i0, j0, wx, wy):
-    """Bilinear interpolation of a centre field over the fluid corners only.
+def fluid_weights(solid, i0, j0, wx, wy):
+    """Bilinear weights of the four corners (SW, SE, NW, NE) over the fluid corners only.
 
-    Solid corners carry no value (tracer never lives in walls), so their weight is dropped
-    and the rest renormalised; with all four corners solid the result is 0."""
-    w00 = (1.0 - wx) * (1.0 - wy) * (not solid[j0, i0])
-    w10 = wx * (1.0 - wy) * (not solid[j0, i0 + 1])
-    w01 = (1.0 - wx) * wy * (not solid[j0 + 1, i0])
-    w11 = wx * wy * (not solid[j0 + 1, i0 + 1])
-    wsum = w00 + w10 + w01 + w11
-    if wsum <= 0.0:
-        return 0.0
+    Solid corners carry no value (tracer never lives in walls), so their weight is dropped and
+    the rest renormalised; with all four corners solid all weights are 0."""
+    w00 = 0.0 if solid[j0, i0] else (1.0 - wx) * (1.0 - wy)
+    w10 = 0.0 if solid[j0, i0 + 1] else wx * (1.0 - wy)
+    w01 = 0.0 if solid[j0 + 1, i0] else (1.0 - wx) * wy
+    w11 = 0.0 if solid[j0 + 1, i0 + 1] else wx * wy
+    total = w00 + w10 + w01 + w11
+    if total <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    inv = 1.0 / total
+    return w00 * inv, w10 * inv, w01 * inv, w11 * inv
+
+
+@nb.njit(cache=True, inline="always")
+def weighted(field_, i0, j0, w00, w10, w01, w11):
+    """Sum of a centre field over the square of corners with the given weights."""
     return (w00 * field_[j0, i0] + w10 * field_[j0, i0 + 1]
-            + w01 * field_[j0 + 1, i0] + w11 * field_[j0 + 1, i0 + 1]) / wsum
+            + w01 * field_[j0 + 1, i0] + w11 * field_[j0 + 1, i0 + 1])
 
 
 @nb.njit(cache=True, inline="always")
@@ -160,33 +173,36 @@ def face_bilinear(face, x, y, dx, offset_x, offset_y):
             + (1.0 - wx) * wy * face[j0 + 1, i0] + wx * wy * face[j0 + 1, i0 + 1])
 
 
+def gradient_stencil(solid: np.ndarray, dx: float) -> np.ndarray:
+    """Coefficients of the centre gradient, (6, ny, nx): rows [x: east, centre, west;
+    y: north, centre, south], divided by dx. Central differences, one-sided next to a solid
+    cell, zero where both neighbours along an axis are solid, and zero in solid cells."""
+    ny, nx = solid.shape
+    fluid = ~solid
+    pad = np.pad(fluid, 1, constant_values=False)
+    east, west = pad[1:-1, 2:], pad[1:-1, :-2]
+    north, south = pad[2:, 1:-1], pad[:-2, 1:-1]
+    coef = np.zeros((6, ny, nx))
+    for (a, b), rows in (((east, west), (0, 1, 2)), ((north, south), (3, 4, 5))):
+        both, only_a, only_b = a & b, a & ~b, ~a & b
+        coef[rows[0]] = np.where(both, 0.5, np.where(only_a, 1.0, 0.0))
+        coef[rows[2]] = np.where(both, -0.5, np.where(only_b, -1.0, 0.0))
+        coef[rows[1]] = np.where(only_a, -1.0, np.where(only_b, 1.0, 0.0))
+    coef *= fluid / dx
+    return coef
+
+
 @nb.njit(cache=True)
-def central_gradient(field_, solid, dx, gx, gy):
-    """Centre gradient of a centre field: central differences, one-sided next to solid cells,
-    zero where both neighbours along an axis are solid. Writes gx, gy (ny, nx); 0 in solid."""
+def gradient(field_, stencil, gx, gy):
+    """Centre gradient of a centre field with a `gradient_stencil`; writes gx, gy (ny, nx).
+    The outer ring is solid, so only interior cells are visited (ring values are 0)."""
     ny, nx = field_.shape
-    for j in range(ny):
-        for i in range(nx):
-            gx[j, i] = 0.0
-            gy[j, i] = 0.0
-            if solid[j, i]:
-                continue
-            east = i + 1 < nx and not solid[j, i + 1]
-            west = i - 1 >= 0 and not solid[j, i - 1]
-            if east and west:
-                gx[j, i] = (field_[j, i + 1] - field_[j, i - 1]) / (2.0 * dx)
-            elif east:
-                gx[j, i] = (field_[j, i + 1] - field_[j, i]) / dx
-            elif west:
-                gx[j, i] = (field_[j, i] - field_[j, i - 1]) / dx
-            north = j + 1 < ny and not solid[j + 1, i]
-            south = j - 1 >= 0 and not solid[j - 1, i]
-            if north and south:
-                gy[j, i] = (field_[j + 1, i] - field_[j - 1, i]) / (2.0 * dx)
-            elif north:
-                gy[j, i] = (field_[j + 1, i] - field_[j, i]) / dx
-            elif south:
-                gy[j, i] = (field_[j, i] - field_[j - 1, i]) / dx
+    for j in range(1, ny - 1):
+        for i in range(1, nx - 1):
+            gx[j, i] = (stencil[0, j, i] * field_[j, i + 1] + stencil[1, j, i] * field_[j, i]
+                        + stencil[2, j, i] * field_[j, i - 1])
+            gy[j, i] = (stencil[3, j, i] * field_[j + 1, i] + stencil[4, j, i] * field_[j, i]
+                        + stencil[5, j, i] * field_[j - 1, i])
 
 
 @nb.njit(cache=True, inline="always")
@@ -195,3 +211,24 @@ def cell_is_solid(x, y, dx, size, solid):
     if not (x >= 0.0 and x < size and y >= 0.0 and y < size):  # also catches NaN
         return True
     return solid[int(y / dx), int(x / dx)]
+
+
+@nb.njit(cache=True)
+def reset_into_fluid(x_old, y_old, x_new, y_new, dx, size, solid):
+    """The wall reset f_ext (MODEL.md): a move that would end in a solid cell or outside the
+    tank is put back on the fluid side. Slides along the wall when one axis of the move is
+    allowed (x first, then y), else stays put. ``x_old, y_old`` must be in fluid cells;
+    ``x_new, y_new`` are corrected in place. Returns the number of resets."""
+    resets = 0
+    for j in range(x_new.shape[0]):
+        if not cell_is_solid(x_new[j], y_new[j], dx, size, solid):
+            continue
+        resets += 1
+        if not cell_is_solid(x_new[j], y_old[j], dx, size, solid):
+            y_new[j] = y_old[j]
+        elif not cell_is_solid(x_old[j], y_new[j], dx, size, solid):
+            x_new[j] = x_old[j]
+        else:
+            x_new[j] = x_old[j]
+            y_new[j] = y_old[j]
+    return resets

@@ -1,0 +1,51 @@
+"""Stochastic Heun for dX = f(X) dt + g dW with additive noise (g constant per state row).
+
+The integrator knows nothing of jellyfish: it combines drifts the caller evaluates. One step:
+    predictor  X~ = X + f(X) dt + g dW
+    corrector  X' = X + (f(X) + f(X~)) dt / 2 + g dW
+with the same Wiener increment dW in both stages (Heun for Stratonovich/additive noise;
+with additive noise it is also the Ito Heun scheme, weak order 2, strong order 1).
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+
+def wiener_increments(rng: np.random.Generator, diffusion: np.ndarray, dt: float,
+                      n_steps: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """g dW for ``n_steps`` steps of ``n`` particles: (rows, increments) with ``rows`` the
+    state rows whose amplitude g is non-zero and ``increments`` (n_steps, len(rows), n).
+    Drawn in one vectorised call, in a fixed order, so the stream depends only on the seed."""
+    rows = np.flatnonzero(diffusion)
+    dw = rng.standard_normal((n_steps, rows.size, n))
+    dw *= (diffusion[rows] * np.sqrt(dt))[None, :, None]
+    return rows, dw
+
+
+@nb.njit(cache=True)
+def heun_predict(state, drift0, rows, increments, dt, out):
+    """out = state + drift0 dt + increments (added on ``rows``)."""
+    n_vars, n = state.shape
+    for v in range(n_vars):
+        for j in range(n):
+            out[v, j] = state[v, j] + drift0[v, j] * dt
+    for r in range(rows.shape[0]):
+        v = rows[r]
+        for j in range(n):
+            out[v, j] += increments[r, j]
+
+
+@nb.njit(cache=True)
+def heun_correct(state, drift0, drift1, rows, increments, dt, out):
+    """out = state + (drift0 + drift1) dt / 2 + increments (added on ``rows``)."""
+    n_vars, n = state.shape
+    half = 0.5 * dt
+    for v in range(n_vars):
+        for j in range(n):
+            out[v, j] = state[v, j] + (drift0[v, j] + drift1[v, j]) * half
+    for r in range(rows.shape[0]):
+        v = rows[r]
+        for j in range(n):
+            out[v, j] += increments[r, j]

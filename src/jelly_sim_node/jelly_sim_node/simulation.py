@@ -1,0 +1,192 @@
+"""`Simulation`: the model state and the only time loop, with writers on a schedule.
+
+`Simulation.advance(n)` is the physics (compiled, stepper.py); `Simulation.run()` is the loop
+that calls writers and callbacks every ``output.interval`` (NetCDF, progress bar, rerun, ROS
+publishing all plug in here, none lives inside the loop).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import model, stepper
+from .integrator import wiener_increments
+from .flow import flow_source
+from .grid import Grid, gradient
+from .neighbors import CellList
+from .params import Config
+
+
+# Wiener increments are drawn in blocks of at most this many numbers (bounded memory).
+_NOISE_BLOCK = 1 << 20
+
+
+class SimulationError(RuntimeError):
+    """The state became invalid (NaN/inf); what was written before stays written."""
+
+
+@dataclass
+class Frame:
+    """A view of the simulation at one output time (arrays are copies)."""
+
+    time: float
+    x: np.ndarray
+    y: np.ndarray
+    theta: np.ndarray
+    bell_phase: np.ndarray
+    tracer: np.ndarray  # (ny, nx)
+    u: np.ndarray  # (ny, nx), cell centres
+    v: np.ndarray
+    bell_closures: int
+    wall_resets: int
+
+
+Callback = Callable[["Simulation"], None]
+
+
+class Simulation:
+    """ABP-jellyfish swarm and tracer in a tank, built from a validated `Config`.
+
+    ``seed`` defaults to ``cfg.run.seed``. The random stream is a PCG64 generator drawn from
+    inside the compiled loop in a fixed order, so a config and a seed give bit-identical
+    output whatever the number of threads (all kernels are serial)."""
+
+    def __init__(self, cfg: Config, seed: int | None = None, flow=None):
+        self.cfg = cfg
+        self.seed = cfg.run.seed if seed is None else int(seed)
+        self.grid = Grid.from_config(cfg)
+        self.flow = flow if flow is not None else flow_source(cfg, self.grid)
+        self.params = model.pack(cfg)
+        self.diffusion = model.diffusion(cfg)
+        self.dt = cfg.run.dt
+        self.steps_per_output = _steps_per(cfg.output.interval, self.dt, "output.interval")
+        self.reset()
+
+    def reset(self, state: np.ndarray | None = None) -> None:
+        """Back to t = 0 with a fresh random state (or the given (5, N) agent state), phi = 0."""
+        g = self.grid
+        self.rng = np.random.Generator(np.random.PCG64(self.seed))
+        init = model.initial_state(self.cfg, g, self.rng)
+        if state is not None:
+            if state.ndim != 2 or state.shape[0] != model.N_VARS:
+                raise ValueError(f"state must have shape (5, N), got {state.shape}")
+            if not np.isfinite(state).all():
+                raise ValueError("state holds NaN or inf")
+            if g.in_solid(state[model.X], state[model.Y]).any():
+                raise ValueError("state puts agents in solid cells or outside the tank")
+            init = np.array(state, dtype=np.float64)
+        self.state = np.ascontiguousarray(init)
+        n = self.state.shape[1]
+        self.tracer = np.zeros((g.ny, g.nx))
+        self.tracer_gx = np.zeros_like(self.tracer)
+        self.tracer_gy = np.zeros_like(self.tracer)
+        self.step_count = 0
+        self.counters = np.zeros(2, np.int64)
+        self.cells = CellList.allocate(n, g.size, self.cfg.repulsion.interaction_radius)
+        self._predicted = np.zeros_like(self.state)
+        self._drift0 = np.zeros_like(self.state)
+        self._drift1 = np.zeros_like(self.state)
+        self._source = np.zeros_like(self.tracer)
+        self._u_mix = np.zeros((g.ny, g.nx + 1))
+        self._v_mix = np.zeros((g.ny + 1, g.nx))
+        self._flux_x = np.zeros((g.ny, g.nx + 1))
+        self._flux_y = np.zeros((g.ny + 1, g.nx))
+
+    @property
+    def time(self) -> float:
+        return self.step_count * self.dt
+
+    @property
+    def n_agents(self) -> int:
+        return self.state.shape[1]
+
+    def set_tracer(self, tracer: np.ndarray) -> None:
+        """Replace phi (ny, nx); values in solid cells are dropped."""
+        if tracer.shape != self.tracer.shape:
+            raise ValueError(f"tracer shape {tracer.shape} != grid {self.tracer.shape}")
+        self.tracer[:] = np.where(self.grid.solid, 0.0, tracer)
+        gradient(self.tracer, self.grid.stencil, self.tracer_gx, self.tracer_gy)
+
+    def advance(self, n_steps: int) -> None:
+        """Advance agents and tracer by ``n_steps`` steps of dt (the flow, if any, along)."""
+        done = 0
+        while done < n_steps:
+            a, b = self.flow.bracket(self.time)
+            chunk = min(n_steps - done, max(1, _NOISE_BLOCK // self.n_agents))
+            if b.time > a.time:  # do not step past the later snapshot
+                chunk = max(1, min(chunk, math.ceil((b.time - self.time) / self.dt - 1e-9)))
+            self._advance_compiled(chunk, a, b)
+            done += chunk
+
+    def _advance_compiled(self, n_steps: int, a, b) -> None:
+        g, c = self.grid, self.cells
+        tr = self.cfg.tracer
+        rows, increments = wiener_increments(self.rng, self.diffusion, self.dt, n_steps,
+                                             self.n_agents)
+        stepper.advance(
+            n_steps, self.dt, self.time, rows, increments, self.state, self.params,
+            g.dx, g.size, g.solid, g.stencil, self.tracer, self.tracer_gx, self.tracer_gy,
+            tr.r_s, tr.c_phi, tr.d_phi, tr.gamma,
+            self.flow.moving, a.time, b.time, a.u, a.v, b.u, b.v,
+            a.abs_vorticity, b.abs_vorticity,
+            a.grad_abs_vorticity_x, a.grad_abs_vorticity_y,
+            b.grad_abs_vorticity_x, b.grad_abs_vorticity_y,
+            c.cell_size, c.cells_x, c.table_size, c.bucket_start, c.cursor, c.order, c.sorted_x,
+            c.sorted_y, c.bucket_of, self._predicted, self._drift0, self._drift1,
+            self._source, self._u_mix, self._v_mix, self._flux_x, self._flux_y,
+            self.counters)
+        self.step_count += n_steps
+
+    def check_finite(self) -> None:
+        if not (np.isfinite(self.state).all() and np.isfinite(self.tracer).all()):
+            bad = int((~np.isfinite(self.state)).any(axis=0).sum())
+            raise SimulationError(f"non-finite state at t = {self.time:.3f} s "
+                                  f"({bad} agents affected)")
+
+    def frame(self) -> Frame:
+        s = self.state
+        a, b = self.flow.bracket(self.time)
+        span = b.time - a.time
+        w = 0.0 if span <= 0 else min(max((self.time - a.time) / span, 0.0), 1.0)
+        ua, va = a.centre_velocity()
+        ub, vb = b.centre_velocity()
+        return Frame(self.time, s[model.X].copy(), s[model.Y].copy(), s[model.THETA].copy(),
+                     s[model.BELL].copy(), self.tracer.copy(), (1 - w) * ua + w * ub,
+                     (1 - w) * va + w * vb, int(self.counters[0]), int(self.counters[1]))
+
+    def run(self, duration: float | None = None, writers: Iterable = (),
+            callbacks: Iterable[Callback] = ()) -> None:
+        """Run for ``duration`` s (default ``run.duration``), calling every writer's
+        ``write(frame)`` and every callback at t = 0 and every ``output.interval``.
+
+        The NaN check is a callback too: on a non-finite state the run stops with
+        `SimulationError` after the last good frame was written."""
+        duration = self.cfg.run.duration if duration is None else duration
+        n_outputs = int(round(duration / (self.steps_per_output * self.dt)))
+        writers = list(writers)
+        callbacks = list(callbacks)
+
+        def emit():
+            self.check_finite()
+            frame = self.frame()
+            for w in writers:
+                w.write(frame)
+            for cb in callbacks:
+                cb(self)
+
+        if self.step_count == 0:
+            emit()
+        for _ in range(n_outputs):
+            self.advance(self.steps_per_output)
+            emit()
+
+
+def _steps_per(interval: float, dt: float, name: str) -> int:
+    steps = round(interval / dt)
+    if steps < 1 or abs(steps * dt - interval) > 1e-9 * max(1.0, interval):
+        raise ValueError(f"{name} = {interval} s must be a whole number of run.dt = {dt} s")
+    return steps

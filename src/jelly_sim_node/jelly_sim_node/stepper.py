@@ -1,0 +1,96 @@
+"""One compiled loop that advances agents and tracer by many steps of dt.
+
+Per step (MODEL.md "Integration"): take the step's dW; build the cell list; drift at the current state;
+Heun predictor; wall reset; cell list and drift at the predicted state (with the flow at
+t + dt); Heun corrector; wall reset; bell closures deposit tracer at the new positions; the
+tracer is transported over dt and its gradient refreshed for the next step.
+Only this module knows the order of the stages; the physics is in model.py and tracer.py, the
+scheme in integrator.py and the walls in grid.py.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+
+from .grid import gradient, reset_into_fluid
+from .integrator import heun_correct, heun_predict
+from .model import BELL, X, Y, drift
+from .neighbors import build_cell_list
+from .tracer import apply_source, deposit, transport
+
+TWO_PI = 2.0 * math.pi
+
+
+@nb.njit(cache=True)
+def advance(n_steps, dt, t0, noise_rows, increments, state, p, dx, size, solid, stencil,
+            tracer, tracer_gx, tracer_gy, r_s, c_phi, d_phi, gamma,
+            has_flow, t_a, t_b, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
+            cell_size, cells_x, table_size, bucket_start, cursor, order, sorted_x, sorted_y,
+            bucket_of, predicted, drift0, drift1, source, u_mix, v_mix,
+            flux_x, flux_y, counters):
+    """Advance ``state`` (5, N) and ``tracer`` (ny, nx) in place by ``n_steps`` steps from t0.
+
+    ``increments`` (n_steps, k, N) are the Wiener increments g dW of the ``noise_rows`` (k,).
+
+    The flow is linear in time between snapshots a (t_a) and b (t_b); outside [t_a, t_b] it is
+    held at the nearer one. ``counters`` (2,) int64 accumulates [bell closures, wall resets].
+    All other arrays are preallocated scratch."""
+    decay = math.exp(-gamma * dt)
+    span = t_b - t_a
+    for step in range(n_steps):
+        t = t0 + step * dt
+        w0 = 0.0
+        w1 = 0.0
+        if has_flow and span > 0.0:
+            w0 = min(max((t - t_a) / span, 0.0), 1.0)
+            w1 = min(max((t + dt - t_a) / span, 0.0), 1.0)
+        dw = increments[step]
+
+        build_cell_list(state[X], state[Y], cell_size, cells_x, table_size, bucket_start, cursor,
+                        order, sorted_x, sorted_y, bucket_of)
+        drift(state, drift0, p, dx, size, solid, tracer, tracer_gx, tracer_gy,
+              has_flow, w0, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
+              cell_size, cells_x, table_size, bucket_start, order, sorted_x, sorted_y)
+        heun_predict(state, drift0, noise_rows, dw, dt, predicted)
+        counters[1] += reset_into_fluid(state[X], state[Y], predicted[X], predicted[Y],
+                                        dx, size, solid)
+
+        build_cell_list(predicted[X], predicted[Y], cell_size, cells_x, table_size,
+                        bucket_start, cursor, order, sorted_x, sorted_y, bucket_of)
+        drift(predicted, drift1, p, dx, size, solid, tracer, tracer_gx, tracer_gy,
+              has_flow, w1, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
+              cell_size, cells_x, table_size, bucket_start, order, sorted_x, sorted_y)
+        # The corrector overwrites ``predicted``; keep the old positions for the reset.
+        heun_correct(state, drift0, drift1, noise_rows, dw, dt, predicted)
+        reset_into_fluid(state[X], state[Y], predicted[X], predicted[Y], dx, size, solid)
+
+        n = state.shape[1]
+        closures = 0
+        for j in range(n):
+            for v in range(state.shape[0]):
+                state[v, j] = predicted[v, j]
+            # A bell closure is each crossing of varphi = 0 mod 2 pi.
+            if state[BELL, j] >= TWO_PI:
+                state[BELL, j] -= TWO_PI * math.floor(state[BELL, j] / TWO_PI)
+                if c_phi > 0.0:
+                    deposit(state[X, j], state[Y, j], dx, r_s, c_phi, solid, source)
+                closures += 1
+            theta = state[2, j]
+            if theta > math.pi or theta < -math.pi:
+                state[2, j] = theta - TWO_PI * math.floor((theta + math.pi) / TWO_PI)
+        counters[0] += closures
+        if closures > 0:
+            apply_source(tracer, source, c_phi)
+
+        wm = 0.5 * (w0 + w1)
+        if has_flow:
+            for j in range(u_mix.shape[0]):
+                for i in range(u_mix.shape[1]):
+                    u_mix[j, i] = (1.0 - wm) * u_a[j, i] + wm * u_b[j, i]
+            for j in range(v_mix.shape[0]):
+                for i in range(v_mix.shape[1]):
+                    v_mix[j, i] = (1.0 - wm) * v_a[j, i] + wm * v_b[j, i]
+        transport(tracer, solid, u_mix, v_mix, has_flow, d_phi, decay, dx, dt, flux_x, flux_y)
+        gradient(tracer, stencil, tracer_gx, tracer_gy)

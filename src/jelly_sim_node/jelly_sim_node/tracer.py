@@ -1,0 +1,140 @@
+"""The signalling tracer phi (MODEL.md "Tracer"): deposition at bell closures, then conservative
+finite-volume transport
+
+    dphi/dt + U . grad phi = D_phi lap phi + C_phi Coupling - Gamma phi
+
+on the cell centres of the grid, with no flux through walls. Face fluxes are antisymmetric, so
+with U = 0 and Gamma = 0 the total tracer changes only by what is deposited (to round-off).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+# The Gaussian deposition kernel is evaluated within KERNEL_CUTOFF * R_s of the agent; beyond,
+# it is below e^-16 of its peak, and the renormalisation over the cells visited keeps the
+# deposited total exactly C_phi per closure.
+KERNEL_CUTOFF = 4.0
+
+
+@nb.njit(cache=True)
+def deposit(x, y, dx, r_s, c_phi, solid, source):
+    """Add one bell closure at (x, y) to ``source`` (ny, nx): each fluid cell centre gains
+    C_phi K, K = exp(-|x_c - x|^2 / R_s^2) / (pi R_s^2) renormalised over fluid cells so that
+    sum K dx^2 = 1 (no tracer goes into walls)."""
+    ny, nx = solid.shape
+    reach = KERNEL_CUTOFF * r_s
+    i_lo = max(int(math.floor((x - reach) / dx)), 0)
+    i_hi = min(int(math.floor((x + reach) / dx)), nx - 1)
+    j_lo = max(int(math.floor((y - reach) / dx)), 0)
+    j_hi = min(int(math.floor((y + reach) / dx)), ny - 1)
+    # Separable Gaussian: exp(-(a^2 + b^2)/R^2) = exp(-a^2/R^2) exp(-b^2/R^2).
+    wx = np.empty(i_hi - i_lo + 1)
+    wy = np.empty(j_hi - j_lo + 1)
+    for i in range(i_lo, i_hi + 1):
+        d = ((i + 0.5) * dx - x) / r_s
+        wx[i - i_lo] = math.exp(-d * d)
+    for jj in range(j_lo, j_hi + 1):
+        d = ((jj + 0.5) * dx - y) / r_s
+        wy[jj - j_lo] = math.exp(-d * d)
+    total = 0.0
+    for jj in range(j_lo, j_hi + 1):
+        for i in range(i_lo, i_hi + 1):
+            if not solid[jj, i]:
+                total += wy[jj - j_lo] * wx[i - i_lo]
+    if total <= 0.0:
+        return
+    scale = c_phi / (total * dx * dx)
+    for jj in range(j_lo, j_hi + 1):
+        for i in range(i_lo, i_hi + 1):
+            if not solid[jj, i]:
+                source[jj, i] += scale * wy[jj - j_lo] * wx[i - i_lo]
+
+
+@nb.njit(cache=True)
+def apply_source(tracer, source, c_phi):
+    """Coupling with saturation (Appendix B): a cell gains C_phi c where phi + C_phi c <= 1,
+    else C_phi (1 - phi), so phi never exceeds 1. ``source`` holds C_phi c and is cleared."""
+    ny, nx = tracer.shape
+    for j in range(ny):
+        for i in range(nx):
+            s = source[j, i]
+            if s != 0.0:
+                if 1.0 - tracer[j, i] - s > 0.0:
+                    tracer[j, i] += s
+                else:
+                    tracer[j, i] += c_phi * (1.0 - tracer[j, i])
+                source[j, i] = 0.0
+
+
+@nb.njit(cache=True, inline="always")
+def _limited_face_value(up2, up, down, up2_ok, down_ok):
+    """Upwind value at a face, second order with the van Leer limiter where the stencil is
+    fluid (TVD: no new extrema, so 0 <= phi <= 1 is kept); first order next to walls."""
+    if not (up2_ok and down_ok):
+        return up
+    dd = down - up
+    du = up - up2
+    if dd * du <= 0.0:
+        return up
+    r = du / dd
+    return up + 0.5 * dd * (2.0 * r / (1.0 + r))
+
+
+@nb.njit(cache=True)
+def transport(tracer, solid, u, v, has_flow, d_phi, decay, dx, dt, flux_x, flux_y):
+    """One explicit finite-volume step of advection (face velocities u, v), diffusion and the
+    sink (``decay`` = exp(-Gamma dt), applied exactly). No diffusive flux through a face with a
+    solid cell; advective flux through such a face only where the face velocity is non-zero
+    (inlets carry phi = 0 in, outlets carry the interior phi out). flux_x (ny, nx+1) and
+    flux_y (ny+1, nx) are scratch."""
+    ny, nx = tracer.shape
+    k = d_phi / dx
+    flux_x[:, :] = 0.0
+    flux_y[:, :] = 0.0
+    for j in range(ny):
+        for i in range(1, nx):
+            west_fluid = not solid[j, i - 1]
+            east_fluid = not solid[j, i]
+            f = 0.0
+            if west_fluid and east_fluid:
+                f = -k * (tracer[j, i] - tracer[j, i - 1])
+            if has_flow:
+                vel = u[j, i]
+                if vel > 0.0 and west_fluid:
+                    ok2 = i - 2 >= 0 and not solid[j, i - 2]
+                    f += vel * _limited_face_value(tracer[j, i - 2] if ok2 else 0.0,
+                                                   tracer[j, i - 1], tracer[j, i], ok2, east_fluid)
+                elif vel < 0.0 and east_fluid:
+                    ok2 = i + 1 < nx and not solid[j, i + 1]
+                    f += vel * _limited_face_value(tracer[j, i + 1] if ok2 else 0.0,
+                                                   tracer[j, i], tracer[j, i - 1], ok2, west_fluid)
+            flux_x[j, i] = f
+    for j in range(1, ny):
+        for i in range(nx):
+            south_fluid = not solid[j - 1, i]
+            north_fluid = not solid[j, i]
+            f = 0.0
+            if south_fluid and north_fluid:
+                f = -k * (tracer[j, i] - tracer[j - 1, i])
+            if has_flow:
+                vel = v[j, i]
+                if vel > 0.0 and south_fluid:
+                    ok2 = j - 2 >= 0 and not solid[j - 2, i]
+                    f += vel * _limited_face_value(tracer[j - 2, i] if ok2 else 0.0,
+                                                   tracer[j - 1, i], tracer[j, i], ok2, north_fluid)
+                elif vel < 0.0 and north_fluid:
+                    ok2 = j + 1 < ny and not solid[j + 1, i]
+                    f += vel * _limited_face_value(tracer[j + 1, i] if ok2 else 0.0,
+                                                   tracer[j, i], tracer[j - 1, i], ok2, south_fluid)
+            flux_y[j, i] = f
+    c = dt / dx
+    for j in range(ny):
+        for i in range(nx):
+            if solid[j, i]:
+                continue
+            change = c * (flux_x[j, i] - flux_x[j, i + 1] + flux_y[j, i] - flux_y[j + 1, i])
+            tracer[j, i] = (tracer[j, i] + change) * decay
