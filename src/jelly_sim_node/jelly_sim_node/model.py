@@ -139,22 +139,39 @@ def repulsion(j, xj, yj, radius, cell_size, cells_x, table_size, bucket_start, o
     sum_x = 0.0
     sum_y = 0.0
     count = 0
-    for a in range(2):
-        for b in range(2):
-            bk = bucket(cx0 + a, cy0 + b, cells_x, table_size)
-            for k in range(bucket_start[bk], bucket_start[bk + 1]):
-                if order[k] == j:
-                    continue
-                dx = sorted_x[k] - xj
-                dy = sorted_y[k] - yj
-                r2 = dx * dx + dy * dy
-                if r2 < r2max:
-                    count += 1
-                    r = math.sqrt(r2)
-                    if r > COINCIDENT_DISTANCE:
-                        f = (1.0 - radius / max(r, core)) / r
-                        sum_x += f * dx
-                        sum_y += f * dy
+    b00 = bucket(cx0, cy0, cells_x, table_size)
+    b10 = bucket(cx0 + 1, cy0, cells_x, table_size)
+    b01 = bucket(cx0, cy0 + 1, cells_x, table_size)
+    b11 = bucket(cx0 + 1, cy0 + 1, cells_x, table_size)
+    for q in range(4):
+        # Hashed cells of the block may share a bucket: visit each bucket once.
+        if q == 0:
+            bk = b00
+        elif q == 1:
+            bk = b10
+            if bk == b00:
+                continue
+        elif q == 2:
+            bk = b01
+            if bk == b00 or bk == b10:
+                continue
+        else:
+            bk = b11
+            if bk == b00 or bk == b10 or bk == b01:
+                continue
+        for k in range(bucket_start[bk], bucket_start[bk + 1]):
+            if order[k] == j:
+                continue
+            dx = sorted_x[k] - xj
+            dy = sorted_y[k] - yj
+            r2 = dx * dx + dy * dy
+            if r2 < r2max:
+                count += 1
+                r = math.sqrt(r2)
+                if r > COINCIDENT_DISTANCE:
+                    f = (1.0 - radius / max(r, core)) / r
+                    sum_x += f * dx
+                    sum_y += f * dy
     if count == 0:
         return 0.0, 0.0
     return sum_x / count, sum_y / count

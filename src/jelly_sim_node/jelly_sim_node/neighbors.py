@@ -2,8 +2,7 @@
 
 Cells have edge ``2 R_i``, so the disc of radius R_i around an agent overlaps at most the
 2 x 2 block of cells nearest to it (4 cells to visit instead of 9). Cells are hashed into a
-table of ~2N buckets (a power of two), so memory stays O(N) whatever the tank size; the table is
-never smaller than two rows of cells, so the four cells of a block never share a bucket.
+table of ~2N buckets (a power of two), so memory stays O(N) whatever the tank size.
 Agents are counting-sorted by bucket, with sorted copies of their positions for locality.
 """
 
@@ -33,9 +32,9 @@ class CellList:
     def allocate(cls, n_agents: int, size: float, interaction_radius: float) -> CellList:
         cell_size = 2.0 * interaction_radius
         cells_x = int(np.ceil(size / cell_size)) + 1
-        # A power of two, so the hash is a bit mask; > cells_x + 1 so the four cells of a
-        # 2 x 2 block (linear indices k, k+1, k+cells_x, k+cells_x+1) never collide.
-        wanted = min(cells_x * cells_x, max(2 * n_agents, 2 * cells_x + 2))
+        # A power of two, so the hash is a bit mask. Cells of a 2 x 2 block that share a
+        # bucket are visited once (see model.repulsion).
+        wanted = min(cells_x * cells_x, 2 * n_agents)
         table = 1 << int(np.ceil(np.log2(wanted)))
         return cls(cell_size, cells_x, table, np.zeros(table + 1, np.int64),
                    np.zeros(table, np.int64), np.zeros(n_agents, np.int64), np.zeros(n_agents), np.zeros(n_agents),

@@ -1,0 +1,166 @@
+"""Parameters are validated before anything runs; `jelly-sim run` writes a complete,
+reproducible NetCDF run file."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from jelly_sim_node import params
+from jelly_sim_node.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = sorted((ROOT / "config").glob("grid*.yaml"))
+
+
+@pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.name)
+def test_shipped_configs_load(path):
+    cfg = params.load(path)
+    assert cfg.tank.cells == 41
+
+
+def test_defaults_are_the_papers_table_1_on_grid_1():
+    cfg = params.Config()
+    assert (cfg.swimming.v0, cfg.swimming.v1, cfg.swimming.v2, cfg.swimming.jv) == (
+        0.15, 0.5, 0.6, 1.0)
+    assert (cfg.bell.omega, cfg.repulsion.interaction_radius) == (7.54, 0.15)
+    assert (cfg.noise.lambda_theta, cfg.noise.d_theta, cfg.run.dt) == (5.0, 0.1, 0.01)
+    assert (cfg.counter_current.eps_u0, cfg.counter_current.s_u2) == (0.16, 0.03)
+    assert (cfg.turbulence.eps_c0, cfg.turbulence.s_c2) == (0.08, 0.005)
+    assert (cfg.tracer.c_phi, cfg.tracer.r_s, cfg.agents.n, cfg.tank.size) == (
+        0.0083, 1.0, 256, 30.0)
+
+
+def test_every_leaf_name_is_unique_and_resolvable():
+    table = params.parameter_table()
+    leaves = [k.split(".")[1] for k in table]
+    assert len(leaves) == len(set(leaves))
+    for key in table:
+        assert params.resolve_key(key.split(".")[1]) == key
+    for leaf in ("n", "init_box", "size", "cells", "dt", "v0", "interaction_radius",
+                 "lambda_theta", "eps_phi0", "s_phi2", "c_phi", "r_s", "d_phi", "gamma", "rho",
+                 "mu", "interval"):
+        assert leaf in leaves
+
+
+def test_unknown_key_is_rejected_with_its_name(tmp_path):
+    path = tmp_path / "bad.yaml"
+    path.write_text("signaling:\n  eps_phi: 0.3\n")
+    with pytest.raises(params.ConfigError, match=r"signaling\.eps_phi.*did you mean 'eps_phi0'"):
+        params.load(path)
+    with pytest.raises(params.ConfigError, match="unknown config key 'bogus'"):
+        params.parse_set(["bogus=1"])
+
+
+def test_wrong_type_and_out_of_range_name_the_key_and_the_range():
+    with pytest.raises(params.ConfigError, match=r"agents\.n = 2\.5.*integer"):
+        params.Config().updated({"agents.n": 2.5})
+    with pytest.raises(params.ConfigError,
+                       match=r"signaling\.s_phi2 = 0\.7.*0 <= s_phi2 <= 0\.5"):
+        params.Config().updated({"s_phi2": 0.7})
+    with pytest.raises(params.ConfigError, match=r"tracer\.d_phi = 'fast'"):
+        params.Config().updated({"d_phi": "fast"})
+    with pytest.raises(params.ConfigError, match="init_box"):
+        params.Config().updated({"init_box": 40.0})
+
+
+def test_set_accepts_dotted_keys_and_leaf_names():
+    updates = params.parse_set(["signaling.eps_phi0=0.32", "n=512", "flow.kind=uniform"])
+    assert updates == {"signaling.eps_phi0": 0.32, "agents.n": 512, "flow.kind": "uniform"}
+    cfg = params.Config().updated(updates)
+    assert cfg.get("eps_phi0") == 0.32 and cfg.agents.n == 512
+
+
+def test_ros_parameter_file_form_is_accepted(tmp_path):
+    path = tmp_path / "node.yaml"
+    path.write_text("jelly_sim:\n  ros__parameters:\n    signaling.eps_phi0: 0.5\n"
+                    "    agents:\n      n: 100\n")
+    cfg = params.load(path)
+    assert cfg.signaling.eps_phi0 == 0.5 and cfg.agents.n == 100
+
+
+def run_cli(out: Path, *extra: str) -> xr.Dataset:
+    assert main(["run", "--quiet", "--duration", "3", "--out", str(out), *extra]) == 0
+    return xr.load_dataset(out)
+
+
+def test_run_file_has_the_documented_layout(tmp_path):
+    ds = run_cli(tmp_path / "run.nc", "--set", "agents.n=64", "--seed", "7")
+    assert ds.sizes == {"time": 7, "agent": 64, "y": 41, "x": 41}
+    for name in ("x", "y", "theta", "bell_phase"):
+        assert ds[name].dims == ("time", "agent")
+    for name in ("tracer", "u", "v"):
+        assert ds[name].dims == ("time", "y", "x")
+    assert ds["solid"].dims == ("y", "x") and ds["solid"].values[0].all()
+    assert np.allclose(ds["time"], np.arange(7) * 0.5)
+    dx = 30.0 / 41
+    assert np.allclose(ds["x_centre"], (np.arange(41) + 0.5) * dx)
+    assert ds["x"].attrs["units"] == "m" and ds["x_centre"].attrs["units"] == "m"
+    cfg = json.loads(ds.attrs["config"])
+    assert cfg["agents"]["n"] == 64 and ds.attrs["seed"] == 7
+    assert ds.attrs["param.signaling.eps_phi0"] == 0.16
+    assert ds.attrs["code_version"]
+    assert params.from_dict(cfg) == params.Config().updated({"n": 64, "seed": 7, "duration": 3.0})
+
+
+def test_bad_set_exits_with_the_key_named_and_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "run.nc"
+    assert main(["run", "--quiet", "--set", "signaling.eps_phi0=-1", "--out", str(out)]) == 2
+    assert "signaling.eps_phi0" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_same_seed_same_output_different_seed_different_output(tmp_path):
+    a = run_cli(tmp_path / "a.nc", "--seed", "3")
+    b = run_cli(tmp_path / "b.nc", "--seed", "3")
+    c = run_cli(tmp_path / "c.nc", "--seed", "4")
+    for name in ("x", "y", "theta", "bell_phase", "tracer"):
+        assert np.array_equal(a[name].values, b[name].values), name
+    assert not np.array_equal(a["x"].values, c["x"].values)
+
+
+def test_output_is_bit_identical_whatever_the_number_of_threads(tmp_path):
+    files = []
+    for threads in ("1", "2"):
+        out = tmp_path / f"t{threads}.nc"
+        env = {**os.environ, "NUMBA_NUM_THREADS": threads, "OMP_NUM_THREADS": threads}
+        subprocess.run([sys.executable, "-m", "jelly_sim_node.cli", "run", "--quiet",
+                        "--duration", "2", "--out", str(out)], check=True, env=env)
+        files.append(xr.load_dataset(out))
+    for name in ("x", "y", "theta", "tracer"):
+        assert np.array_equal(files[0][name].values, files[1][name].values), name
+
+
+def test_numerics_never_import_rclpy():
+    code = ("import sys; sys.modules['rclpy'] = None\n"
+            "import jelly_sim_node.simulation, jelly_sim_node.cli, jelly_sim_node.output\n"
+            "import jelly_sim_node.plotting, jelly_sim_node.flow\n"
+            "print('ok')")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+
+
+def test_a_run_that_goes_bad_stops_clearly_and_keeps_what_was_written(tmp_path):
+    from jelly_sim_node.output import NetCDFWriter
+    from jelly_sim_node.simulation import Simulation, SimulationError
+
+    sim = Simulation(params.Config().updated({"agents.n": 32}))
+
+    def poison(s):
+        if s.time >= 2.0:
+            s.state[0, 5] = np.nan
+
+    out = tmp_path / "bad.nc"
+    with pytest.raises(SimulationError, match=r"non-finite state at t = 2\.500 s \(1 agents"):
+        with NetCDFWriter(out, sim) as writer:
+            sim.run(duration=5.0, writers=[writer], callbacks=[poison])
+    ds = xr.load_dataset(out)
+    assert np.allclose(ds["time"], [0.0, 0.5, 1.0, 1.5, 2.0])
+    assert np.isfinite(ds["x"].values).all()

@@ -1,0 +1,107 @@
+"""The signalling tracer against theory: the rise rate J, the sink law, conservation,
+saturation, no-flux walls and advection."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from jelly_sim_node import params, tracer
+from jelly_sim_node.flow import uniform_snapshot
+from jelly_sim_node.grid import Grid
+from jelly_sim_node.simulation import Simulation
+
+QUIET_AGENTS = {"signaling.eps_phi0": 0.0}  # agents stay spread: the uniform-agent case
+
+
+def tank_mean(sim: Simulation) -> float:
+    return float(sim.tracer[sim.grid.fluid].mean())
+
+
+def rise_rate(cfg: params.Config, grid: Grid) -> float:
+    """J = C_phi N Omega / (2 pi A), A the fluid area."""
+    return cfg.tracer.c_phi * cfg.agents.n * cfg.bell.omega / (2 * math.pi * grid.fluid_area)
+
+
+def test_tank_mean_rises_at_j_without_sink():
+    sim = Simulation(params.Config().updated(QUIET_AGENTS))
+    j = rise_rate(sim.cfg, sim.grid)
+    # The paper's 0.003 1/s uses A = 900 m^2; the fluid area inside the walls is 814 m^2.
+    assert j * sim.grid.fluid_area / 900.0 == pytest.approx(0.003, rel=0.1)
+    times, means = [], []
+    for _ in range(20):
+        sim.advance(500)
+        times.append(sim.time)
+        means.append(tank_mean(sim))
+    slope = np.polyfit(times, means, 1)[0]
+    assert slope == pytest.approx(j, rel=0.01)
+
+
+def test_tank_mean_follows_the_sink_law():
+    gamma = 0.02
+    sim = Simulation(params.Config().updated({**QUIET_AGENTS, "tracer.gamma": gamma}))
+    j = rise_rate(sim.cfg, sim.grid)
+    for _ in range(12):
+        sim.advance(1000)
+        t = sim.time
+        expected = j / gamma * (1 - math.exp(-gamma * t))
+        assert tank_mean(sim) == pytest.approx(expected, rel=0.02), t
+
+
+def test_total_tracer_equals_total_deposited_to_round_off():
+    sim = Simulation(params.Config().updated({"tracer.d_phi": 0.05}))
+    sim.advance(3000)
+    total = sim.tracer.sum() * sim.grid.dx**2
+    deposited = sim.counters[0] * sim.cfg.tracer.c_phi
+    assert sim.tracer.max() < 1.0  # not saturated
+    assert total == pytest.approx(deposited, rel=1e-12)
+    assert np.all(sim.tracer[sim.grid.solid] == 0.0)
+
+
+def test_saturation_keeps_tracer_at_most_one():
+    sim = Simulation(params.Config().updated({"tracer.c_phi": 0.5, "agents.init_box": 2.0}))
+    sim.advance(500)
+    assert sim.tracer.max() <= 1.0
+    assert sim.tracer.max() > 0.9
+
+
+def _blob(grid: Grid, x0: float, y0: float, width: float) -> np.ndarray:
+    xx, yy = np.meshgrid(grid.x_centres, grid.y_centres)
+    return np.where(grid.solid, 0.0, np.exp(-((xx - x0) ** 2 + (yy - y0) ** 2) / width**2))
+
+
+def _step_tracer(phi, grid, u, v, d_phi, steps, dt):
+    flux_x = np.zeros((grid.ny, grid.nx + 1))
+    flux_y = np.zeros((grid.ny + 1, grid.nx))
+    for _ in range(steps):
+        tracer.transport(phi, grid.solid, u, v, True, d_phi, 1.0, grid.dx, dt, flux_x, flux_y)
+
+
+def test_walls_are_impermeable_to_diffusing_tracer():
+    grid = Grid.from_config(params.Config())
+    phi = _blob(grid, 2.0, 2.0, 1.5)  # against the south-west corner
+    total = phi.sum()
+    zero = uniform_snapshot(grid, (0.0, 0.0))
+    _step_tracer(phi, grid, zero.u, zero.v, 0.05, 2000, 0.05)
+    assert phi.sum() == pytest.approx(total, rel=1e-12)
+    assert phi.min() >= 0.0
+
+
+def test_a_blob_moves_with_a_uniform_flow_at_the_flow_speed():
+    cfg = params.Config().updated({"tank.cells": 81})
+    grid = Grid.from_config(cfg)
+    phi = _blob(grid, 8.0, 15.0, 1.5)
+    flow = uniform_snapshot(grid, (0.1, 0.05))
+    xx, yy = np.meshgrid(grid.x_centres, grid.y_centres)
+
+    def centroid():
+        return np.array([(phi * xx).sum(), (phi * yy).sum()]) / phi.sum()
+
+    start = centroid()
+    duration, dt = 100.0, 0.05
+    _step_tracer(phi, grid, flow.u, flow.v, 0.0, round(duration / dt), dt)
+    moved = centroid() - start
+    assert moved == pytest.approx([10.0, 5.0], abs=0.1)
+    assert phi.min() >= -1e-12 and phi.max() <= 1.0 + 1e-12  # limiter: no new extrema
