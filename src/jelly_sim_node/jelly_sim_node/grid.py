@@ -109,7 +109,7 @@ class Grid:
 
 # -- kernels on plain arrays (numba) ---------------------------------------------------------
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def corner_weights(x, y, dx, nx, ny):
     """The square of four cell centres around (x, y) and the bilinear weights.
 
@@ -132,7 +132,7 @@ def corner_weights(x, y, dx, nx, ny):
     return i0, j0, wx, wy
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def fluid_weights(solid, i0, j0, wx, wy):
     """Bilinear weights of the four corners (SW, SE, NW, NE) over the fluid corners only.
 
@@ -149,14 +149,14 @@ def fluid_weights(solid, i0, j0, wx, wy):
     return w00 * inv, w10 * inv, w01 * inv, w11 * inv
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def weighted(field_, i0, j0, w00, w10, w01, w11):
     """Sum of a centre field over the square of corners with the given weights."""
     return (w00 * field_[j0, i0] + w10 * field_[j0, i0 + 1]
             + w01 * field_[j0 + 1, i0] + w11 * field_[j0 + 1, i0 + 1])
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def face_bilinear(face, x, y, dx, offset_x, offset_y):
     """Bilinear interpolation of a MAC face array at (x, y).
 
@@ -192,7 +192,7 @@ def gradient_stencil(solid: np.ndarray, dx: float) -> np.ndarray:
     return coef
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def gradient(field_, stencil, gx, gy):
     """Centre gradient of a centre field with a `gradient_stencil`; writes gx, gy (ny, nx).
     The outer ring is solid, so only interior cells are visited (ring values are 0)."""
@@ -205,7 +205,7 @@ def gradient(field_, stencil, gx, gy):
                         + stencil[5, j, i] * field_[j - 1, i])
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def cell_is_solid(x, y, dx, size, solid):
     """True if (x, y) is in a solid cell or outside the tank."""
     if not (x >= 0.0 and x < size and y >= 0.0 and y < size):  # also catches NaN
@@ -213,7 +213,7 @@ def cell_is_solid(x, y, dx, size, solid):
     return solid[int(y / dx), int(x / dx)]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def reset_into_fluid(x_old, y_old, x_new, y_new, dx, size, solid):
     """The wall reset f_ext (MODEL.md): a move that would end in a solid cell or outside the
     tank is put back on the fluid side. Slides along the wall when one axis of the move is

@@ -24,7 +24,7 @@ def wiener_increments(rng: np.random.Generator, diffusion: np.ndarray, dt: float
     return rows, dw
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def heun_predict(state, drift0, rows, increments, dt, out):
     """out = state + drift0 dt + increments (added on ``rows``)."""
     n_vars, n = state.shape
@@ -37,7 +37,7 @@ def heun_predict(state, drift0, rows, increments, dt, out):
             out[v, j] += increments[r, j]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def heun_correct(state, drift0, drift1, rows, increments, dt, out):
     """out = state + (drift0 + drift1) dt / 2 + increments (added on ``rows``)."""
     n_vars, n = state.shape

@@ -8,6 +8,9 @@ sqrt(2 D_theta) (`diffusion`). The integrator (integrator.py) knows none of this
 
 Each term is a small kernel: swimming speed, repulsion, flow responses, tracer response and
 wall turning; `drift` sums them. Parameters arrive packed in a float64 vector (`pack`).
+
+Kernels compile with numba's numpy error model: every division that can meet a zero is
+guarded in the code, and the per-division Python checks would cost a third of the drift.
 """
 
 from __future__ import annotations
@@ -65,7 +68,7 @@ def diffusion(cfg: Config) -> np.ndarray:
 
 # -- terms -------------------------------------------------------------------------------------
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def response(p1, p2, s):
     """T(p1, p2, s) = (1 + tanh(p1 (s - p2))) / 2: a smooth on-off switch at s = p2."""
     a = p1 * (s - p2)
@@ -74,14 +77,14 @@ def response(p1, p2, s):
     return 0.5 * (1.0 + math.tanh(a))
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def swimming_speed(bell_phase, flow_speed, p):
     """V = (V0 + V1 |U| / (V2 + |U|)) beta(varphi), beta = exp(J_v (cos varphi - 1))."""
     pulse = math.exp(p[P_JV] * (math.cos(bell_phase) - 1.0))
     return (p[P_V0] + p[P_V1] * flow_speed / (p[P_V2] + flow_speed)) * pulse
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def turn_toward(sin_theta, cos_theta, gx, gy):
     """sin(theta - arg(g)) without atan2; a zero vector gives no torque."""
     norm = math.sqrt(gx * gx + gy * gy)
@@ -90,7 +93,7 @@ def turn_toward(sin_theta, cos_theta, gx, gy):
     return (sin_theta * gx - cos_theta * gy) / norm
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def tracer_response(phi, p):
     """eps_phi = eps_phi0 T(S1, S2, phi) T(S1, S2 - 1, -phi): on for S2 < phi < 1 - S2."""
     s1, s2 = p[P_S_PHI1], p[P_S_PHI2]
@@ -100,7 +103,7 @@ def tracer_response(phi, p):
     return p[P_EPS_PHI0] * lower * response(s1, s2 - 1.0, -phi)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def wall_normal(solid, i0, j0):
     """(B, delta_n) of Appendix A from the square of cell centres around the agent.
 
@@ -118,7 +121,7 @@ def wall_normal(solid, i0, j0):
     return 1.0, delta_n
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def repulsion(j, xj, yj, radius, cell_size, cells_x, table_size, bucket_start, order,
               sorted_x, sorted_y):
     """(1/N^a) sum_k I(x_k, x_j), I = d_hat (1 - R_i/|d|), d = x_k - x_j, |d| < R_i.
@@ -179,7 +182,7 @@ def repulsion(j, xj, yj, radius, cell_size, cells_x, table_size, bucket_start, o
 
 # -- the whole drift ---------------------------------------------------------------------------
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def drift(state, out, p, dx, size, solid,
           tracer, tracer_gx, tracer_gy,
           has_flow, w, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,

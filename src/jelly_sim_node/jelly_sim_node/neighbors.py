@@ -45,12 +45,12 @@ class CellList:
                         self.cursor, self.order, self.sorted_x, self.sorted_y, self.bucket_of)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def bucket(cx, cy, cells_x, table_size):
     return (cy * cells_x + cx) & (table_size - 1)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def build_cell_list(x, y, cell_size, cells_x, table_size, bucket_start, cursor, order,
                     sorted_x, sorted_y, bucket_of):
     """Counting sort of agents by hashed cell; agents stay in index order within a bucket,

@@ -23,7 +23,7 @@ from .tracer import apply_source, deposit, transport
 TWO_PI = 2.0 * math.pi
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def advance(n_steps, dt, t0, noise_rows, increments, state, p, dx, size, solid, stencil,
             tracer, tracer_gx, tracer_gy, r_s, c_phi, d_phi, gamma,
             has_flow, t_a, t_b, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,

@@ -20,7 +20,7 @@ import numpy as np
 KERNEL_CUTOFF = 4.0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def deposit(x, y, dx, r_s, c_phi, solid, source):
     """Add one bell closure at (x, y) to ``source`` (ny, nx): each fluid cell centre gains
     C_phi K, K = exp(-|x_c - x|^2 / R_s^2) / (pi R_s^2) renormalised over fluid cells so that
@@ -54,7 +54,7 @@ def deposit(x, y, dx, r_s, c_phi, solid, source):
                 source[jj, i] += scale * wy[jj - j_lo] * wx[i - i_lo]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def apply_source(tracer, source, c_phi):
     """Coupling with saturation (Appendix B): a cell gains C_phi c where phi + C_phi c <= 1,
     else C_phi (1 - phi), so phi never exceeds 1. ``source`` holds C_phi c and is cleared."""
@@ -70,7 +70,7 @@ def apply_source(tracer, source, c_phi):
                 source[j, i] = 0.0
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def _limited_face_value(up2, up, down, up2_ok, down_ok):
     """Upwind value at a face, second order with the van Leer limiter where the stencil is
     fluid (TVD: no new extrema, so 0 <= phi <= 1 is kept); first order next to walls."""
@@ -84,7 +84,7 @@ def _limited_face_value(up2, up, down, up2_ok, down_ok):
     return up + 0.5 * dd * (2.0 * r / (1.0 + r))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def transport(tracer, solid, u, v, has_flow, d_phi, decay, dx, dt, flux_x, flux_y):
     """One explicit finite-volume step of advection (face velocities u, v), diffusion and the
     sink (``decay`` = exp(-Gamma dt), applied exactly). No diffusive flux through a face with a
