@@ -1,0 +1,29 @@
+"""ament_python build of jelly_analysis_node for a colcon workspace (the repo's pyproject.toml is
+the pip/venv build; both install the same package directory)."""
+
+from setuptools import setup
+
+package_name = "jelly_analysis_node"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=[package_name],
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="jelly-twin maintainers",
+    maintainer_email="maintainers@users.noreply.jellytwin.example",
+    description="Swarm statistics, tracking-file readers, analysis and bridge nodes",
+    license="MIT",
+    entry_points={
+        "console_scripts": [
+            # added when the nodes exist, e.g.:
+            # "jelly-bridge-node = jelly_analysis_node.bridge_node:main",
+            # "jelly-analysis-node = jelly_analysis_node.analysis_node:main",
+        ],
+    },
+)
