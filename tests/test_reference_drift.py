@@ -1,0 +1,74 @@
+"""The compiled drift and step agree with an independent plain-NumPy implementation
+(benchmarks/numpy_step.py, written from MODEL.md array by array)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from jelly_sim_node import model, params
+from jelly_sim_node.flow import uniform_snapshot
+from jelly_sim_node.simulation import Simulation
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import numpy_step  # noqa: E402
+
+
+def crowded_sim(extra: dict) -> Simulation:
+    cfg = params.Config().updated({"agents.n": 600, "agents.init_box": 6.0,
+                                   "signaling.s_phi2": 0.05, "signaling.eps_phi0": 0.5, **extra})
+    sim = Simulation(cfg)
+    rng = np.random.default_rng(5)
+    state = sim.state.copy()
+    state[model.X, :100] = sim.grid.dx + 2.0 * rng.random(100)  # some against the walls
+    sim.reset(state)
+    xx, yy = np.meshgrid(sim.grid.x_centres, sim.grid.y_centres)
+    sim.set_tracer(0.3 + 0.2 * np.sin(xx / 3.0) * np.cos(yy / 4.0))
+    return sim
+
+
+def compiled_drift(sim, snapshot, has_flow):
+    out = np.zeros_like(sim.state)
+    c, g, a = sim.cells, sim.grid, snapshot
+    c.build(sim.state[model.X], sim.state[model.Y])
+    model.drift(sim.state, out, sim.params, g.dx, g.size, g.solid, sim.tracer, sim.tracer_gx,
+                sim.tracer_gy, has_flow, 0.0, a.u, a.v, a.u, a.v, a.abs_vorticity,
+                a.abs_vorticity, a.grad_abs_vorticity_x, a.grad_abs_vorticity_y,
+                a.grad_abs_vorticity_x, a.grad_abs_vorticity_y, c.cell_size, c.cells_x,
+                c.table_size, c.bucket_start, c.order, c.sorted_x, c.sorted_y)
+    return out
+
+
+@pytest.mark.parametrize("velocity", [None, (0.04, -0.02)])
+def test_compiled_drift_equals_numpy_drift(velocity):
+    sim = crowded_sim({})
+    snap = uniform_snapshot(sim.grid, velocity or (0.0, 0.0))
+    flow = None
+    if velocity:
+        # A sheared current, so that vorticity and its gradient are non-zero too.
+        snap.u *= 1.0 + 0.5 * np.sin(np.arange(snap.u.shape[0]) / 5.0)[:, None]
+        snap.derive(sim.grid)
+        flow = (snap.u, snap.v, snap.abs_vorticity, snap.grad_abs_vorticity_x,
+                snap.grad_abs_vorticity_y)
+    got = compiled_drift(sim, snap, velocity is not None)
+    want = numpy_step.drift(sim.state, sim.params, sim.grid.solid, sim.grid.dx, sim.tracer,
+                            sim.tracer_gx, sim.tracer_gy, flow)
+    assert np.abs(got[model.X:model.Y + 1]).max() > 0.1  # repulsion and swimming are on
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
+
+
+def test_compiled_step_equals_numpy_step():
+    a = crowded_sim({"tracer.c_phi": 0.05})
+    b = crowded_sim({"tracer.c_phi": 0.05})
+    ref = numpy_step.NumpyStepper(b)
+    for _ in range(30):
+        a.advance(1)
+        ref.step()
+    # Summation orders differ (pair sums, kernel stencils), and 600 crowded agents amplify
+    # round-off a little each step: agreement to 1e-8 after 30 steps.
+    np.testing.assert_allclose(a.state, b.state, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(a.tracer, b.tracer, rtol=1e-8, atol=1e-13)
+    assert a.counters[0] > 0  # bell closures deposited tracer
