@@ -11,6 +11,7 @@ import pytest
 
 from jelly_sim_node import model, params
 from jelly_sim_node.flow import uniform_snapshot
+from jelly_sim_node.neighbors import build_neighbor_list
 from jelly_sim_node.simulation import Simulation
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
@@ -32,13 +33,17 @@ def crowded_sim(extra: dict) -> Simulation:
 
 def compiled_drift(sim, snapshot, has_flow):
     out = np.zeros_like(sim.state)
-    c, g, a = sim.cells, sim.grid, snapshot
-    c.build(sim.state[model.X], sim.state[model.Y])
+    nl, g, a = sim.neighbors, sim.grid, snapshot
+    c = nl.cells
+    needed = build_neighbor_list(sim.state[model.X], sim.state[model.Y], nl.radius, c.cell_size,
+                                 c.cells_x, c.table_size, c.bucket_start, c.cursor, c.order,
+                                 c.sorted_x, c.sorted_y, c.bucket_of, nl.start, nl.index,
+                                 nl.ref_x, nl.ref_y)
+    assert needed <= nl.index.size
     model.drift(sim.state, out, sim.params, g.dx, g.size, g.solid, sim.tracer, sim.tracer_gx,
                 sim.tracer_gy, has_flow, 0.0, a.u, a.v, a.u, a.v, a.abs_vorticity,
                 a.abs_vorticity, a.grad_abs_vorticity_x, a.grad_abs_vorticity_y,
-                a.grad_abs_vorticity_x, a.grad_abs_vorticity_y, c.cell_size, c.cells_x,
-                c.table_size, c.bucket_start, c.order, c.sorted_x, c.sorted_y)
+                a.grad_abs_vorticity_x, a.grad_abs_vorticity_y, nl.start, nl.index)
     return out
 
 

@@ -21,7 +21,6 @@ import numba as nb
 import numpy as np
 
 from .grid import corner_weights, face_bilinear, fluid_weights, weighted
-from .neighbors import bucket
 from .params import Config
 
 X, Y, THETA, NOISE, BELL = 0, 1, 2, 3, 4
@@ -126,59 +125,29 @@ def wall_normal(solid, i0, j0):
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
-def repulsion(j, xj, yj, radius, cell_size, cells_x, table_size, bucket_start, order,
-              sorted_x, sorted_y):
-    """(1/N^a) sum_k I(x_k, x_j), I = d_hat (1 - R_i/|d|), d = x_k - x_j, |d| < R_i.
+def repulsion(j, x, y, radius, nbr_start, nbr_index):
+    """(1/N^a) sum_k I(x_k, x_j), I = d_hat (1 - R_i/|d|), d = x_k - x_j, over |d| < R_i.
 
-    Visits the 2 x 2 block of cells of edge 2 R_i nearest to the agent."""
-    fx = xj / cell_size
-    fy = yj / cell_size
-    cx = int(fx)
-    cy = int(fy)
-    cx0 = cx - 1 if fx - cx < 0.5 else cx
-    cy0 = cy - 1 if fy - cy < 0.5 else cy
-    if cx0 < 0:
-        cx0 = 0
-    if cy0 < 0:
-        cy0 = 0
+    Candidates come from the Verlet list of agent j (neighbors.py)."""
+    xj = x[j]
+    yj = y[j]
     r2max = radius * radius
     core = CORE_FRACTION * radius
     sum_x = 0.0
     sum_y = 0.0
     count = 0
-    b00 = bucket(cx0, cy0, cells_x, table_size)
-    b10 = bucket(cx0 + 1, cy0, cells_x, table_size)
-    b01 = bucket(cx0, cy0 + 1, cells_x, table_size)
-    b11 = bucket(cx0 + 1, cy0 + 1, cells_x, table_size)
-    for q in range(4):
-        # Hashed cells of the block may share a bucket: visit each bucket once.
-        if q == 0:
-            bk = b00
-        elif q == 1:
-            bk = b10
-            if bk == b00:
-                continue
-        elif q == 2:
-            bk = b01
-            if bk == b00 or bk == b10:
-                continue
-        else:
-            bk = b11
-            if bk == b00 or bk == b10 or bk == b01:
-                continue
-        for k in range(bucket_start[bk], bucket_start[bk + 1]):
-            if order[k] == j:
-                continue
-            dx = sorted_x[k] - xj
-            dy = sorted_y[k] - yj
-            r2 = dx * dx + dy * dy
-            if r2 < r2max:
-                count += 1
-                r = math.sqrt(r2)
-                if r > COINCIDENT_DISTANCE:
-                    f = (1.0 - radius / max(r, core)) / r
-                    sum_x += f * dx
-                    sum_y += f * dy
+    for k in range(nbr_start[j], nbr_start[j + 1]):
+        other = nbr_index[k]
+        dx = x[other] - xj
+        dy = y[other] - yj
+        r2 = dx * dx + dy * dy
+        if r2 < r2max:
+            count += 1
+            r = math.sqrt(r2)
+            if r > COINCIDENT_DISTANCE:
+                f = (1.0 - radius / max(r, core)) / r
+                sum_x += f * dx
+                sum_y += f * dy
     if count == 0:
         return 0.0, 0.0
     return sum_x / count, sum_y / count
@@ -190,12 +159,12 @@ def repulsion(j, xj, yj, radius, cell_size, cells_x, table_size, bucket_start, o
 def drift(state, out, p, dx, size, solid,
           tracer, tracer_gx, tracer_gy,
           has_flow, w, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
-          cell_size, cells_x, table_size, bucket_start, order, sorted_x, sorted_y):
+          nbr_start, nbr_index):
     """d(state)/dt for all agents into ``out`` (5, N).
 
     Fields: tracer and its gradient at cell centres (ny, nx); the flow at two snapshot times
     a and b mixed with weight ``w`` in [0, 1] (face velocities u (ny, nx+1), v (ny+1, nx),
-    |C| and grad |C| at centres). The cell list must be built for ``state``'s positions."""
+    |C| and grad |C| at centres). The Verlet list must be valid for ``state``'s positions."""
     ny, nx = solid.shape
     n = state.shape[1]
     lam = p[P_LAMBDA]
@@ -248,8 +217,7 @@ def drift(state, out, p, dx, size, solid,
             turn += math.pi * math.sin(theta - delta_n)
 
         speed = swimming_speed(state[BELL, j], speed_u, p)
-        rep_x, rep_y = repulsion(j, x, y, p[P_RI], cell_size, cells_x, table_size,
-                                 bucket_start, order, sorted_x, sorted_y)
+        rep_x, rep_y = repulsion(j, state[X], state[Y], p[P_RI], nbr_start, nbr_index)
         out[X, j] = ux + speed * cos_t + rep_x
         out[Y, j] = uy + speed * sin_t + rep_y
         out[THETA, j] = turn

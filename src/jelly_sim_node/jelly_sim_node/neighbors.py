@@ -1,9 +1,16 @@
-"""Cell lists for the short-range repulsion: build O(N), query O(1) per agent.
+"""Neighbour search for the short-range repulsion, O(N): Verlet lists built from cell lists.
 
-Cells have edge ``2 R_i``, so the disc of radius R_i around an agent overlaps at most the
-2 x 2 block of cells nearest to it (4 cells to visit instead of 9). Cells are hashed into a
-table of ~2N buckets (a power of two), so memory stays O(N) whatever the tank size.
-Agents are counting-sorted by bucket, with sorted copies of their positions for locality.
+A Verlet list holds, per agent, every other agent within ``R_i + skin`` at the time it was
+built (the reference positions). While no agent has moved more than skin / 2 from its
+reference, every pair closer than R_i is in the list, so the list is exact; it is rebuilt as
+soon as one agent moves further (checked before every drift evaluation, predictor included).
+Agents move ~1.5 mm per step, so a list serves ~15-30 steps.
+
+The lists are built with a cell list: cells of edge ``2 (R_i + skin)``, so the disc around an
+agent overlaps at most the 2 x 2 block of cells nearest to it. Cells are hashed into a table
+of ~2N buckets (a power of two), so memory stays O(N) whatever the tank size. Agents are
+counting-sorted by bucket; neighbours are stored in index order of the cell sort, so sums
+over them run in a fixed order (bit-reproducible runs).
 """
 
 from __future__ import annotations
@@ -29,11 +36,11 @@ class CellList:
     bucket_of: np.ndarray  # (N,) scratch
 
     @classmethod
-    def allocate(cls, n_agents: int, size: float, interaction_radius: float) -> CellList:
-        cell_size = 2.0 * interaction_radius
+    def allocate(cls, n_agents: int, size: float, search_radius: float) -> CellList:
+        cell_size = 2.0 * search_radius
         cells_x = int(np.ceil(size / cell_size)) + 1
         # A power of two, so the hash is a bit mask. Cells of a 2 x 2 block that share a
-        # bucket are visited once (see model.repulsion).
+        # bucket are visited once (see `build_neighbor_list`).
         wanted = min(cells_x * cells_x, 2 * n_agents)
         table = 1 << int(np.ceil(np.log2(wanted)))
         return cls(cell_size, cells_x, table, np.zeros(table + 1, np.int64),
@@ -72,3 +79,105 @@ def build_cell_list(x, y, cell_size, cells_x, table_size, bucket_start, cursor, 
         order[k] = j
         sorted_x[k] = x[j]
         sorted_y[k] = y[j]
+
+
+# The skin as a fraction of R_i: a longer list against fewer rebuilds.
+SKIN_FRACTION = 0.3
+
+
+@dataclass
+class NeighborList:
+    """Verlet list in CSR form: the neighbours of agent j are ``index[start[j]:start[j+1]]``."""
+
+    radius: float  # R_i + skin
+    half_skin: float
+    cells: CellList
+    start: np.ndarray  # (N + 1,) int64
+    index: np.ndarray  # (capacity,) int64
+    ref_x: np.ndarray  # (N,) positions at the last build
+    ref_y: np.ndarray
+    builds: int = 0
+
+    @classmethod
+    def allocate(cls, n_agents: int, size: float, interaction_radius: float) -> NeighborList:
+        skin = SKIN_FRACTION * interaction_radius
+        radius = interaction_radius + skin
+        ref = np.full(n_agents, np.inf)  # forces a build at the first check
+        return cls(radius, 0.5 * skin, CellList.allocate(n_agents, size, radius),
+                   np.zeros(n_agents + 1, np.int64), np.zeros(8 * n_agents + 64, np.int64),
+                   ref, ref.copy())
+
+    def grow(self, needed: int) -> None:
+        self.index = np.zeros(max(2 * needed, 2 * self.index.size), np.int64)
+        self.ref_x[:] = np.inf
+
+
+@nb.njit(cache=True, error_model="numpy")
+def moved_beyond(x, y, ref_x, ref_y, limit):
+    """True if any agent is further than ``limit`` from its reference position."""
+    limit2 = limit * limit
+    for j in range(x.shape[0]):
+        dx = x[j] - ref_x[j]
+        dy = y[j] - ref_y[j]
+        if not dx * dx + dy * dy <= limit2:  # also true for the inf of a forced build
+            return True
+    return False
+
+
+@nb.njit(cache=True, error_model="numpy")
+def build_neighbor_list(x, y, radius, cell_size, cells_x, table_size, bucket_start, cursor,
+                        order, sorted_x, sorted_y, bucket_of, start, index, ref_x, ref_y):
+    """Fill the Verlet list for positions (x, y). Returns the number of entries needed; if it
+    exceeds ``index.size`` nothing valid is written (grow and call again)."""
+    n = x.shape[0]
+    build_cell_list(x, y, cell_size, cells_x, table_size, bucket_start, cursor, order,
+                    sorted_x, sorted_y, bucket_of)
+    r2max = radius * radius
+    capacity = index.shape[0]
+    count = 0
+    for j in range(n):
+        start[j] = count
+        xj = x[j]
+        yj = y[j]
+        fx = xj / cell_size
+        fy = yj / cell_size
+        cx = int(fx)
+        cy = int(fy)
+        cx0 = max(cx - 1 if fx - cx < 0.5 else cx, 0)
+        cy0 = max(cy - 1 if fy - cy < 0.5 else cy, 0)
+        b00 = bucket(cx0, cy0, cells_x, table_size)
+        b10 = bucket(cx0 + 1, cy0, cells_x, table_size)
+        b01 = bucket(cx0, cy0 + 1, cells_x, table_size)
+        b11 = bucket(cx0 + 1, cy0 + 1, cells_x, table_size)
+        for q in range(4):
+            # Hashed cells of the block may share a bucket: visit each bucket once.
+            if q == 0:
+                bk = b00
+            elif q == 1:
+                bk = b10
+                if bk == b00:
+                    continue
+            elif q == 2:
+                bk = b01
+                if bk == b00 or bk == b10:
+                    continue
+            else:
+                bk = b11
+                if bk == b00 or bk == b10 or bk == b01:
+                    continue
+            for k in range(bucket_start[bk], bucket_start[bk + 1]):
+                other = order[k]
+                if other == j:
+                    continue
+                dx = sorted_x[k] - xj
+                dy = sorted_y[k] - yj
+                if dx * dx + dy * dy < r2max:
+                    if count < capacity:
+                        index[count] = other
+                    count += 1
+    start[n] = count
+    if count <= capacity:
+        for j in range(n):
+            ref_x[j] = x[j]
+            ref_y[j] = y[j]
+    return count

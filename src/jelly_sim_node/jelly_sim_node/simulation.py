@@ -17,7 +17,7 @@ from . import model, stepper
 from .integrator import wiener_increments
 from .flow import flow_source
 from .grid import Grid, gradient
-from .neighbors import CellList
+from .neighbors import NeighborList
 from .params import Config
 
 
@@ -85,8 +85,8 @@ class Simulation:
         self.tracer_gx = np.zeros_like(self.tracer)
         self.tracer_gy = np.zeros_like(self.tracer)
         self.step_count = 0
-        self.counters = np.zeros(2, np.int64)
-        self.cells = CellList.allocate(n, g.size, self.cfg.repulsion.interaction_radius)
+        self.counters = np.zeros(3, np.int64)
+        self.neighbors = NeighborList.allocate(n, g.size, self.cfg.repulsion.interaction_radius)
         self._predicted = np.zeros_like(self.state)
         self._drift0 = np.zeros_like(self.state)
         self._drift1 = np.zeros_like(self.state)
@@ -123,23 +123,30 @@ class Simulation:
             done += chunk
 
     def _advance_compiled(self, n_steps: int, a, b) -> None:
-        g, c = self.grid, self.cells
+        g, nl = self.grid, self.neighbors
+        c = nl.cells
         tr = self.cfg.tracer
         rows, increments = wiener_increments(self.rng, self.diffusion, self.dt, n_steps,
                                              self.n_agents)
-        stepper.advance(
-            n_steps, self.dt, self.time, rows, increments, self.state, self.params,
-            g.dx, g.size, g.solid, g.stencil, self.tracer, self.tracer_gx, self.tracer_gy,
-            tr.r_s, tr.c_phi, tr.d_phi, tr.gamma,
-            self.flow.moving, a.time, b.time, a.u, a.v, b.u, b.v,
-            a.abs_vorticity, b.abs_vorticity,
-            a.grad_abs_vorticity_x, a.grad_abs_vorticity_y,
-            b.grad_abs_vorticity_x, b.grad_abs_vorticity_y,
-            c.cell_size, c.cells_x, c.table_size, c.bucket_start, c.cursor, c.order, c.sorted_x,
-            c.sorted_y, c.bucket_of, self._predicted, self._drift0, self._drift1,
-            self._source, self._u_mix, self._v_mix, self._flux_x, self._flux_y,
-            self.counters)
-        self.step_count += n_steps
+        done = 0
+        while done < n_steps:
+            steps, needed = stepper.advance(
+                n_steps - done, self.dt, self.time, rows, increments[done:], self.state,
+                self.params, g.dx, g.size, g.solid, g.stencil, self.tracer, self.tracer_gx,
+                self.tracer_gy, tr.r_s, tr.c_phi, tr.d_phi, tr.gamma,
+                self.flow.moving, a.time, b.time, a.u, a.v, b.u, b.v,
+                a.abs_vorticity, b.abs_vorticity,
+                a.grad_abs_vorticity_x, a.grad_abs_vorticity_y,
+                b.grad_abs_vorticity_x, b.grad_abs_vorticity_y,
+                nl.radius, nl.half_skin, c.cell_size, c.cells_x, c.table_size, c.bucket_start,
+                c.cursor, c.order, c.sorted_x, c.sorted_y, c.bucket_of, nl.start, nl.index,
+                nl.ref_x, nl.ref_y, self._predicted, self._drift0, self._drift1,
+                self._source, self._u_mix, self._v_mix, self._flux_x, self._flux_y,
+                self.counters)
+            done += steps
+            self.step_count += steps
+            if needed:
+                nl.grow(needed)
 
     def check_finite(self) -> None:
         if not (np.isfinite(self.state).all() and np.isfinite(self.tracer).all()):

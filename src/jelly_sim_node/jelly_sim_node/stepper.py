@@ -1,7 +1,8 @@
 """One compiled loop that advances agents and tracer by many steps of dt.
 
-Per step (MODEL.md "Integration"): take the step's dW; build the cell list; drift at the current state;
-Heun predictor; wall reset; cell list and drift at the predicted state (with the flow at
+Per step (MODEL.md "Integration"): take the step's dW; refresh the Verlet list if needed;
+drift at the current state;
+Heun predictor; wall reset; list check and drift at the predicted state (with the flow at
 t + dt); Heun corrector; wall reset; bell closures deposit tracer at the new positions; the
 tracer is transported over dt and its gradient refreshed for the next step.
 Only this module knows the order of the stages; the physics is in model.py and tracer.py, the
@@ -17,7 +18,7 @@ import numba as nb
 from .grid import gradient, reset_into_fluid
 from .integrator import heun_correct, heun_predict
 from .model import BELL, X, Y, drift
-from .neighbors import build_cell_list
+from .neighbors import build_neighbor_list, moved_beyond
 from .tracer import apply_source, deposit, transport
 
 TWO_PI = 2.0 * math.pi
@@ -27,16 +28,20 @@ TWO_PI = 2.0 * math.pi
 def advance(n_steps, dt, t0, noise_rows, increments, state, p, dx, size, solid, stencil,
             tracer, tracer_gx, tracer_gy, r_s, c_phi, d_phi, gamma,
             has_flow, t_a, t_b, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
-            cell_size, cells_x, table_size, bucket_start, cursor, order, sorted_x, sorted_y,
-            bucket_of, predicted, drift0, drift1, source, u_mix, v_mix,
-            flux_x, flux_y, counters):
+            nbr_radius, half_skin, cell_size, cells_x, table_size, bucket_start, cursor, order,
+            sorted_x, sorted_y, bucket_of, nbr_start, nbr_index, ref_x, ref_y,
+            predicted, drift0, drift1, source, u_mix, v_mix, flux_x, flux_y, counters):
     """Advance ``state`` (5, N) and ``tracer`` (ny, nx) in place by ``n_steps`` steps from t0.
 
     ``increments`` (n_steps, k, N) are the Wiener increments g dW of the ``noise_rows`` (k,).
 
     The flow is linear in time between snapshots a (t_a) and b (t_b); outside [t_a, t_b] it is
-    held at the nearer one. ``counters`` (2,) int64 accumulates [bell closures, wall resets].
-    All other arrays are preallocated scratch."""
+    held at the nearer one. ``counters`` (3,) int64 accumulates [bell closures, wall resets,
+    neighbour-list builds]. All other arrays are preallocated scratch.
+
+    Returns (steps done, entries needed): when the Verlet list outgrows ``nbr_index`` the
+    loop stops before the step and reports the size needed; the caller grows the buffer and
+    calls again (nothing of the unfinished step has been applied)."""
     decay = math.exp(-gamma * dt)
     span = t_b - t_a
     for step in range(n_steps):
@@ -48,23 +53,34 @@ def advance(n_steps, dt, t0, noise_rows, increments, state, p, dx, size, solid, 
             w1 = min(max((t + dt - t_a) / span, 0.0), 1.0)
         dw = increments[step]
 
-        build_cell_list(state[X], state[Y], cell_size, cells_x, table_size, bucket_start, cursor,
-                        order, sorted_x, sorted_y, bucket_of)
+        if moved_beyond(state[X], state[Y], ref_x, ref_y, half_skin):
+            needed = build_neighbor_list(state[X], state[Y], nbr_radius, cell_size, cells_x,
+                                         table_size, bucket_start, cursor, order, sorted_x,
+                                         sorted_y, bucket_of, nbr_start, nbr_index, ref_x, ref_y)
+            counters[2] += 1
+            if needed > nbr_index.shape[0]:
+                return step, needed
         drift(state, drift0, p, dx, size, solid, tracer, tracer_gx, tracer_gy,
               has_flow, w0, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
-              cell_size, cells_x, table_size, bucket_start, order, sorted_x, sorted_y)
+              nbr_start, nbr_index)
         heun_predict(state, drift0, noise_rows, dw, dt, predicted)
-        counters[1] += reset_into_fluid(state[X], state[Y], predicted[X], predicted[Y],
-                                        dx, size, solid)
+        reset_into_fluid(state[X], state[Y], predicted[X], predicted[Y], dx, size, solid)
 
-        build_cell_list(predicted[X], predicted[Y], cell_size, cells_x, table_size,
-                        bucket_start, cursor, order, sorted_x, sorted_y, bucket_of)
+        if moved_beyond(predicted[X], predicted[Y], ref_x, ref_y, half_skin):
+            needed = build_neighbor_list(predicted[X], predicted[Y], nbr_radius, cell_size,
+                                         cells_x, table_size, bucket_start, cursor, order,
+                                         sorted_x, sorted_y, bucket_of, nbr_start, nbr_index,
+                                         ref_x, ref_y)
+            counters[2] += 1
+            if needed > nbr_index.shape[0]:
+                return step, needed
         drift(predicted, drift1, p, dx, size, solid, tracer, tracer_gx, tracer_gy,
               has_flow, w1, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
-              cell_size, cells_x, table_size, bucket_start, order, sorted_x, sorted_y)
+              nbr_start, nbr_index)
         # The corrector overwrites ``predicted``; keep the old positions for the reset.
         heun_correct(state, drift0, drift1, noise_rows, dw, dt, predicted)
-        reset_into_fluid(state[X], state[Y], predicted[X], predicted[Y], dx, size, solid)
+        counters[1] += reset_into_fluid(state[X], state[Y], predicted[X], predicted[Y],
+                                        dx, size, solid)
 
         n = state.shape[1]
         closures = 0
@@ -94,3 +110,4 @@ def advance(n_steps, dt, t0, noise_rows, increments, state, p, dx, size, solid, 
                     v_mix[j, i] = (1.0 - wm) * v_a[j, i] + wm * v_b[j, i]
         transport(tracer, solid, u_mix, v_mix, has_flow, d_phi, decay, dx, dt, flux_x, flux_y)
         gradient(tracer, stencil, tracer_gx, tracer_gy)
+    return n_steps, 0

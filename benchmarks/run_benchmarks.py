@@ -1,0 +1,156 @@
+"""Cost figures of the twin: prints them and writes them to a JSON file.
+
+    .venv/bin/python benchmarks/run_benchmarks.py --out benchmarks/results.json [--quick]
+    (or `make bench`)
+
+Simulation core (issue 2): cost per agent-step of the full Heun step (all terms, tracer
+included) on grid 2 at N = 256 ... 131072, the same step in plain NumPy side by side, the wall
+time of the paper's grid-2 sink run (N = 1024, 7200 s), and the warm start of `jelly-sim run`.
+Other areas add their figures through their own modules (bench_*.py with ``run() -> dict``).
+Times are wall-clock on one core (NUMBA_NUM_THREADS=1), best of a few repeats.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+sys.path.insert(0, str(HERE))
+
+from jelly_sim_node import params  # noqa: E402
+from jelly_sim_node.simulation import Simulation  # noqa: E402
+
+GRID2 = ROOT / "config" / "grid2_sink.yaml"
+
+
+def grid2_config(n: int) -> params.Config:
+    """Grid 2 with every agent term on: tracer response active from the start (phi inside the
+    window), counter-current and turbulence coefficients at their defaults."""
+    box = 72.0 if n <= 4096 else 80.0
+    return params.load(GRID2, {"agents.n": n, "agents.init_box": box})
+
+
+def prime_tracer(sim: Simulation) -> None:
+    # phi = 0.1 +- 0.05: inside the S_phi2 = 0.03 window everywhere, so eps_phi is evaluated
+    # with its gradient for every agent (the expensive branch), as in a clustering run.
+    xx, yy = np.meshgrid(sim.grid.x_centres, sim.grid.y_centres)
+    sim.set_tracer(0.1 + 0.05 * np.sin(xx / 7.0) * np.cos(yy / 5.0))
+
+
+def ns_per_agent_step(sim: Simulation, steps: int, repeats: int = 3) -> float:
+    sim.advance(2)  # compile / warm caches
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        sim.advance(steps)
+        best = min(best, time.perf_counter() - t0)
+    return best / steps / sim.n_agents * 1e9
+
+
+def numpy_ns_per_agent_step(n: int, steps: int) -> float:
+    import numpy_step
+
+    sim = Simulation(grid2_config(n))
+    prime_tracer(sim)
+    ref = numpy_step.NumpyStepper(sim)
+    ref.step()
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        ref.step()
+    return (time.perf_counter() - t0) / steps / n * 1e9
+
+
+def step_costs(quick: bool) -> dict:
+    out = {}
+    for n in (256, 1024, 16384, 131072):
+        sim = Simulation(grid2_config(n))
+        prime_tracer(sim)
+        steps = max(5, int((200 if quick else 1000) * 1024 / n))
+        out[str(n)] = round(ns_per_agent_step(sim, steps), 1)
+        print(f"  N = {n:6d}: {out[str(n)]:7.1f} ns per agent-step")
+    return out
+
+
+def sink_run_wall_time(quick: bool) -> dict:
+    duration = 600.0 if quick else 7200.0
+    cfg = params.load(GRID2, {"run.duration": duration})
+    sim = Simulation(cfg)
+    sim.advance(1)
+    t0 = time.perf_counter()
+    sim.run(duration=duration)  # includes the per-frame Python work of the output schedule
+    wall = time.perf_counter() - t0
+    return {"simulated_s": duration, "wall_s": round(wall, 1),
+            "wall_s_for_7200s": round(wall * 7200.0 / duration, 1)}
+
+
+def warm_start() -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [str(Path(sys.executable).with_name("jelly-sim")), "run", "--quiet",
+               "--duration", "1", "--out", str(Path(tmp) / "w.nc")]
+        subprocess.run(cmd, check=True)  # fills the numba cache if needed
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True)
+        return {"jelly_sim_run_1s_wall_s": round(time.perf_counter() - t0, 2)}
+
+
+def core(quick: bool) -> dict:
+    print("simulation core (grid 2, all terms, tracer included, one core):")
+    costs = step_costs(quick)
+    base = {}
+    for n in (1024, 16384):
+        base[str(n)] = round(numpy_ns_per_agent_step(n, 20 if n == 1024 else 5), 1)
+        print(f"  NumPy baseline N = {n}: {base[str(n)]:.1f} ns per agent-step "
+              f"({base[str(n)] / costs[str(n)]:.1f}x slower than compiled)")
+    sink = sink_run_wall_time(quick)
+    print(f"  grid-2 sink run: {sink['wall_s']} s for {sink['simulated_s']:g} s simulated "
+          f"(-> {sink['wall_s_for_7200s']} s for 7200 s)")
+    warm = warm_start()
+    print(f"  warm start of `jelly-sim run --duration 1`: {warm['jelly_sim_run_1s_wall_s']} s")
+    return {
+        "ns_per_agent_step": costs,
+        "numpy_ns_per_agent_step": base,
+        "speedup_vs_numpy": {k: round(base[k] / costs[k], 1) for k in base},
+        "linearity_131072_over_1024": round(costs["131072"] / costs["1024"], 2),
+        "grid2_sink_run": sink,
+        "warm_start": warm,
+    }
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default=str(HERE / "results.json"))
+    parser.add_argument("--quick", action="store_true", help="shorter runs, extrapolated")
+    parser.add_argument("--only", nargs="*", help="sections to run (core, statistics, ...)")
+    args = parser.parse_args(argv)
+    results = {"machine": {"python": platform.python_version(), "cpu": platform.processor(),
+                           "cores": os.cpu_count(), "date": time.strftime("%Y-%m-%d %H:%M")}}
+    sections = {"core": lambda: core(args.quick)}
+    for path in sorted(HERE.glob("bench_*.py")):
+        name = path.stem.removeprefix("bench_")
+        sections[name] = importlib.import_module(path.stem).run
+    for name, fn in sections.items():
+        if args.only and name not in args.only:
+            continue
+        print(f"[{name}]")
+        results[name] = fn()
+    Path(args.out).write_text(json.dumps(results, indent=2) + "\n")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
