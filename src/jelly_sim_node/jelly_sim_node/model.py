@@ -72,11 +72,14 @@ def response(p1, p2, s):
     """T(p1, p2, s) = (1 + tanh(p1 (s - p2))) / 2: a smooth on-off switch at s = p2.
 
     Evaluated as the equal logistic 1 / (1 + exp(-2 p1 (s - p2))): half the cost of tanh and
-    accurate where T is tiny (1 + tanh loses all digits there). Below 4e-18 it returns 0:
-    such a torque changes no bit of a heading of order 1 in a step."""
+    accurate where T is tiny (1 + tanh loses all digits there). Far from the threshold it
+    skips the exp: below 4e-18 it returns 0 (such a torque changes no bit of a heading of
+    order 1 in a step) and above 1 - 4e-18 it returns 1 (what the division rounds to)."""
     a = p1 * (s - p2)
     if a < -20.0:
         return 0.0
+    if a > 20.0:
+        return 1.0
     return 1.0 / (1.0 + math.exp(-2.0 * a))
 
 
