@@ -40,7 +40,9 @@ def compiled_drift(sim, snapshot, has_flow):
                                  c.sorted_x, c.sorted_y, c.bucket_of, nl.start, nl.index,
                                  nl.ref_x, nl.ref_y)
     assert needed <= nl.index.size
-    model.drift(sim.state, out, sim.params, g.dx, g.size, g.solid, sim.tracer, sim.tracer_gx,
+    pulse = np.zeros(sim.n_agents)
+    model.bell_pulses(sim.state[model.BELL], sim.params[model.P_JV], pulse)
+    model.drift(sim.state, pulse, out, sim.params, g.dx, g.size, g.solid, sim.tracer, sim.tracer_gx,
                 sim.tracer_gy, has_flow, 0.0, a.u, a.v, a.u, a.v, a.abs_vorticity,
                 a.abs_vorticity, a.grad_abs_vorticity_x, a.grad_abs_vorticity_y,
                 a.grad_abs_vorticity_x, a.grad_abs_vorticity_y, nl.start, nl.index)

@@ -8,7 +8,9 @@ import sys
 import time
 from pathlib import Path
 
-from . import params
+from jelly_analysis_node import analyze
+
+from . import flow_command, params
 
 
 def _progress(total: float, desc: str, enabled: bool):
@@ -128,6 +130,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="demo_output", help="output folder")
     p.add_argument("--duration", type=float, default=180.0, help="simulated time [s]")
     p.set_defaults(func=cmd_demo)
+
+    flow_command.register_cli(sub)
+    analyze.register_cli(sub)
     return parser
 
 

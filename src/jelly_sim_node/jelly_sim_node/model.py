@@ -84,9 +84,21 @@ def response(p1, p2, s):
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
-def swimming_speed(bell_phase, flow_speed, p):
-    """V = (V0 + V1 |U| / (V2 + |U|)) beta(varphi), beta = exp(J_v (cos varphi - 1))."""
-    pulse = math.exp(p[P_JV] * (math.cos(bell_phase) - 1.0))
+def bell_pulse(bell_phase, jv):
+    """beta(varphi) = exp(J_v (cos varphi - 1)): 1 with the bell closed, small when open."""
+    return math.exp(jv * (math.cos(bell_phase) - 1.0))
+
+
+@nb.njit(cache=True, error_model="numpy")
+def bell_pulses(bell_phase, jv, out):
+    """`bell_pulse` of every agent into ``out``."""
+    for j in range(bell_phase.shape[0]):
+        out[j] = bell_pulse(bell_phase[j], jv)
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def swimming_speed(pulse, flow_speed, p):
+    """V = (V0 + V1 |U| / (V2 + |U|)) beta(varphi), with ``pulse`` = beta(varphi)."""
     return (p[P_V0] + p[P_V1] * flow_speed / (p[P_V2] + flow_speed)) * pulse
 
 
@@ -159,11 +171,14 @@ def repulsion(j, x, y, radius, nbr_start, nbr_index):
 # -- the whole drift ---------------------------------------------------------------------------
 
 @nb.njit(cache=True, error_model="numpy")
-def drift(state, out, p, dx, size, solid,
+def drift(state, pulse, out, p, dx, size, solid,
           tracer, tracer_gx, tracer_gy,
           has_flow, w, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
           nbr_start, nbr_index):
     """d(state)/dt for all agents into ``out`` (5, N).
+
+    ``pulse`` (N,) holds beta(varphi) of the state's bell phases (`bell_pulses`): the stepper
+    evaluates it once per stage and reuses the corrector's value in the next predictor.
 
     Fields: tracer and its gradient at cell centres (ny, nx); the flow at two snapshot times
     a and b mixed with weight ``w`` in [0, 1] (face velocities u (ny, nx+1), v (ny+1, nx),
@@ -219,7 +234,7 @@ def drift(state, out, p, dx, size, solid,
             # Turn to delta_n + pi, away from the wall, at pi rad/s.
             turn += math.pi * math.sin(theta - delta_n)
 
-        speed = swimming_speed(state[BELL, j], speed_u, p)
+        speed = swimming_speed(pulse[j], speed_u, p)
         rep_x, rep_y = repulsion(j, state[X], state[Y], p[P_RI], nbr_start, nbr_index)
         out[X, j] = ux + speed * cos_t + rep_x
         out[Y, j] = uy + speed * sin_t + rep_y

@@ -17,7 +17,7 @@ import numba as nb
 
 from .grid import gradient, reset_into_fluid
 from .integrator import heun_correct, heun_predict
-from .model import BELL, X, Y, drift
+from .model import BELL, P_JV, X, Y, bell_pulses, drift
 from .neighbors import build_neighbor_list, moved_beyond
 from .tracer import apply_source, deposit, transport
 
@@ -30,7 +30,8 @@ def advance(n_steps, dt, t0, noise_rows, increments, state, p, dx, size, solid, 
             has_flow, t_a, t_b, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
             nbr_radius, half_skin, cell_size, cells_x, table_size, bucket_start, cursor, order,
             sorted_x, sorted_y, bucket_of, nbr_start, nbr_index, ref_x, ref_y,
-            predicted, drift0, drift1, source, u_mix, v_mix, flux_x, flux_y, counters):
+            predicted, drift0, drift1, pulse, pulse_next, source, u_mix, v_mix, flux_x, flux_y,
+            counters):
     """Advance ``state`` (5, N) and ``tracer`` (ny, nx) in place by ``n_steps`` steps from t0.
 
     ``increments`` (n_steps, k, N) are the Wiener increments g dW of the ``noise_rows`` (k,).
@@ -44,6 +45,7 @@ def advance(n_steps, dt, t0, noise_rows, increments, state, p, dx, size, solid, 
     calls again (nothing of the unfinished step has been applied)."""
     decay = math.exp(-gamma * dt)
     span = t_b - t_a
+    bell_pulses(state[BELL], p[P_JV], pulse)
     for step in range(n_steps):
         t = t0 + step * dt
         w0 = 0.0
@@ -60,7 +62,7 @@ def advance(n_steps, dt, t0, noise_rows, increments, state, p, dx, size, solid, 
             counters[2] += 1
             if needed > nbr_index.shape[0]:
                 return step, needed
-        drift(state, drift0, p, dx, size, solid, tracer, tracer_gx, tracer_gy,
+        drift(state, pulse, drift0, p, dx, size, solid, tracer, tracer_gx, tracer_gy,
               has_flow, w0, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
               nbr_start, nbr_index)
         heun_predict(state, drift0, noise_rows, dw, dt, predicted)
@@ -74,7 +76,8 @@ def advance(n_steps, dt, t0, noise_rows, increments, state, p, dx, size, solid, 
             counters[2] += 1
             if needed > nbr_index.shape[0]:
                 return step, needed
-        drift(predicted, drift1, p, dx, size, solid, tracer, tracer_gx, tracer_gy,
+        bell_pulses(predicted[BELL], p[P_JV], pulse_next)
+        drift(predicted, pulse_next, drift1, p, dx, size, solid, tracer, tracer_gx, tracer_gy,
               has_flow, w1, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
               nbr_start, nbr_index)
         # The corrector overwrites ``predicted``; keep the old positions for the reset.
@@ -96,6 +99,9 @@ def advance(n_steps, dt, t0, noise_rows, increments, state, p, dx, size, solid, 
             theta = state[2, j]
             if theta > math.pi or theta < -math.pi:
                 state[2, j] = theta - TWO_PI * math.floor((theta + math.pi) / TWO_PI)
+        # The corrector's bell phase is the predictor's (varphi + Omega dt), up to the last bit
+        # and 2 pi: its pulse serves the next predictor.
+        pulse[:] = pulse_next
         counters[0] += closures
         if closures > 0:
             apply_source(tracer, source, c_phi)
