@@ -97,6 +97,22 @@ def sink_run_wall_time(quick: bool) -> dict:
             "wall_s_for_7200s": round(wall * 7200.0 / duration, 1)}
 
 
+def flow_overhead(quick: bool) -> dict:
+    """Wall time per simulated second of the inflow tank (solver, agent coupling, advected
+    tracer) against the same swarm in still water, N = 1024 on grid 2."""
+    duration = 50.0 if quick else 200.0
+    out = {}
+    for name, path in (("quiescent", GRID2), ("inflow", ROOT / "config" / "grid2_flow.yaml")):
+        sim = Simulation(params.load(path, {"run.duration": duration}))
+        sim.advance(1)
+        t0 = time.perf_counter()
+        sim.advance(round(duration / sim.dt))
+        out[name] = (time.perf_counter() - t0) / duration
+    return {"quiescent_wall_s_per_sim_s": round(out["quiescent"], 4),
+            "inflow_wall_s_per_sim_s": round(out["inflow"], 4),
+            "overhead_wall_s_per_sim_s": round(out["inflow"] - out["quiescent"], 4)}
+
+
 def warm_start() -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [str(Path(sys.executable).with_name("jelly-sim")), "run", "--quiet",
@@ -118,6 +134,10 @@ def core(quick: bool) -> dict:
     sink = sink_run_wall_time(quick)
     print(f"  grid-2 sink run: {sink['wall_s']} s for {sink['simulated_s']:g} s simulated "
           f"(-> {sink['wall_s_for_7200s']} s for 7200 s)")
+    flow = flow_overhead(quick)
+    print(f"  inflow tank over still water: +{flow['overhead_wall_s_per_sim_s'] * 1e3:.1f} ms "
+          f"wall per simulated second ({flow['inflow_wall_s_per_sim_s'] * 1e3:.1f} vs "
+          f"{flow['quiescent_wall_s_per_sim_s'] * 1e3:.1f})")
     warm = warm_start()
     print(f"  warm start of `jelly-sim run --duration 1`: {warm['jelly_sim_run_1s_wall_s']} s")
     return {
@@ -126,6 +146,7 @@ def core(quick: bool) -> dict:
         "speedup_vs_numpy": {k: round(base[k] / costs[k], 1) for k in base},
         "linearity_131072_over_1024": round(costs["131072"] / costs["1024"], 2),
         "grid2_sink_run": sink,
+        "flow_scenario": flow,
         "warm_start": warm,
     }
 
