@@ -1,0 +1,769 @@
+"""Run files in, the paper's statistics out: ``jelly-sim analyze`` and ``jelly-sim plot``.
+
+``jelly-sim analyze RUN.nc [RUN2.nc ...] --out METRICS.nc`` reads run files (the layout
+written by ``jelly-sim run``, see :func:`make_run_dataset`), computes every per-frame measure
+of :mod:`.statistics` and the over-time and over-run statistics of :mod:`.timeseries`, and
+writes one NetCDF file. ``jelly-sim plot METRICS.nc`` draws the paper-style panels to PNG.
+
+METRICS.nc layout (dims ``run``, ``time``, ``cluster_size``, ``y``, ``x``), for every series
+``q`` of ``R, R_voronoi, hex, hex_voronoi, tracer_ratio, phi_agents, phi_tank,
+mean_cluster_size, mean_cluster_size_per_agent, cluster_size_p95`` (and the counts
+``n_agents, n_missing, n_clusters``):
+
+- ``q(time)``: ensemble mean over the runs of the raw per-frame values (units as attribute);
+- ``q_std(time)``: spread, the sample standard deviation between runs;
+- ``q_run(run, time)``: each run;
+- ``q_smooth(time)``, ``q_smooth_std(time)``: the plotted series, Gaussian-smoothed (20 s)
+  ensemble mean and the spread of the smoothed runs. For R and Hex (and their Voronoi
+  variants) this is the series normalised by its value near t = 0 (attribute ``normalised``),
+  also kept unsmoothed as ``q_normalised(time)`` with the references ``q_initial(run)``.
+
+Extremes, from the smoothed ensemble-mean (normalised) series (searched over all frames or
+``--extremes-window``): ``R_min, tau_R, hex_max,
+tau_hex, R_voronoi_max, tau_R_voronoi, hex_voronoi_max, tau_hex_voronoi, tracer_ratio_max,
+tau_tracer_ratio`` (and ``..._run(run)`` from each smoothed run); ``R_min_absolute`` [m].
+Cluster-size distribution: ``csd(cluster_size)`` averaged over the window and the runs,
+``csd_run(run, cluster_size)``, ``csd_time(time, cluster_size)``; windowed means
+``mean_cluster_size_window`` etc. Density: ``density(y, x)`` [1/m^2], time-averaged and
+ensemble-averaged, ``density_run(run, y, x)``, with ``solid(y, x)``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time as wallclock
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from . import timeseries as ts
+from .statistics import M_NEAREST, N_NEAREST, SERIES, SwarmStatistics, TankGeometry
+
+#: The series the paper plots; the first four are normalised by their value near t = 0.
+PAPER_SERIES = ("R", "R_voronoi", "hex", "hex_voronoi", "tracer_ratio", "phi_agents",
+                "phi_tank", "mean_cluster_size", "mean_cluster_size_per_agent",
+                "cluster_size_p95")
+NORMALISED = ("R", "R_voronoi", "hex", "hex_voronoi")
+COUNTS = ("n_agents", "n_missing", "n_clusters")
+TRACER_SERIES = ("tracer_ratio", "phi_agents", "phi_tank")
+
+#: Extremes read off the smoothed ensemble mean: series -> (kind, value name, time name, label)
+EXTREMES = {
+    "R": ("min", "R_min", "tau_R", "R_min"),
+    "hex": ("max", "hex_max", "tau_hex", "Hex_max"),
+    "R_voronoi": ("max", "R_voronoi_max", "tau_R_voronoi", "R_max (Voronoi)"),
+    "hex_voronoi": ("max", "hex_voronoi_max", "tau_hex_voronoi", "Hex_max (Voronoi)"),
+    "tracer_ratio": ("max", "tracer_ratio_max", "tau_tracer_ratio", "Phi_max"),
+}
+WINDOWED = ("mean_cluster_size", "mean_cluster_size_per_agent", "cluster_size_p95")
+
+FRAME_CHUNK = 256  # frames read from a run file at a time
+
+
+class RunFileError(ValueError):
+    """A run file that cannot be analysed: names the file and the missing or bad variable."""
+
+
+# -- run files ---------------------------------------------------------------------------------
+
+def make_run_dataset(x: np.ndarray, y: np.ndarray, time: np.ndarray, *, size: float,
+                     cells: int = 41, solid: np.ndarray | None = None,
+                     tracer: np.ndarray | None = None, config: dict | None = None,
+                     seed: int = 0) -> xr.Dataset:
+    """A dataset in the run-file layout of ``jelly-sim run``.
+
+    For tests, and for bringing tracked footage into the analysis.
+
+    Args:
+        x, y: (T, N) agent positions [m], NaN for lost tracks.
+        time: (T,) frame times [s].
+        size: tank edge [m]; the tank spans [0, size]^2, origin south-west.
+        cells: grid cells per side (ignored if ``solid`` is given).
+        solid: (ny, nx) wall mask (1 = wall); default the outer ring of cells.
+        tracer: (T, ny, nx) tracer at the cell centres, or None (positions-only data).
+        config: parameter tree stored as the JSON attribute ``config``; default
+            ``{"tank": {"size": size, "cells": cells}}``.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    if solid is None:
+        solid = TankGeometry.walled(size, cells).solid
+    solid = np.asarray(solid).astype(np.int8)
+    cells = solid.shape[1]
+    dx = size / cells
+    centres = (np.arange(cells) + 0.5) * dx
+    data = {
+        "x": (("time", "agent"), x, {"units": "m", "long_name": "agent x position"}),
+        "y": (("time", "agent"), y, {"units": "m", "long_name": "agent y position"}),
+        "solid": (("y", "x"), solid, {"units": "1", "long_name": "solid (wall) cell mask"}),
+    }
+    if tracer is not None:
+        data["tracer"] = (("time", "y", "x"), np.asarray(tracer, dtype=np.float32),
+                          {"units": "1", "long_name": "signalling tracer phi"})
+    coords = {
+        "time": ("time", np.asarray(time, dtype=np.float64), {"units": "s"}),
+        "x_centre": ("x", centres, {"units": "m", "long_name": "x of cell centres"}),
+        "y_centre": ("y", centres, {"units": "m", "long_name": "y of cell centres"}),
+        "agent": ("agent", np.arange(x.shape[1], dtype=np.int32)),
+    }
+    config = config if config is not None else {"tank": {"size": float(size), "cells": cells}}
+    return xr.Dataset(data, coords, attrs={"config": json.dumps(config), "seed": int(seed),
+                                           "code_version": "synthetic"})
+
+
+def open_run(path: str | Path) -> xr.Dataset:
+    """Open a run file lazily (times as plain seconds). Raises RunFileError if unreadable."""
+    path = Path(path)
+    if not path.exists():
+        raise RunFileError(f"{path}: no such run file")
+    try:
+        return xr.open_dataset(path, decode_times=False, decode_timedelta=False)
+    except (OSError, ValueError) as err:
+        raise RunFileError(f"{path}: not a readable NetCDF run file ({err})") from err
+
+
+def _require(ds: xr.Dataset, name: str, dims: tuple[str, ...], source: str, hint: str = ""):
+    if name not in ds.variables:
+        raise RunFileError(f"{source}: run file lacks the variable '{name}' {dims}{hint}")
+    if set(ds[name].dims) != set(dims):
+        raise RunFileError(f"{source}: variable '{name}' has dims {ds[name].dims}, "
+                           f"expected {dims}")
+    return ds[name].transpose(*dims)
+
+
+def run_times(ds: xr.Dataset, source: str = "run") -> np.ndarray:
+    """(T,) frame times [s] of a run dataset."""
+    if "time" not in ds.variables:
+        raise RunFileError(f"{source}: run file lacks the coordinate 'time' (time) [s]")
+    values = ds["time"].values
+    if np.issubdtype(values.dtype, np.timedelta64):
+        values = values / np.timedelta64(1, "s")
+    times = np.asarray(values, dtype=np.float64)
+    if times.size > 1 and not np.all(np.diff(times) > 0):
+        raise RunFileError(f"{source}: 'time' is not strictly increasing")
+    return times
+
+
+def run_tank(ds: xr.Dataset, source: str = "run", need_solid: bool = True) -> TankGeometry:
+    """The tank of a run: size from the ``config`` attribute (tank.size) or, failing that,
+    from the cell centres ``x_centre``; cells from ``x_centre``, ``solid`` or tank.cells;
+    wall mask from ``solid`` (all fluid if absent and ``need_solid`` is False)."""
+    size = config_cells = None
+    if "config" in ds.attrs:
+        try:
+            tank = json.loads(ds.attrs["config"])["tank"]
+            size = float(tank["size"])
+            config_cells = int(tank["cells"]) if "cells" in tank else None
+        except (ValueError, KeyError, TypeError) as err:
+            raise RunFileError(f"{source}: attribute 'config' has no readable tank.size "
+                               f"({err})") from err
+    if "solid" in ds.variables:
+        solid = _require(ds, "solid", ("y", "x"), source).values.astype(bool)
+    elif need_solid:
+        raise RunFileError(f"{source}: run file lacks the variable 'solid' ('y', 'x') "
+                           f"(pass --positions-only to analyse positions alone)")
+    else:
+        solid = None
+    if "x_centre" in ds.variables:
+        centres = np.asarray(ds["x_centre"].values, dtype=np.float64)
+        from_centres = float(centres[0] + centres[-1])  # centres at (i + 1/2) dx
+        if size is None:
+            size = from_centres
+        elif not np.isclose(size, from_centres, rtol=1e-6):
+            raise RunFileError(f"{source}: config tank.size = {size} m disagrees with the "
+                               f"cell centres 'x_centre' (spanning {from_centres} m)")
+        cells = centres.size
+    elif solid is not None:
+        cells = solid.shape[1]
+    elif config_cells is not None:
+        cells = config_cells
+    else:
+        raise RunFileError(f"{source}: run file lacks the coordinate 'x_centre' (x) and "
+                           f"the variable 'solid' (y, x): cannot tell the grid")
+    if size is None:
+        raise RunFileError(f"{source}: run file lacks the coordinate 'x_centre' (x) and the "
+                           f"attribute 'config' (tank.size): cannot tell the tank size")
+    if solid is None:
+        solid = np.zeros((cells, cells), dtype=bool)
+    if solid.shape != (cells, cells):
+        raise RunFileError(f"{source}: 'solid' has shape {solid.shape}, the grid has "
+                           f"{cells} x {cells} cells")
+    try:
+        return TankGeometry(size, solid)
+    except ValueError as err:
+        raise RunFileError(f"{source}: {err}") from err
+
+
+def default_cluster_radius(tank_size: float) -> float:
+    """R_c [m] when none is given: the paper's 0.5 m for its 30 m tank (grid 1) and 1 m for
+    its 90 m tank (grid 2); tanks up to 60 m get 0.5 m, larger ones 1 m."""
+    return 0.5 if tank_size <= 60.0 else 1.0
+
+
+# -- one run -------------------------------------------------------------------------------------
+
+@dataclass
+class RunSeries:
+    """The per-frame measures of one run.
+
+    ``series`` maps every name of :data:`.statistics.SERIES` to (T,) values; ``size_counts``
+    (T, K_max + 1) the clusters of each size K per frame; ``density`` (ny, nx) [1/m^2] the
+    mean over the frames in the density window (``density_frames`` of them)."""
+
+    source: str
+    times: np.ndarray
+    series: dict[str, np.ndarray]
+    size_counts: np.ndarray
+    density: np.ndarray
+    density_frames: int
+    tank: TankGeometry
+    seed: int
+    code_version: str
+
+
+def analyze_run(ds: xr.Dataset, *, source: str = "run", n_nearest: int = N_NEAREST,
+                m_nearest: int = M_NEAREST, cluster_radius: float | None = None,
+                voronoi: bool = True, positions_only: bool = False,
+                density_window: tuple[float, float] | None = None) -> RunSeries:
+    """Every per-frame measure of one run dataset (see :func:`make_run_dataset`).
+
+    Args:
+        ds: the run (from :func:`open_run`); read frame chunk by frame chunk.
+        cluster_radius: R_c [m]; default :func:`default_cluster_radius` of the tank size.
+        positions_only: no tracer measures; 'tracer' and 'solid' need not be present.
+        density_window: (t0, t1) [s] of the time-averaged density map; default all frames.
+    Raises:
+        RunFileError: a variable is missing or malformed (the message names it).
+    """
+    hint = " (pass --positions-only to analyse positions alone)"
+    times = run_times(ds, source)
+    x = _require(ds, "x", ("time", "agent"), source)
+    y = _require(ds, "y", ("time", "agent"), source)
+    tracer = None if positions_only else _require(ds, "tracer", ("time", "y", "x"), source,
+                                                  hint)
+    tank = run_tank(ds, source, need_solid=not positions_only)
+    if tracer is not None and tracer.shape[1:] != tank.solid.shape:
+        raise RunFileError(f"{source}: 'tracer' grid {tracer.shape[1:]} != 'solid' "
+                           f"{tank.solid.shape}")
+    r_c = default_cluster_radius(tank.size) if cluster_radius is None else cluster_radius
+    stats = SwarmStatistics(tank, n_nearest=n_nearest, m_nearest=m_nearest,
+                            cluster_radius=r_c, voronoi=voronoi)
+    n_frames = times.size
+    series = {name: np.full(n_frames, np.nan) for name in SERIES}
+    counts: list[np.ndarray] = []
+    density_sum = np.zeros(tank.solid.shape)
+    in_density = ts.in_window(times, density_window)
+    for start in range(0, n_frames, FRAME_CHUNK):
+        stop = min(start + FRAME_CHUNK, n_frames)
+        xs = np.asarray(x[start:stop].values, dtype=np.float64)
+        ys = np.asarray(y[start:stop].values, dtype=np.float64)
+        phi = None if tracer is None else np.asarray(tracer[start:stop].values, np.float64)
+        for k in range(stop - start):
+            frame = stats.compute(np.column_stack((xs[k], ys[k])),
+                                  None if phi is None else phi[k])
+            for name, value in frame.scalars().items():
+                series[name][start + k] = value
+            counts.append(frame.cluster_size_counts)
+            if in_density[start + k]:
+                density_sum += frame.density
+    width = max((c.size for c in counts), default=1)
+    size_counts = np.zeros((n_frames, width), dtype=np.int32)
+    for k, c in enumerate(counts):
+        size_counts[k, :c.size] = c
+    n_density = int(in_density.sum())
+    density = density_sum / n_density if n_density else np.full(tank.solid.shape, np.nan)
+    return RunSeries(source, times, series, size_counts, density, n_density, tank,
+                     int(ds.attrs.get("seed", -1)), str(ds.attrs.get("code_version", "")))
+
+
+# -- many runs -------------------------------------------------------------------------------------
+
+def _common_times(runs: Sequence[RunSeries]) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The union of the runs' frame times (to the microsecond) and each run's places in it."""
+    rounded = [np.round(r.times, 6) for r in runs]
+    union = np.unique(np.concatenate(rounded))
+    return union, [np.searchsorted(union, t) for t in rounded]
+
+
+def _on_common(values: np.ndarray, place: np.ndarray, size: int) -> np.ndarray:
+    out = np.full(size, np.nan)
+    out[place] = values
+    return out
+
+
+def combine_runs(runs: Sequence[RunSeries], *, cluster_radius: float,
+                 n_nearest: int = N_NEAREST, m_nearest: int = M_NEAREST,
+                 csd_window: tuple[float, float] = ts.CSD_WINDOW,
+                 smoothing_window: float = ts.SMOOTHING_WINDOW,
+                 normalisation_span: float = ts.NORMALISATION_SPAN,
+                 density_window: tuple[float, float] | None = None,
+                 extremes_window: tuple[float, float] | None = None) -> xr.Dataset:
+    """The metrics dataset (layout in the module docstring) from the analysed runs.
+
+    ``extremes_window`` (t0, t1) [s] limits the search for R_min, Hex_max, Phi_max and their
+    tau* (default the whole run)."""
+    if not runs:
+        raise ValueError("no runs to combine")
+    tank = runs[0].tank
+    for r in runs[1:]:
+        if r.tank.size != tank.size or r.tank.solid.shape != tank.solid.shape:
+            raise RunFileError(f"{r.source}: tank {r.tank.size} m / {r.tank.cells} cells "
+                               f"differs from {runs[0].source} ({tank.size} m / "
+                               f"{tank.cells} cells); runs of one ensemble share a tank")
+    times, places = _common_times(runs)
+    n_t = times.size
+    data: dict[str, tuple] = {}
+
+    def put(name, dims, values, units, long_name, **attrs):
+        data[name] = (dims, values, {"units": units, "long_name": long_name, **attrs})
+
+    for name in (*PAPER_SERIES, *COUNTS):
+        units, long_name = SERIES[name]
+        per_run = np.stack([_on_common(r.series[name], p, n_t) for r, p in zip(runs, places)])
+        mean, spread, _ = ts.ensemble(per_run)
+        put(f"{name}_run", ("run", "time"), per_run, units, f"{long_name}, each run")
+        put(name, ("time",), mean, units, f"{long_name}, ensemble mean")
+        put(f"{name}_std", ("time",), spread, units, f"{long_name}, spread between runs")
+        if name not in PAPER_SERIES:
+            continue
+        plotted, plotted_mean, plotted_units = per_run, mean, units
+        if name in NORMALISED:
+            plotted, initial = ts.normalise_by_initial(per_run, times, normalisation_span)
+            plotted_mean, plotted_units = ts.ensemble(plotted)[0], "1"
+            put(f"{name}_initial", ("run",), initial, units,
+                f"{long_name}, mean over the first {normalisation_span:g} s (normaliser)")
+            put(f"{name}_normalised", ("time",), plotted_mean, "1",
+                f"{long_name} / its value near t = 0, ensemble mean")
+        smooth_runs = ts.gaussian_smooth(plotted, times, smoothing_window)
+        smooth = ts.gaussian_smooth(plotted_mean, times, smoothing_window)
+        norm = int(name in NORMALISED)
+        put(f"{name}_smooth", ("time",), smooth, plotted_units,
+            f"{long_name}{' / value near t = 0' if norm else ''}, ensemble mean smoothed "
+            f"({smoothing_window:g} s Gaussian)", normalised=norm)
+        put(f"{name}_smooth_std", ("time",), ts.ensemble(smooth_runs)[1], plotted_units,
+            f"spread between the smoothed runs of {name}_smooth", normalised=norm)
+        if name in EXTREMES:
+            # Searched only where the measure is defined (Phi is not while phi_tank = 0).
+            kind, value_name, time_name, label = EXTREMES[name]
+            defined = np.isfinite(plotted)
+            searched_runs = np.where(defined, smooth_runs, np.nan)
+            value, at = ts.extreme(times, np.where(defined.any(axis=0), smooth, np.nan), kind,
+                                   extremes_window)
+            put(value_name, (), value, plotted_units,
+                f"{label}: {kind} of {name}_smooth", normalised=norm)
+            put(time_name, (), at, "s", f"tau*: time of {label}")
+            per_run_extremes = [ts.extreme(times, s, kind, extremes_window)
+                                for s in searched_runs]
+            put(f"{value_name}_run", ("run",), np.array([v for v, _ in per_run_extremes]),
+                plotted_units, f"{label} of each smoothed run", normalised=norm)
+            put(f"{time_name}_run", ("run",), np.array([t for _, t in per_run_extremes]),
+                "s", f"tau*: time of {label} in each smoothed run")
+            if name == "R":
+                absolute = ts.gaussian_smooth(mean, times, smoothing_window)
+                at_k = np.flatnonzero(times == at)
+                put("R_min_absolute", (), float(absolute[at_k[0]]) if at_k.size else np.nan,
+                    "m", "smoothed ensemble-mean R (not normalised) at tau_R")
+
+    # Cluster-size distribution: each frame a distribution over its clusters; the frames
+    # (of all runs) in the window are averaged with equal weight.
+    width = max(r.size_counts.shape[1] for r in runs)
+    sizes = np.arange(1, width)
+    csd_runs = np.zeros((len(runs), width))
+    frames_used = np.zeros(len(runs))
+    csd_sum = np.zeros((n_t, width))
+    csd_frames = np.zeros(n_t)
+    for k, (r, p) in enumerate(zip(runs, places)):
+        csd_runs[k, :r.size_counts.shape[1]] = ts.windowed_distribution(r.size_counts,
+                                                                        r.times, csd_window)
+        clusters = r.size_counts.sum(axis=1)
+        frames_used[k] = np.count_nonzero(ts.in_window(r.times, csd_window) & (clusters > 0))
+        for start in range(0, r.times.size, FRAME_CHUNK):
+            chunk = slice(start, start + FRAME_CHUNK)
+            has = clusters[chunk] > 0
+            rows = p[chunk][has]
+            csd_sum[rows, :r.size_counts.shape[1]] += (r.size_counts[chunk][has]
+                                                       / clusters[chunk][has, None])
+            csd_frames[rows] += 1
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ensemble_csd = (np.nansum(csd_runs * frames_used[:, None], axis=0)
+                        / frames_used.sum()) if frames_used.sum() else np.full(width, np.nan)
+        frame_csd = csd_sum / csd_frames[:, None]
+    window_text = f"{csd_window[0]:g}-{csd_window[1]:g} s"
+    put("csd", ("cluster_size",), ensemble_csd[1:], "1",
+        f"rho_c(K): fraction of clusters of size K, averaged over {window_text} and the runs")
+    put("csd_run", ("run", "cluster_size"), csd_runs[:, 1:], "1",
+        f"rho_c(K) of each run over {window_text}")
+    put("csd_time", ("time", "cluster_size"), frame_csd[:, 1:].astype(np.float32), "1",
+        "rho_c(K) per frame, ensemble mean")
+    for name in WINDOWED:
+        per_run = data[f"{name}_run"][1]
+        mean, std = ts.windowed_mean(per_run, times, csd_window)
+        put(f"{name}_window", (), mean, "1",
+            f"{SERIES[name][1]}, mean over {csd_window[0]:g}-{csd_window[1]:g} s and the runs")
+        put(f"{name}_window_std", (), std, "1",
+            f"{SERIES[name][1]}, standard deviation over the window and the runs")
+
+    density_runs = np.stack([r.density for r in runs])
+    put("density_run", ("run", "y", "x"), density_runs, "m-2",
+        "time-averaged agent density of each run")
+    put("density", ("y", "x"), ts.ensemble(density_runs)[0], "m-2",
+        "rho-bar(x): agent density averaged over time and runs")
+    put("solid", ("y", "x"), tank.solid.astype(np.int8), "1", "solid (wall) cell mask")
+    put("run_file", ("run",), np.array([r.source for r in runs], dtype=object), "",
+        "analysed run file")
+    put("seed", ("run",), np.array([r.seed for r in runs], dtype=np.int64), "1", "run seed")
+
+    coords = {
+        "time": ("time", times, {"units": "s", "long_name": "time"}),
+        "run": ("run", np.arange(len(runs), dtype=np.int32)),
+        "cluster_size": ("cluster_size", sizes.astype(np.int32),
+                         {"units": "1", "long_name": "K: agents in a cluster"}),
+        "x_centre": ("x", tank.x_centres, {"units": "m", "long_name": "x of cell centres"}),
+        "y_centre": ("y", tank.y_centres, {"units": "m", "long_name": "y of cell centres"}),
+    }
+    attrs = {
+        "title": "jelly-twin swarm statistics",
+        "n_runs": len(runs),
+        "n_nearest": n_nearest,
+        "m_nearest": m_nearest,
+        "cluster_radius": cluster_radius,
+        "cluster_radius_units": "m",
+        "csd_window": np.array(csd_window, dtype=np.float64),
+        "density_window": (np.array(density_window, dtype=np.float64)
+                           if density_window is not None else "all frames"),
+        "smoothing_window": smoothing_window,
+        "smoothing": "Gaussian kernel (Nadaraya-Watson), standard deviation smoothing_window s",
+        "normalisation_span": normalisation_span,
+        "extremes_window": (np.array(extremes_window, dtype=np.float64)
+                            if extremes_window is not None else "all frames"),
+        "tank_size": tank.size,
+        "mean_cluster_size_weighting": "mean_cluster_size: per cluster (N / N_clusters); "
+                                       "mean_cluster_size_per_agent: per agent "
+                                       "(sum K^2 / sum K)",
+        "code_versions": ", ".join(sorted({r.code_version for r in runs})),
+    }
+    return xr.Dataset(data, coords, attrs)
+
+
+def analyze_runs(paths: Sequence[str | Path], *, cluster_radius: float | None = None,
+                 n_nearest: int = N_NEAREST, m_nearest: int = M_NEAREST,
+                 voronoi: bool = True, positions_only: bool = False,
+                 csd_window: tuple[float, float] = ts.CSD_WINDOW,
+                 smoothing_window: float = ts.SMOOTHING_WINDOW,
+                 normalisation_span: float = ts.NORMALISATION_SPAN,
+                 density_window: tuple[float, float] | None = None,
+                 extremes_window: tuple[float, float] | None = None,
+                 log=None) -> xr.Dataset:
+    """Analyse run files as one ensemble of M runs; see :func:`combine_runs`.
+
+    ``cluster_radius`` None takes :func:`default_cluster_radius` of the first run's tank.
+    ``log`` (a callable taking a line) reports progress."""
+    runs = []
+    for path in paths:
+        started = wallclock.perf_counter()
+        with open_run(path) as ds:
+            if cluster_radius is None:
+                cluster_radius = default_cluster_radius(
+                    run_tank(ds, str(path), need_solid=not positions_only).size)
+            runs.append(analyze_run(ds, source=str(path), n_nearest=n_nearest,
+                                    m_nearest=m_nearest, cluster_radius=cluster_radius,
+                                    voronoi=voronoi, positions_only=positions_only,
+                                    density_window=density_window))
+        if log:
+            r = runs[-1]
+            missing = int(np.nansum(r.series["n_missing"]))
+            log(f"{path}: {r.times.size} frames in {wallclock.perf_counter() - started:.1f} s"
+                + (f", {missing} lost positions excluded" if missing else ""))
+    return combine_runs(runs, cluster_radius=cluster_radius, n_nearest=n_nearest,
+                        m_nearest=m_nearest, csd_window=csd_window,
+                        smoothing_window=smoothing_window,
+                        normalisation_span=normalisation_span, density_window=density_window,
+                        extremes_window=extremes_window)
+
+
+def write_metrics(metrics: xr.Dataset, path: str | Path) -> Path:
+    """Write the metrics dataset to NetCDF (compressed)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    encoding = {name: {"zlib": True, "complevel": 4} for name, v in metrics.data_vars.items()
+                if v.dtype.kind in "fi" and v.ndim >= 1}
+    metrics.to_netcdf(path, encoding=encoding)
+    return path
+
+
+# -- plots ------------------------------------------------------------------------------------------
+
+def plot_metrics(metrics: xr.Dataset | str | Path, out_dir: str | Path | None = None
+                 ) -> list[Path]:
+    """Draw the paper-style panels of a metrics dataset to PNG files.
+
+    ``<stem>_timeseries.png``: R and Hex (normalised, nearest and Voronoi), the tracer ratio
+    Phi with phi_J and phi_tank, and the cluster sizes, each the smoothed ensemble mean with
+    the spread between runs and the extremes marked; ``<stem>_csd.png``: the windowed CSD on
+    log axes and the CSD over time; ``<stem>_density.png``: the time-averaged density map.
+    Returns the paths written (into ``out_dir``, default the metrics file's folder)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.colors import LogNorm
+    from matplotlib.figure import Figure
+
+    if isinstance(metrics, (str, Path)):
+        stem_path = Path(metrics)
+        with xr.open_dataset(stem_path, decode_times=False) as opened:
+            ds = opened.load()
+    else:
+        stem_path = Path("metrics.nc")
+        ds = metrics
+    missing = [v for v in ("R_smooth", "hex_smooth", "csd", "density", "time")
+               if v not in ds.variables]
+    if missing:
+        raise RunFileError(f"{stem_path}: not a metrics file, lacks {', '.join(missing)}")
+    out_dir = Path(out_dir) if out_dir is not None else stem_path.parent
+    out_dir.mkdir(parents=True, exist_ok=True)
+    t = ds["time"].values
+    title = (f"{int(ds.attrs.get('n_runs', 1))} run(s), R_c = "
+             f"{float(ds.attrs.get('cluster_radius', np.nan)):g} m")
+    written = []
+
+    def band(ax, name, label, color):
+        mean = ds[f"{name}_smooth"].values
+        spread = ds[f"{name}_smooth_std"].values
+        ax.plot(t, mean, color=color, label=label)
+        if np.isfinite(spread).any():
+            ax.fill_between(t, mean - spread, mean + spread, color=color, alpha=0.2, lw=0)
+
+    def mark(ax, value_name, time_name, color, label):
+        value, at = float(ds[value_name]), float(ds[time_name])
+        if np.isfinite(value):
+            ax.axvline(at, color=color, ls="--", lw=0.8)
+            ax.plot([at], [value], "o", color=color,
+                    label=f"{label} = {value:.3g} at {at:.4g} s")
+
+    fig = Figure(figsize=(11, 7.5), layout="constrained")
+    axes = fig.subplots(2, 2, sharex=True)
+    ax = axes[0, 0]
+    band(ax, "R", "R (6 nearest)", "k")
+    band(ax, "R_voronoi", "R (Voronoi)", "tab:orange")
+    mark(ax, "R_min", "tau_R", "tab:red", "R_min")
+    ax.set_ylabel("R / R(t=0)")
+    ax.set_title("(a) local mean-square distance")
+    ax = axes[0, 1]
+    band(ax, "hex", f"Hex ({int(ds.attrs.get('m_nearest', M_NEAREST))} nearest)", "tab:red")
+    band(ax, "hex_voronoi", "Hex (Voronoi)", "tab:orange")
+    mark(ax, "hex_max", "tau_hex", "k", "Hex_max")
+    ax.set_ylabel("Hex / Hex(t=0)")
+    ax.set_title("(b) hexagonal order")
+    ax = axes[1, 0]
+    if np.isfinite(ds["tracer_ratio_smooth"].values).any():
+        band(ax, "tracer_ratio", "Phi", "tab:green")
+        mark(ax, "tracer_ratio_max", "tau_tracer_ratio", "tab:green", "Phi_max")
+        twin = ax.twinx()
+        twin.plot(t, ds["phi_agents_smooth"].values, color="tab:blue", lw=0.8,
+                  label="phi_J (agents)")
+        twin.plot(t, ds["phi_tank_smooth"].values, color="tab:gray", lw=0.8,
+                  label="phi_tank")
+        twin.set_ylabel("tracer phi")
+        twin.legend(loc="lower right", fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no tracer in the run files", ha="center", va="center",
+                transform=ax.transAxes)
+    ax.set_ylabel("Phi = phi_J / phi_tank")
+    ax.set_title("(c) tracer ratio")
+    ax = axes[1, 1]
+    band(ax, "mean_cluster_size", "per cluster", "k")
+    band(ax, "mean_cluster_size_per_agent", "per agent", "tab:blue")
+    band(ax, "cluster_size_p95", "95th percentile", "tab:red")
+    window = np.atleast_1d(ds.attrs.get("csd_window", ts.CSD_WINDOW))
+    ax.axvspan(float(window[0]), float(window[-1]), color="tab:red", alpha=0.08,
+               label="CSD window")
+    ax.set_ylabel("cluster size K")
+    ax.set_title("(d) cluster size")
+    for ax in axes.flat:
+        ax.legend(loc="upper left" if ax is axes[1, 0] else "best", fontsize=8)
+    for ax in axes[1]:
+        ax.set_xlabel("time [s]")
+    fig.suptitle(f"Swarm statistics, smoothed ensemble mean +- spread ({title})")
+    written.append(_save(fig, FigureCanvasAgg, out_dir / f"{stem_path.stem}_timeseries.png"))
+
+    fig = Figure(figsize=(11, 4.5), layout="constrained")
+    ax_csd, ax_time = fig.subplots(1, 2)
+    sizes = ds["cluster_size"].values
+    for k in range(ds.sizes["run"]):
+        runs_csd = ds["csd_run"].values[k]
+        keep = runs_csd > 0
+        ax_csd.plot(sizes[keep], runs_csd[keep], color="0.7", lw=0.7)
+    csd = ds["csd"].values
+    keep = csd > 0
+    ax_csd.plot(sizes[keep], csd[keep], "ko-", ms=3, label="ensemble")
+    for name, style in (("mean_cluster_size_window", "--"),
+                        ("mean_cluster_size_per_agent_window", "-.")):
+        value = float(ds[name])
+        if np.isfinite(value):
+            ax_csd.axvline(value, color="tab:red", ls=style,
+                           label=f"{name.replace('_window', '')} = {value:.3g}")
+    if keep.any():
+        ax_csd.set_xscale("log")
+        ax_csd.set_yscale("log")
+    ax_csd.set_xlabel("cluster size K")
+    ax_csd.set_ylabel("rho_c(K)")
+    ax_csd.set_title(f"(a) CSD over {float(window[0]):g}-{float(window[-1]):g} s")
+    ax_csd.legend(fontsize=8)
+    frame_csd = np.ma.masked_invalid(np.where(ds["csd_time"].values > 0,
+                                              ds["csd_time"].values, np.nan))
+    if frame_csd.count() and sizes.size:
+        edges_k = np.concatenate([sizes - 0.5, [sizes[-1] + 0.5]])
+        mid = (t[1:] + t[:-1]) / 2 if t.size > 1 else t
+        step = t[1] - t[0] if t.size > 1 else 1.0
+        edges_t = np.concatenate([[t[0] - step / 2], mid, [t[-1] + step / 2]])
+        mesh = ax_time.pcolormesh(edges_t, edges_k, frame_csd.T, norm=LogNorm())
+        fig.colorbar(mesh, ax=ax_time, label="rho_c(K)")
+        ax_time.set_yscale("log")
+    for edge in window:
+        ax_time.axvline(float(edge), color="tab:red", ls="--", lw=0.8)
+    ax_time.set_xlabel("time [s]")
+    ax_time.set_ylabel("cluster size K")
+    ax_time.set_title("(b) CSD over time (ensemble mean)")
+    fig.suptitle(title)
+    written.append(_save(fig, FigureCanvasAgg, out_dir / f"{stem_path.stem}_csd.png"))
+
+    fig = Figure(figsize=(6.5, 5.5), layout="constrained")
+    ax = fig.subplots()
+    xc, yc = ds["x_centre"].values, ds["y_centre"].values
+    dx = float(xc[1] - xc[0]) if xc.size > 1 else 1.0
+    extent = (xc[0] - dx / 2, xc[-1] + dx / 2, yc[0] - dx / 2, yc[-1] + dx / 2)
+    density = np.ma.masked_where(ds["solid"].values.astype(bool), ds["density"].values)
+    image = ax.imshow(density, origin="lower", extent=extent, cmap="viridis")
+    walls = np.ma.masked_where(~ds["solid"].values.astype(bool), ds["solid"].values)
+    ax.imshow(walls, origin="lower", extent=extent, cmap="Greys", vmin=0, vmax=1.5)
+    fig.colorbar(image, ax=ax, label="rho-bar [agents / m^2]")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"time-averaged density ({title})")
+    written.append(_save(fig, FigureCanvasAgg, out_dir / f"{stem_path.stem}_density.png"))
+    return written
+
+
+def _save(fig, canvas_type, path: Path) -> Path:
+    canvas_type(fig)
+    fig.savefig(path, dpi=110)
+    return path
+
+
+# -- command line -------------------------------------------------------------------------------------
+
+def cmd_analyze(args: argparse.Namespace) -> int:
+    """``jelly-sim analyze``: run files -> METRICS.nc. Returns the exit code."""
+    log = (lambda line: None) if args.quiet else (lambda line: print(line, file=sys.stderr))
+    try:
+        metrics = analyze_runs(
+            args.runs, cluster_radius=args.rc, n_nearest=args.n_nearest,
+            m_nearest=args.m_nearest, voronoi=not args.no_voronoi,
+            positions_only=args.positions_only, csd_window=tuple(args.window),
+            smoothing_window=args.smoothing, normalisation_span=args.normalisation_span,
+            density_window=tuple(args.density_window) if args.density_window else None,
+            extremes_window=tuple(args.extremes_window) if args.extremes_window else None,
+            log=log)
+        metrics.attrs["history"] = "jelly-sim analyze " + " ".join(
+            str(r) for r in args.runs)
+        write_metrics(metrics, args.out)
+    except (RunFileError, ValueError) as err:
+        print(f"jelly-sim analyze: {err}", file=sys.stderr)
+        return 2
+    if not np.isfinite(metrics["csd"].values).any():
+        print(f"jelly-sim analyze: no frame with agents in the window {args.window[0]:g}-"
+              f"{args.window[1]:g} s: the CSD and windowed cluster sizes are NaN "
+              f"(set --window)", file=sys.stderr)
+    if not args.quiet:
+        print(f"wrote {args.out}: {metrics.sizes['run']} run(s), {metrics.sizes['time']} "
+              f"frames, R_c = {metrics.attrs['cluster_radius']:g} m")
+        for value_name, time_name in (("R_min", "tau_R"), ("hex_max", "tau_hex"),
+                                      ("tracer_ratio_max", "tau_tracer_ratio")):
+            print(f"  {value_name} = {float(metrics[value_name]):.4g} at "
+                  f"{time_name} = {float(metrics[time_name]):.4g} s")
+        print(f"  mean cluster size over the window: "
+              f"{float(metrics['mean_cluster_size_window']):.4g} per cluster, "
+              f"{float(metrics['mean_cluster_size_per_agent_window']):.4g} per agent")
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    """``jelly-sim plot``: METRICS.nc -> PNG panels. Returns the exit code."""
+    path = Path(args.metrics)
+    if not path.exists():
+        print(f"jelly-sim plot: {path}: no such metrics file", file=sys.stderr)
+        return 2
+    try:
+        written = plot_metrics(path, args.out_dir)
+    except (RunFileError, OSError, ValueError) as err:
+        print(f"jelly-sim plot: {err}", file=sys.stderr)
+        return 2
+    for p in written:
+        print(f"wrote {p}")
+    return 0
+
+
+def register_cli(subparsers) -> None:
+    """Add the ``analyze`` and ``plot`` subcommands to an argparse subparsers object; each
+    sets ``func`` (namespace -> exit code)."""
+    p = subparsers.add_parser(
+        "analyze", help="swarm statistics of run files -> METRICS.nc",
+        description="Compute the paper's swarm statistics (R, Hex, tracer ratio, clusters, "
+                    "density) for each frame of the run files, average them over the runs "
+                    "as one ensemble, smooth, and write METRICS.nc.")
+    p.add_argument("runs", nargs="+", metavar="RUN.nc", help="run files of one ensemble")
+    p.add_argument("--out", required=True, metavar="METRICS.nc", help="output NetCDF file")
+    p.add_argument("--rc", type=float, default=None, metavar="M",
+                   help="cluster radius R_c [m] (default 0.5 m for tanks up to 60 m, 1 m "
+                        "above: the paper's grid-1 and grid-2 values)")
+    p.add_argument("--window", nargs=2, type=float, default=list(ts.CSD_WINDOW),
+                   metavar=("T0", "T1"),
+                   help="time window [s] of the averaged cluster-size distribution and mean "
+                        "cluster sizes (default 30 200)")
+    p.add_argument("--n", dest="n_nearest", type=int, default=N_NEAREST, metavar="N",
+                   help="nearest neighbours n of R_n (default 6)")
+    p.add_argument("--m", dest="m_nearest", type=int, default=M_NEAREST, metavar="M",
+                   help="nearest neighbours m of Hex_m (default 24)")
+    p.add_argument("--smoothing", type=float, default=ts.SMOOTHING_WINDOW, metavar="S",
+                   help="Gaussian smoothing window (kernel standard deviation) [s] "
+                        "(default 20; 0 = none)")
+    p.add_argument("--normalisation-span", type=float, default=ts.NORMALISATION_SPAN,
+                   metavar="S", help="R and Hex are divided by their mean over the first S "
+                                     "seconds (default 5)")
+    p.add_argument("--density-window", nargs=2, type=float, default=None,
+                   metavar=("T0", "T1"), help="time window [s] of the density map "
+                                              "(default all frames)")
+    p.add_argument("--extremes-window", nargs=2, type=float, default=None,
+                   metavar=("T0", "T1"), help="time window [s] searched for R_min, Hex_max, "
+                                              "Phi_max and tau* (default all frames)")
+    p.add_argument("--positions-only", action="store_true",
+                   help="analyse positions alone (tracked footage): no tracer measures, "
+                        "'tracer' and 'solid' not needed")
+    p.add_argument("--no-voronoi", action="store_true",
+                   help="skip the Delaunay (Voronoi) variants of R and Hex")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.set_defaults(func=cmd_analyze)
+
+    p = subparsers.add_parser(
+        "plot", help="paper-style panels of METRICS.nc -> PNG",
+        description="Draw metric-vs-time panels, the cluster-size distribution on log axes "
+                    "and the density map of a METRICS.nc written by `analyze`.")
+    p.add_argument("metrics", metavar="METRICS.nc")
+    p.add_argument("--out-dir", default=None,
+                   help="folder of the PNG files (default: beside METRICS.nc)")
+    p.set_defaults(func=cmd_plot)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Stand-alone entry with just ``analyze`` and ``plot``."""
+    parser = argparse.ArgumentParser(prog="jelly-analysis", description=__doc__.split("\n")[0])
+    register_cli(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
