@@ -25,14 +25,15 @@ from pathlib import Path
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 
-from jelly_sim_node import params  # noqa: E402
-from jelly_sim_node.simulation import Simulation  # noqa: E402
+from jelly_sim_node.simulation import Simulation
+
+from jelly_sim_node import params
 
 GRID2 = ROOT / "config" / "grid2_sink.yaml"
 

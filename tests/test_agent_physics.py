@@ -7,10 +7,10 @@ import math
 
 import numpy as np
 import pytest
+from jelly_sim_node.simulation import Simulation
 from scipy.special import i0
 
 from jelly_sim_node import model, params
-from jelly_sim_node.simulation import Simulation
 
 BIG_TANK = {"tank.size": 400.0, "agents.init_box": 100.0}  # walls out of reach for minutes
 

@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import xarray as xr
+from jelly_sim_node.cli import main
 
 from jelly_sim_node import params
-from jelly_sim_node.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = sorted((ROOT / "config").glob("grid*.yaml"))

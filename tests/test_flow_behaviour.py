@@ -8,11 +8,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from jelly_sim_node import model, params
 from jelly_sim_node.flow import FlowSnapshot, SteadyFlow
 from jelly_sim_node.grid import Grid
 from jelly_sim_node.simulation import Simulation
+
+from jelly_sim_node import model, params
 
 OPEN_WATER = {"tank.size": 400.0, "agents.init_box": 100.0, "noise.d_theta": 0.0,
               "signaling.eps_phi0": 0.0, "tracer.c_phi": 0.0}
@@ -113,7 +113,7 @@ def test_passive_agents_stay_in_fluid_and_pile_up_in_front_of_the_outlet():
     sim = Simulation(flow_cfg)
     g = sim.grid
     outlet = flow_cfg.flow.outlets[0]
-    near = lambda: ((sim.state[model.X] > g.size - g.dx - 6.0)  # noqa: E731
+    near = lambda: ((sim.state[model.X] > g.size - g.dx - 6.0)
                     & (np.abs(sim.state[model.Y] - 0.5 * (outlet.start + outlet.end)) < 6.0))
     before = near().mean()
     for _ in range(40):  # 4000 s, checked every 100 s

@@ -8,14 +8,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from jelly_sim_node import model, params
 from jelly_sim_node.flow import uniform_snapshot
 from jelly_sim_node.neighbors import build_neighbor_list
 from jelly_sim_node.simulation import Simulation
 
+from jelly_sim_node import model, params
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-import numpy_step  # noqa: E402
+import numpy_step
 
 
 def crowded_sim(extra: dict) -> Simulation:

@@ -7,11 +7,11 @@ import math
 
 import numpy as np
 import pytest
-
-from jelly_sim_node import params, tracer
 from jelly_sim_node.flow import uniform_snapshot
 from jelly_sim_node.grid import Grid
 from jelly_sim_node.simulation import Simulation
+
+from jelly_sim_node import params, tracer
 
 QUIET_AGENTS = {"signaling.eps_phi0": 0.0}  # agents stay spread: the uniform-agent case
 

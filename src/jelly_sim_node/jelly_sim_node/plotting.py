@@ -7,11 +7,11 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from .grid import Grid  # noqa: E402
-from .simulation import Frame  # noqa: E402
+from .grid import Grid
+from .simulation import Frame
 
 
 def swarm_snapshot(path: str | Path, grid: Grid, frame: Frame, title: str = "") -> Path:

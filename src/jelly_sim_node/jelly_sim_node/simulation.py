@@ -14,12 +14,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import model, stepper
-from .integrator import wiener_increments
 from .flow import flow_source
 from .grid import Grid, gradient
+from .integrator import wiener_increments
 from .neighbors import NeighborList
 from .params import Config
-
 
 # Wiener increments are drawn in blocks of at most this many numbers (bounded memory).
 _NOISE_BLOCK = 1 << 20
