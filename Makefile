@@ -12,7 +12,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/jelly-sim demo --out demo_output
+	$(VENV)/bin/jelly-twin-demo --out demo_output
 
 test: $(STAMP)
 	$(PY) -m pytest -n 2 --dist loadfile -q

@@ -7,6 +7,8 @@
   <maintainer email="maintainers@users.noreply.jellytwin.example">jelly-twin maintainers</maintainer>
   <license>MIT</license>
 
+  <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>jelly_msgs_py</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>

@@ -21,9 +21,8 @@ setup(
     license="MIT",
     entry_points={
         "console_scripts": [
-            # added when the nodes exist, e.g.:
-            # "jelly-bridge-node = jelly_analysis_node.bridge_node:main",
-            # "jelly-analysis-node = jelly_analysis_node.analysis_node:main",
+            "jelly-analysis-node = jelly_analysis_node.analysis_node:main",
+            "jelly-bridge-node = jelly_analysis_node.bridge_node:main",
         ],
     },
 )

@@ -53,7 +53,8 @@ class TopicSpec(NamedTuple):
 
 
 TOPICS: tuple[TopicSpec, ...] = (
-    TopicSpec(CLOCK, "rosgraph_msgs/msg/Clock", "CLOCK_QOS", "every sim step",
+    TopicSpec(CLOCK, "rosgraph_msgs/msg/Clock", "CLOCK_QOS",
+              "every tick (clock_rate, 100 Hz wall) and before every publication",
               "jelly_sim_node", "simulation time (use_sim_time)"),
     TopicSpec(SIM_AGENTS, "sensor_msgs/msg/PointCloud2", "SENSOR_QOS", "10 Hz (sim time)",
               "jelly_sim_node", "agent state: fields x, y, theta, bell_phase (float32), id (uint32)"),
@@ -65,14 +66,15 @@ TOPICS: tuple[TopicSpec, ...] = (
               "jelly_sim_node", "cell-centred flow (u, v) [m/s], 32FC2, row 0 = south"),
     TopicSpec(TANK, "nav_msgs/msg/OccupancyGrid", "LATCHED_QOS", "once (latched)",
               "jelly_sim_node", "tank geometry: 100 = wall/obstacle, 0 = fluid; info gives dx, origin"),
-    TopicSpec(SIM_METRICS, "sensor_msgs/msg/JointState", "METRICS_QOS", "1 Hz (sim time)",
-              "jelly_sim_node / analysis", "swarm metrics: name[] = metric names, position[] = values"),
+    TopicSpec(SIM_METRICS, "sensor_msgs/msg/JointState", "METRICS_QOS",
+              "every analysed sim frame (10 Hz sim)", "jelly_analysis_node", "swarm metrics: name[] = metric names, position[] = values"),
     TopicSpec(OBSERVED_AGENTS, "sensor_msgs/msg/PointCloud2", "SENSOR_QOS",
               "tracking frame rate or as fast as possible", "jelly_bridge_node",
               "tracked real positions, same fields as /jelly/sim/agents (theta, bell_phase NaN if unknown)"),
     TopicSpec(OBSERVED_POSES, "geometry_msgs/msg/PoseArray", "SENSOR_QOS",
               "with /jelly/observed/agents", "jelly_bridge_node", "tracked positions for viewers"),
-    TopicSpec(OBSERVED_METRICS, "sensor_msgs/msg/JointState", "METRICS_QOS", "1 Hz",
+    TopicSpec(OBSERVED_METRICS, "sensor_msgs/msg/JointState", "METRICS_QOS",
+              "every observed frame",
               "jelly_analysis_node", "metrics of the observed swarm (same names as sim)"),
     TopicSpec(COMPARISON, "sensor_msgs/msg/JointState", "METRICS_QOS", "1 Hz",
               "jelly_analysis_node", "sim vs observed: differences / distances by name"),

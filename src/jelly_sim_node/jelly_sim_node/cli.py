@@ -36,8 +36,11 @@ def load_config(args) -> params.Config:
 
 
 def run_to_file(cfg: params.Config, out: Path, png: Path | None = None, progress: bool = True,
-                command: str = "") -> Path:
-    """Run ``cfg`` for ``run.duration`` writing NetCDF to ``out`` (and a final PNG)."""
+                command: str = "", rrd: Path | None = None) -> Path:
+    """Run ``cfg`` for ``run.duration`` writing NetCDF to ``out`` (and a final PNG, and a
+    rerun recording ``rrd`` in the dashboard's layout)."""
+    from contextlib import ExitStack
+
     from .output import NetCDFWriter
     from .plotting import swarm_snapshot
     from .simulation import Simulation
@@ -45,8 +48,13 @@ def run_to_file(cfg: params.Config, out: Path, png: Path | None = None, progress
     sim = Simulation(cfg)
     bar, update = _progress(cfg.run.duration, out.name, progress)
     try:
-        with NetCDFWriter(out, sim, command=command) as writer:
-            sim.run(writers=[writer], callbacks=[update])
+        with ExitStack() as stack:
+            writers = [stack.enter_context(NetCDFWriter(out, sim, command=command))]
+            if rrd is not None:
+                from .rerun_log import RrdWriter
+
+                writers.append(stack.enter_context(RrdWriter(rrd, sim)))
+            sim.run(writers=writers, callbacks=[update])
     finally:
         bar.close()
     if png is not None:
@@ -58,7 +66,8 @@ def cmd_run(args) -> int:
     cfg = load_config(args)
     t0 = time.perf_counter()
     run_to_file(cfg, Path(args.out), Path(args.png) if args.png else None,
-                progress=not args.quiet, command=shlex.join(sys.argv))
+                progress=not args.quiet, command=shlex.join(sys.argv),
+                rrd=Path(args.rrd) if args.rrd else None)
     if not args.quiet:
         print(f"wrote {args.out} ({cfg.run.duration:g} s simulated in "
               f"{time.perf_counter() - t0:.1f} s)")
@@ -119,6 +128,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, help="random seed (run.seed)")
     p.add_argument("--out", required=True, help="output NetCDF file")
     p.add_argument("--png", help="also write a picture of the final swarm")
+    p.add_argument("--rrd", metavar="RUN.rrd",
+                   help="also write a rerun recording (view it with `rerun RUN.rrd`)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_run)
 

@@ -23,6 +23,12 @@ from .params import Config
 # Wiener increments are drawn in blocks of at most this many numbers (bounded memory).
 _NOISE_BLOCK = 1 << 20
 
+#: Config sections a running simulation can take over (`Simulation.update_config`): the model
+#: coefficients. Every other section (agents, tank, run, flow, output) shapes the state, the grid
+#: or the flow and needs a new `Simulation`.
+LIVE_SECTIONS = ("bell", "swimming", "repulsion", "noise", "counter_current", "turbulence",
+                 "signaling", "tracer")
+
 
 class SimulationError(RuntimeError):
     """The state became invalid (NaN/inf); what was written before stays written."""
@@ -96,6 +102,24 @@ class Simulation:
         self._v_mix = np.zeros((g.ny + 1, g.nx))
         self._flux_x = np.zeros((g.ny, g.nx + 1))
         self._flux_y = np.zeros((g.ny + 1, g.nx))
+
+    def update_config(self, cfg: Config) -> None:
+        """Take over new model coefficients (the sections in `LIVE_SECTIONS`) from the next
+        step on; the state, the tracer and the random stream carry on.
+
+        Raises ValueError naming the keys if anything outside those sections differs."""
+        old, new = self.cfg.flat(), cfg.flat()
+        fixed = sorted(k for k in new if new[k] != old[k]
+                       and k.split(".")[0] not in LIVE_SECTIONS)
+        if fixed:
+            raise ValueError(f"{', '.join(fixed)} cannot change in a running simulation "
+                             "(build a new Simulation)")
+        radius = cfg.repulsion.interaction_radius
+        self.cfg = cfg
+        self.params = model.pack(cfg)
+        self.diffusion = model.diffusion(cfg)
+        if radius != old["repulsion.interaction_radius"]:  # the Verlet list is sized by R_i
+            self.neighbors = NeighborList.allocate(self.n_agents, self.grid.size, radius)
 
     @property
     def time(self) -> float:
