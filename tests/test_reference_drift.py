@@ -43,9 +43,8 @@ def compiled_drift(sim, snapshot, has_flow):
     pulse = np.zeros(sim.n_agents)
     model.bell_pulses(sim.state[model.BELL], sim.params[model.P_JV], pulse)
     model.drift(sim.state, pulse, out, sim.params, g.dx, g.size, g.solid, sim.tracer, sim.tracer_gx,
-                sim.tracer_gy, has_flow, 0.0, a.u, a.v, a.u, a.v, a.abs_vorticity,
-                a.abs_vorticity, a.grad_abs_vorticity_x, a.grad_abs_vorticity_y,
-                a.grad_abs_vorticity_x, a.grad_abs_vorticity_y, nl.start, nl.index)
+                sim.tracer_gy, has_flow, a.u, a.v, a.abs_vorticity, a.grad_abs_vorticity_x,
+                a.grad_abs_vorticity_y, nl.start, nl.index)
     return out
 
 

@@ -232,3 +232,13 @@ def reset_into_fluid(x_old, y_old, x_new, y_new, dx, size, solid):
             x_new[j] = x_old[j]
             y_new[j] = y_old[j]
     return resets
+
+
+@nb.njit(cache=True, error_model="numpy")
+def blend(a, b, w, out):
+    """out = (1 - w) a + w b: a field between two snapshots, linear in time."""
+    fa = a.ravel()
+    fb = b.ravel()
+    fo = out.ravel()
+    for k in range(fo.shape[0]):
+        fo[k] = (1.0 - w) * fa[k] + w * fb[k]

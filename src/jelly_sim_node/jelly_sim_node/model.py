@@ -173,16 +173,14 @@ def repulsion(j, x, y, radius, nbr_start, nbr_index):
 @nb.njit(cache=True, error_model="numpy")
 def drift(state, pulse, out, p, dx, size, solid,
           tracer, tracer_gx, tracer_gy,
-          has_flow, w, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
-          nbr_start, nbr_index):
+          has_flow, u, v, absc_field, gcx_field, gcy_field, nbr_start, nbr_index):
     """d(state)/dt for all agents into ``out`` (5, N).
 
     ``pulse`` (N,) holds beta(varphi) of the state's bell phases (`bell_pulses`): the stepper
     evaluates it once per stage and reuses the corrector's value in the next predictor.
-
-    Fields: tracer and its gradient at cell centres (ny, nx); the flow at two snapshot times
-    a and b mixed with weight ``w`` in [0, 1] (face velocities u (ny, nx+1), v (ny+1, nx),
-    |C| and grad |C| at centres). The Verlet list must be valid for ``state``'s positions."""
+    Fields: tracer and its gradient at cell centres (ny, nx); the flow at the stage's time
+    (face velocities u (ny, nx+1), v (ny+1, nx), |C| and grad |C| at centres). The Verlet list
+    must be valid for ``state``'s positions."""
     ny, nx = solid.shape
     n = state.shape[1]
     lam = p[P_LAMBDA]
@@ -201,10 +199,8 @@ def drift(state, pulse, out, p, dx, size, solid,
         uy = 0.0
         turn = state[NOISE, j]
         if has_flow:
-            ux = ((1.0 - w) * face_bilinear(u_a, x, y, dx, 0.0, 0.5)
-                  + w * face_bilinear(u_b, x, y, dx, 0.0, 0.5))
-            uy = ((1.0 - w) * face_bilinear(v_a, x, y, dx, 0.5, 0.0)
-                  + w * face_bilinear(v_b, x, y, dx, 0.5, 0.0))
+            ux = face_bilinear(u, x, y, dx, 0.0, 0.5)
+            uy = face_bilinear(v, x, y, dx, 0.5, 0.0)
         speed_u = math.sqrt(ux * ux + uy * uy)
         if use_current and speed_u > 0.0:
             # + sign: stable heading is arg(U) + pi, against the current.
@@ -213,12 +209,9 @@ def drift(state, pulse, out, p, dx, size, solid,
         if (has_flow and use_vorticity) or use_tracer:
             w00, w10, w01, w11 = fluid_weights(solid, i0, j0, wx, wy)
         if has_flow and use_vorticity:
-            absc = ((1.0 - w) * weighted(absc_a, i0, j0, w00, w10, w01, w11)
-                    + w * weighted(absc_b, i0, j0, w00, w10, w01, w11))
-            gcx = ((1.0 - w) * weighted(gcx_a, i0, j0, w00, w10, w01, w11)
-                   + w * weighted(gcx_b, i0, j0, w00, w10, w01, w11))
-            gcy = ((1.0 - w) * weighted(gcy_a, i0, j0, w00, w10, w01, w11)
-                   + w * weighted(gcy_b, i0, j0, w00, w10, w01, w11))
+            absc = weighted(absc_field, i0, j0, w00, w10, w01, w11)
+            gcx = weighted(gcx_field, i0, j0, w00, w10, w01, w11)
+            gcy = weighted(gcy_field, i0, j0, w00, w10, w01, w11)
             # + sign: away from rising vorticity.
             turn += (p[P_EPS_C0] * response(p[P_S_C1], p[P_S_C2], absc)
                      * turn_toward(sin_t, cos_t, gcx, gcy))

@@ -100,6 +100,9 @@ class Simulation:
         self._source = np.zeros_like(self.tracer)
         self._u_mix = np.zeros((g.ny, g.nx + 1))
         self._v_mix = np.zeros((g.ny + 1, g.nx))
+        self._absc_mix = np.zeros((g.ny, g.nx))
+        self._gcx_mix = np.zeros((g.ny, g.nx))
+        self._gcy_mix = np.zeros((g.ny, g.nx))
         self._flux_x = np.zeros((g.ny, g.nx + 1))
         self._flux_y = np.zeros((g.ny + 1, g.nx))
 
@@ -166,7 +169,8 @@ class Simulation:
                 nl.radius, nl.half_skin, c.cell_size, c.cells_x, c.table_size, c.bucket_start,
                 c.cursor, c.order, c.sorted_x, c.sorted_y, c.bucket_of, nl.start, nl.index,
                 nl.ref_x, nl.ref_y, self._predicted, self._drift0, self._drift1,
-                self._pulse, self._pulse_next, self._source, self._u_mix, self._v_mix, self._flux_x, self._flux_y,
+                self._pulse, self._pulse_next, self._source, self._u_mix, self._v_mix,
+                self._absc_mix, self._gcx_mix, self._gcy_mix, self._flux_x, self._flux_y,
                 self.counters)
             done += steps
             self.step_count += steps

@@ -15,7 +15,7 @@ import math
 
 import numba as nb
 
-from .grid import gradient, reset_into_fluid
+from .grid import blend, gradient, reset_into_fluid
 from .integrator import heun_correct, heun_predict
 from .model import BELL, P_JV, X, Y, bell_pulses, drift
 from .neighbors import build_neighbor_list, moved_beyond
@@ -30,8 +30,8 @@ def advance(n_steps, dt, t0, noise_rows, increments, state, p, dx, size, solid, 
             has_flow, t_a, t_b, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
             nbr_radius, half_skin, cell_size, cells_x, table_size, bucket_start, cursor, order,
             sorted_x, sorted_y, bucket_of, nbr_start, nbr_index, ref_x, ref_y,
-            predicted, drift0, drift1, pulse, pulse_next, source, u_mix, v_mix, flux_x, flux_y,
-            counters):
+            predicted, drift0, drift1, pulse, pulse_next, source, u_mix, v_mix, absc_mix,
+            gcx_mix, gcy_mix, flux_x, flux_y, counters):
     """Advance ``state`` (5, N) and ``tracer`` (ny, nx) in place by ``n_steps`` steps from t0.
 
     ``increments`` (n_steps, k, N) are the Wiener increments g dW of the ``noise_rows`` (k,).
@@ -62,9 +62,11 @@ def advance(n_steps, dt, t0, noise_rows, increments, state, p, dx, size, solid, 
             counters[2] += 1
             if needed > nbr_index.shape[0]:
                 return step, needed
+        if has_flow:  # the flow at t, blended once per stage rather than per agent
+            _blend_flow(w0, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
+                        u_mix, v_mix, absc_mix, gcx_mix, gcy_mix)
         drift(state, pulse, drift0, p, dx, size, solid, tracer, tracer_gx, tracer_gy,
-              has_flow, w0, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
-              nbr_start, nbr_index)
+              has_flow, u_mix, v_mix, absc_mix, gcx_mix, gcy_mix, nbr_start, nbr_index)
         heun_predict(state, drift0, noise_rows, dw, dt, predicted)
         reset_into_fluid(state[X], state[Y], predicted[X], predicted[Y], dx, size, solid)
 
@@ -77,9 +79,11 @@ def advance(n_steps, dt, t0, noise_rows, increments, state, p, dx, size, solid, 
             if needed > nbr_index.shape[0]:
                 return step, needed
         bell_pulses(predicted[BELL], p[P_JV], pulse_next)
+        if has_flow:  # ... and at t + dt
+            _blend_flow(w1, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
+                        u_mix, v_mix, absc_mix, gcx_mix, gcy_mix)
         drift(predicted, pulse_next, drift1, p, dx, size, solid, tracer, tracer_gx, tracer_gy,
-              has_flow, w1, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
-              nbr_start, nbr_index)
+              has_flow, u_mix, v_mix, absc_mix, gcx_mix, gcy_mix, nbr_start, nbr_index)
         # The corrector overwrites ``predicted``; keep the old positions for the reset.
         heun_correct(state, drift0, drift1, noise_rows, dw, dt, predicted)
         counters[1] += reset_into_fluid(state[X], state[Y], predicted[X], predicted[Y],
@@ -106,14 +110,20 @@ def advance(n_steps, dt, t0, noise_rows, increments, state, p, dx, size, solid, 
         if closures > 0:
             apply_source(tracer, source, c_phi)
 
-        wm = 0.5 * (w0 + w1)
-        if has_flow:
-            for j in range(u_mix.shape[0]):
-                for i in range(u_mix.shape[1]):
-                    u_mix[j, i] = (1.0 - wm) * u_a[j, i] + wm * u_b[j, i]
-            for j in range(v_mix.shape[0]):
-                for i in range(v_mix.shape[1]):
-                    v_mix[j, i] = (1.0 - wm) * v_a[j, i] + wm * v_b[j, i]
+        if has_flow:  # the tracer moves with the flow at mid-step
+            wm = 0.5 * (w0 + w1)
+            blend(u_a, u_b, wm, u_mix)
+            blend(v_a, v_b, wm, v_mix)
         transport(tracer, solid, u_mix, v_mix, has_flow, d_phi, decay, dx, dt, flux_x, flux_y)
         gradient(tracer, stencil, tracer_gx, tracer_gy)
     return n_steps, 0
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _blend_flow(w, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
+                u, v, absc, gcx, gcy):
+    blend(u_a, u_b, w, u)
+    blend(v_a, v_b, w, v)
+    blend(absc_a, absc_b, w, absc)
+    blend(gcx_a, gcx_b, w, gcx)
+    blend(gcy_a, gcy_b, w, gcy)
