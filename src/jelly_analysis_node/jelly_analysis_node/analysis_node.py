@@ -35,15 +35,14 @@ Parameters
 from __future__ import annotations
 
 import math
-import signal
 import sys
 import time
 from collections import deque
 from typing import Any
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from jelly_msgs_py.spin import spin_until_shutdown
 from nav_msgs.msg import OccupancyGrid
 from rcl_interfaces.msg import (
     FloatingPointRange,
@@ -52,7 +51,6 @@ from rcl_interfaces.msg import (
     ParameterType,
 )
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import Image, JointState, PointCloud2
 
@@ -280,26 +278,8 @@ class AnalysisNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = AnalysisNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RuntimeError:
-        if rclpy.ok():
-            raise
-        # a take interrupted by the shutdown of the context (SIGINT/SIGTERM): a clean exit
-    finally:
-        # rclpy also passes SIGINT on to Python, whose KeyboardInterrupt can arrive after the
-        # executor has stopped: it must not cut the clean-up short.
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin_until_shutdown(AnalysisNode, args)
     return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -26,15 +26,13 @@ from __future__ import annotations
 
 import argparse
 import math
-import signal
 import sys
 from typing import Any
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from jelly_msgs_py.spin import spin_until_shutdown
 from nav_msgs.msg import OccupancyGrid
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import Image, JointState, PointCloud2
@@ -185,31 +183,14 @@ def main(args: list[str] | None = None) -> int:
     if not (options.save or options.connect is not None or options.serve or options.spawn):
         print("jelly-dashboard: give --save, --connect, --serve or --spawn", file=sys.stderr)
         return 2
-    rclpy.init(args=argv)
 
     def factory(**kw: Any) -> TwinLogger:
         return TwinLogger.open(save=options.save, connect=options.connect,
                                serve=options.serve, serve_port=options.port,
                                spawn=options.spawn, recording_id=options.recording_id, **kw)
 
-    node = None
-    try:
-        node = DashboardNode(factory)
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RuntimeError:
-        if rclpy.ok():
-            raise
-        # a take interrupted by the shutdown of the context (SIGINT/SIGTERM): a clean exit
-    finally:
-        # rclpy also passes SIGINT on to Python, whose KeyboardInterrupt can arrive after the
-        # executor has stopped: it must not cut the clean-up short.
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        if node is not None:
-            node.rerun.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin_until_shutdown(lambda: DashboardNode(factory), argv,
+                        on_close=lambda node: node.rerun.close())
     return 0
 
 

@@ -56,17 +56,16 @@ from __future__ import annotations
 
 import json
 import math
-import signal
 import sys
 import time
 import typing
 from typing import Any
 
 import numpy as np
-import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
+from jelly_msgs_py.spin import spin_until_shutdown
 from nav_msgs.msg import OccupancyGrid
 from rcl_interfaces.msg import (
     FloatingPointRange,
@@ -81,7 +80,6 @@ from rclpy.exceptions import (
     InvalidParameterValueException,
     ParameterException,
 )
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -607,29 +605,12 @@ class SimNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
     try:
-        node = SimNode()
-        rclpy.spin(node)
+        spin_until_shutdown(SimNode, args)
     except StartupError as err:
         print(f"jelly-sim-node: {err}", file=sys.stderr)
         return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RuntimeError:
-        if rclpy.ok():
-            raise
-        # a take interrupted by the shutdown of the context (SIGINT/SIGTERM): a clean exit
-    finally:
-        # rclpy also passes SIGINT on to Python, whose KeyboardInterrupt can arrive after the
-        # executor has stopped: it must not cut the clean-up short.
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
     return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())
