@@ -10,7 +10,7 @@ from pathlib import Path
 
 from jelly_analysis_node import analyze
 
-from . import flow_command, params
+from . import figures, flow_command, params, sweep
 
 
 def _progress(total: float, desc: str, enabled: bool):
@@ -144,6 +144,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     flow_command.register_cli(sub)
     analyze.register_cli(sub)
+    sweep.register_cli(sub)
+    figures.register_cli(sub)
     return parser
 
 
