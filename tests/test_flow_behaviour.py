@@ -122,3 +122,15 @@ def test_passive_agents_stay_in_fluid_and_pile_up_in_front_of_the_outlet():
         assert sim.n_agents == 300
     assert before < 0.02
     assert near().mean() > 5 * before + 0.05
+
+
+def test_reset_restarts_a_solved_flow_from_its_start():
+    sim = Simulation(channel_config({"flow.spinup": 0.0}))
+    sim.advance(2000)
+    later = sim.flow.bracket(sim.time)[0].u.copy()
+    sim.reset()
+    assert sim.time == 0.0
+    start = sim.flow.bracket(0.0)[0].u
+    assert not np.array_equal(start, later)  # the flow too is back at its start
+    sim.advance(2000)
+    assert np.array_equal(sim.flow.bracket(sim.time)[0].u, later)

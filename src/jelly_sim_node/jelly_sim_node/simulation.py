@@ -64,7 +64,7 @@ class Simulation:
         self.cfg = cfg
         self.seed = cfg.run.seed if seed is None else int(seed)
         self.grid = Grid.from_config(cfg)
-        self.flow = flow if flow is not None else flow_source(cfg, self.grid)
+        self._given_flow = flow
         self.params = model.pack(cfg)
         self.diffusion = model.diffusion(cfg)
         self.dt = cfg.run.dt
@@ -72,8 +72,10 @@ class Simulation:
         self.reset()
 
     def reset(self, state: np.ndarray | None = None) -> None:
-        """Back to t = 0 with a fresh random state (or the given (5, N) agent state), phi = 0."""
+        """Back to t = 0 with a fresh random state (or the given (5, N) agent state), phi = 0,
+        and the flow from its start (a flow passed to the constructor is kept as it is)."""
         g = self.grid
+        self.flow = self._given_flow if self._given_flow is not None else flow_source(self.cfg, g)
         self.rng = np.random.Generator(np.random.PCG64(self.seed))
         init = model.initial_state(self.cfg, g, self.rng)
         if state is not None:
