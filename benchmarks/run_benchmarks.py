@@ -169,6 +169,8 @@ def main(argv=None) -> int:
             continue
         print(f"[{name}]")
         results[name] = fn()
+        if name != "core":
+            print(json.dumps(results[name], indent=1)[:4000])
     Path(args.out).write_text(json.dumps(results, indent=2) + "\n")
     print(f"wrote {args.out}")
     return 0
