@@ -65,7 +65,7 @@ def test_qos_profiles():
 def test_package_import_is_ros_free():
     code = ("import sys, jelly_msgs_py; from jelly_msgs_py.topics import TANK; "
             "assert not {'rclpy', 'sensor_msgs'} & set(sys.modules); "
-            "jelly_msgs_py.agents_to_cloud; assert 'sensor_msgs' in sys.modules")
+            "from jelly_msgs_py import conversions; assert 'sensor_msgs' in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
 
 
