@@ -143,7 +143,8 @@ def test_numerics_never_import_rclpy():
             "import jelly_sim_node.simulation, jelly_sim_node.cli, jelly_sim_node.output\n"
             "import jelly_sim_node.plotting, jelly_sim_node.flow\n"
             "print('ok')")
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            check=False)
     assert result.returncode == 0, result.stderr
 
 
@@ -158,9 +159,9 @@ def test_a_run_that_goes_bad_stops_clearly_and_keeps_what_was_written(tmp_path):
             s.state[0, 5] = np.nan
 
     out = tmp_path / "bad.nc"
-    with pytest.raises(SimulationError, match=r"non-finite state at t = 2\.500 s \(1 agents"):
-        with NetCDFWriter(out, sim) as writer:
-            sim.run(duration=5.0, writers=[writer], callbacks=[poison])
+    with (pytest.raises(SimulationError, match=r"non-finite state at t = 2\.500 s \(1 agents"),
+          NetCDFWriter(out, sim) as writer):
+        sim.run(duration=5.0, writers=[writer], callbacks=[poison])
     ds = xr.load_dataset(out)
     assert np.allclose(ds["time"], [0.0, 0.5, 1.0, 1.5, 2.0])
     assert np.isfinite(ds["x"].values).all()

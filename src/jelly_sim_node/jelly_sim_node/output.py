@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
+from typing import Self
 
 import netCDF4
 import numpy as np
@@ -67,7 +68,7 @@ class NetCDFWriter:
         self.y = var("y", "f8", agents, "m", "agent y position")
         self.theta = var("theta", "f8", agents, "rad", "heading")
         self.bell = var("bell_phase", "f8", agents, "rad", "bell phase (0 = closed bell)")
-        grid_kw = dict(zlib=True, complevel=1, chunksizes=(1, g.ny, g.nx))
+        grid_kw = {"zlib": True, "complevel": 1, "chunksizes": (1, g.ny, g.nx)}
         grids = ("time", "y", "x")
         self.tracer = var("tracer", "f4", grids, "1", "signalling tracer phi", **grid_kw)
         self.u = var("u", "f4", grids, "m s-1", "flow x velocity at cell centres", **grid_kw)
@@ -103,7 +104,7 @@ class NetCDFWriter:
         if self.ds.isopen():
             self.ds.close()
 
-    def __enter__(self) -> NetCDFWriter:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc) -> None:

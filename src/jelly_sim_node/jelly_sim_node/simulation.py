@@ -204,7 +204,7 @@ class Simulation:
         The NaN check is a callback too: on a non-finite state the run stops with
         `SimulationError` after the last good frame was written."""
         duration = self.cfg.run.duration if duration is None else duration
-        n_outputs = int(round(duration / (self.steps_per_output * self.dt)))
+        n_outputs = round(duration / (self.steps_per_output * self.dt))
         writers = list(writers)
         callbacks = list(callbacks)
 

@@ -27,10 +27,10 @@ def deposit(x, y, dx, r_s, c_phi, solid, source):
     sum K dx^2 = 1 (no tracer goes into walls)."""
     ny, nx = solid.shape
     reach = KERNEL_CUTOFF * r_s
-    i_lo = max(int(math.floor((x - reach) / dx)), 0)
-    i_hi = min(int(math.floor((x + reach) / dx)), nx - 1)
-    j_lo = max(int(math.floor((y - reach) / dx)), 0)
-    j_hi = min(int(math.floor((y + reach) / dx)), ny - 1)
+    i_lo = max(math.floor((x - reach) / dx), 0)
+    i_hi = min(math.floor((x + reach) / dx), nx - 1)
+    j_lo = max(math.floor((y - reach) / dx), 0)
+    j_hi = min(math.floor((y + reach) / dx), ny - 1)
     # Separable Gaussian: exp(-(a^2 + b^2)/R^2) = exp(-a^2/R^2) exp(-b^2/R^2).
     wx = np.empty(i_hi - i_lo + 1)
     wy = np.empty(j_hi - j_lo + 1)
