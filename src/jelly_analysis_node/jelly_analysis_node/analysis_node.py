@@ -42,14 +42,10 @@ from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
+from jelly_msgs_py.parameters import descriptor
 from jelly_msgs_py.spin import spin_until_shutdown
 from nav_msgs.msg import OccupancyGrid
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    ParameterType,
-)
+from rcl_interfaces.msg import ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import Image, JointState, PointCloud2
@@ -79,16 +75,6 @@ def frame_metrics(statistics: SwarmStatistics, positions: np.ndarray,
     return values, m
 
 
-def _descriptor(description: str, type_: int, lo: float | None = None, hi: float | None = None,
-                integer: bool = False, read_only: bool = False) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=description, type=type_, read_only=read_only)
-    if lo is not None and integer:
-        d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
-    elif lo is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
-    return d
-
-
 class _StreamCounters:
     def __init__(self) -> None:
         self.received = self.analysed = self.skipped = self.malformed = 0
@@ -103,30 +89,30 @@ class AnalysisNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         dbl, integer = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER
-        self.declare_parameter("streams", list(STREAMS), _descriptor(
+        self.declare_parameter("streams", list(STREAMS), descriptor(
             "streams to analyse: sim, observed", ParameterType.PARAMETER_STRING_ARRAY,
             read_only=True))
-        self.declare_parameter("cluster_radius", 0.0, _descriptor(
+        self.declare_parameter("cluster_radius", 0.0, descriptor(
             "R_c [m]: agents closer than this are linked into clusters; 0 = 0.5 m for tanks "
             "up to 60 m, else 1 m", dbl, 0.0, 1e6))
-        self.declare_parameter("n_nearest", N_NEAREST, _descriptor(
+        self.declare_parameter("n_nearest", N_NEAREST, descriptor(
             "n of R_n (nearest neighbours)", integer, 1, 1000, integer=True))
-        self.declare_parameter("m_nearest", M_NEAREST, _descriptor(
+        self.declare_parameter("m_nearest", M_NEAREST, descriptor(
             "m of Hex_m (nearest neighbours)", integer, 1, 1000, integer=True))
-        self.declare_parameter("voronoi", True, _descriptor(
+        self.declare_parameter("voronoi", True, descriptor(
             "also R and Hex over the Delaunay (Voronoi) neighbours",
             ParameterType.PARAMETER_BOOL))
-        self.declare_parameter("tank_size", 0.0, _descriptor(
+        self.declare_parameter("tank_size", 0.0, descriptor(
             "tank edge [m] used instead of /jelly/tank when > 0", dbl, 0.0, 1e6))
-        self.declare_parameter("tank_cells", 41, _descriptor(
+        self.declare_parameter("tank_cells", 41, descriptor(
             "grid cells per side with tank_size (outer ring = wall)", integer, 3, 100000,
             integer=True))
-        self.declare_parameter("max_rate", 0.0, _descriptor(
+        self.declare_parameter("max_rate", 0.0, descriptor(
             "frames analysed per second of stamp time, per stream; 0 = every frame",
             dbl, 0.0, 1e6))
-        self.declare_parameter("comparison_window", comparison.DEFAULT_WINDOW, _descriptor(
+        self.declare_parameter("comparison_window", comparison.DEFAULT_WINDOW, descriptor(
             "window of the CSD and density comparisons [s of stamp time]", dbl, 1e-3, 1e9))
-        self.declare_parameter("comparison_rate", 1.0, _descriptor(
+        self.declare_parameter("comparison_rate", 1.0, descriptor(
             "comparisons per second of stamp time; 0 = with every frame", dbl, 0.0, 1e6))
         self.streams = tuple(s for s in self.get_parameter("streams").value if s in STREAMS)
 

@@ -53,9 +53,10 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
+from jelly_msgs_py.parameters import descriptor
 from jelly_msgs_py.spin import spin_until_shutdown
 from nav_msgs.msg import OccupancyGrid
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
@@ -81,12 +82,8 @@ FAST_BURST = 50  # frames per tick as fast as possible
 
 def _d(description: str, type_: int, lo: float | None = None, hi: float | None = None,
        integer: bool = False) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=description, type=type_, read_only=True)
-    if lo is not None and integer:
-        d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
-    elif lo is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
-    return d
+    # The bridge's parameters are read once, at start: read-only.
+    return descriptor(description, type_, lo, hi, integer=integer, read_only=True)
 
 
 _S, _D, _I, _B = (ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_DOUBLE,
@@ -140,8 +137,8 @@ class BridgeNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        for name, default, descriptor in PARAMETERS:
-            self.declare_parameter(name, default, descriptor)
+        for name, default, desc in PARAMETERS:
+            self.declare_parameter(name, default, desc)
         self.p = {name: self.get_parameter(name).value for name, _, _ in PARAMETERS}
 
         self.pub_agents = self.create_publisher(PointCloud2, topics.OBSERVED_AGENTS,

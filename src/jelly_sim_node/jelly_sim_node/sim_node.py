@@ -65,6 +65,7 @@ import numpy as np
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
+from jelly_msgs_py.parameters import descriptor
 from jelly_msgs_py.spin import spin_until_shutdown
 from nav_msgs.msg import OccupancyGrid
 from rcl_interfaces.msg import (
@@ -193,14 +194,6 @@ def model_descriptor(key: str, meta: dict[str, Any]) -> ParameterDescriptor:
     return d
 
 
-def _node_descriptor(description: str, type_: int, lo: float | None = None,
-                     hi: float | None = None, read_only: bool = False) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=description, type=type_, read_only=read_only)
-    if lo is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
-    return d
-
-
 def wrap_angle(a: np.ndarray) -> np.ndarray:
     """Angles to (-pi, pi]."""
     return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
@@ -265,7 +258,7 @@ class SimNode(Node):
 
     # -- parameters -------------------------------------------------------------------------
     def _declare_model_parameters(self) -> params.Config:
-        self.declare_parameter("config_file", "", _node_descriptor(
+        self.declare_parameter("config_file", "", descriptor(
             "jelly-sim config YAML read before the ROS parameters ('' = embedded grid-1 "
             "defaults)", ParameterType.PARAMETER_STRING, read_only=True))
         path = self.get_parameter("config_file").value or None
@@ -296,19 +289,19 @@ class SimNode(Node):
 
     def _declare_node_parameters(self) -> None:
         dbl, boolean = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_BOOL
-        self.declare_parameter("real_time_factor", 1.0, _node_descriptor(
+        self.declare_parameter("real_time_factor", 1.0, descriptor(
             "simulated seconds per wall second; 0 = as fast as possible", dbl, 0.0, 1e6))
-        self.declare_parameter("publish_rate", 10.0, _node_descriptor(
+        self.declare_parameter("publish_rate", 10.0, descriptor(
             "agents and poses per second of simulated time [Hz]", dbl, 0.001, 1000.0))
-        self.declare_parameter("grid_rate", 2.0, _node_descriptor(
+        self.declare_parameter("grid_rate", 2.0, descriptor(
             "tracer and flow images per second of simulated time [Hz]", dbl, 0.001, 1000.0))
-        self.declare_parameter("publish_poses", True, _node_descriptor(
+        self.declare_parameter("publish_poses", True, descriptor(
             "also publish /jelly/sim/poses (PoseArray, one object per agent)", boolean))
-        self.declare_parameter("stop_time", 0.0, _node_descriptor(
+        self.declare_parameter("stop_time", 0.0, descriptor(
             "pause when /clock reaches this time [s]; 0 = run on", dbl, 0.0, _FLOAT_MAX))
-        self.declare_parameter("start_paused", False, _node_descriptor(
+        self.declare_parameter("start_paused", False, descriptor(
             "start paused (resume with ~/pause false)", boolean, read_only=True))
-        self.declare_parameter("clock_rate", 100.0, _node_descriptor(
+        self.declare_parameter("clock_rate", 100.0, descriptor(
             "timer and /clock rate [Hz of wall time]", dbl, 1.0, 1000.0, read_only=True))
         self._read_node_parameters()
 
