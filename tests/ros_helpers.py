@@ -29,6 +29,7 @@ os.environ["ROS_STATIC_PEERS"] = ""
 os.environ.pop("ROS_LOCALHOST_ONLY", None)
 
 import rclpy
+from jelly_msgs_py.spin import call_service
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import (
     DescribeParameters,
@@ -193,16 +194,7 @@ class Probe:
 
     # -- services ---------------------------------------------------------------------------
     def call(self, srv_type: Any, name: str, request: Any, timeout: float = 15.0) -> Any:
-        client = self.node.create_client(srv_type, name)
-        try:
-            if not self.spin_until(client.service_is_ready, timeout):
-                raise TimeoutError(f"service {name} not available after {timeout} s")
-            future = client.call_async(request)
-            if not self.spin_until(future.done, timeout):
-                raise TimeoutError(f"service {name} did not answer within {timeout} s")
-            return future.result()
-        finally:
-            self.node.destroy_client(client)
+        return call_service(self.node, self.spin_until, srv_type, name, request, timeout)
 
     def set_parameters(self, node: str, **values: Any) -> list:
         """SetParameters on ``node`` (keys with '.' spelled as '__' are not needed: pass a

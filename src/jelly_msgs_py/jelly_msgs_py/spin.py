@@ -36,3 +36,19 @@ def spin_until_shutdown(make_node: Callable[[], Node], args: list[str] | None = 
                 on_close(node)
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+def call_service(node: Node, spin_until: Callable[[Callable[[], bool], float], bool],
+                 srv_type, name: str, request, timeout: float):
+    """Call a service from a client node that is spun by ``spin_until(predicate, timeout)``;
+    TimeoutError if it is not available or does not answer within ``timeout`` s."""
+    client = node.create_client(srv_type, name)
+    try:
+        if not spin_until(client.service_is_ready, timeout):
+            raise TimeoutError(f"service {name} not available after {timeout} s")
+        future = client.call_async(request)
+        if not spin_until(future.done, timeout):
+            raise TimeoutError(f"service {name} did not answer within {timeout} s")
+        return future.result()
+    finally:
+        node.destroy_client(client)

@@ -149,16 +149,9 @@ class Monitor:
                 and count(t.COMPARISON) >= 2 and self.node.count_publishers(t.OBSERVED_AGENTS) >= 1)
 
     def call(self, srv_type, name: str, request, timeout: float = 20.0):
-        client = self.node.create_client(srv_type, name)
-        try:
-            if not self.spin_until(client.service_is_ready, timeout):
-                raise TimeoutError(f"service {name} not available")
-            future = client.call_async(request)
-            if not self.spin_until(future.done, timeout):
-                raise TimeoutError(f"service {name} did not answer")
-            return future.result()
-        finally:
-            self.node.destroy_client(client)
+        from jelly_msgs_py.spin import call_service
+
+        return call_service(self.node, self.spin_until, srv_type, name, request, timeout)
 
     def close(self) -> None:
         import rclpy
