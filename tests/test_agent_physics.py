@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from jelly_sim_node.grid import corner_masks
 from jelly_sim_node.simulation import Simulation
 from scipy.special import i0
 
@@ -190,8 +191,27 @@ def test_wall_normal_matches_appendix_a_directions():
     for (ne, se, sw, nw), expected in cases.items():
         solid[:] = False
         solid[1, 1], solid[0, 1], solid[0, 0], solid[1, 0] = ne, se, sw, nw
-        near, delta = model.wall_normal(solid, 0, 0)
+        near, delta = model.wall_normal(corner_masks(solid)[0, 0])
         assert near == 1.0
         assert np.exp(1j * delta) == pytest.approx(np.exp(1j * expected), abs=1e-12)
     solid[:] = False
-    assert model.wall_normal(solid, 0, 0) == (0.0, 0.0)
+    assert model.wall_normal(corner_masks(solid)[0, 0]) == (0.0, 0.0)
+
+
+def test_vectorisable_sin_cos_exp_match_libm():
+    from jelly_sim_node import elementary
+
+    rng = np.random.default_rng(11)
+    # Headings and bell phases (small), and far arguments, and the quadrant edges.
+    edges = (np.arange(-8, 9) * math.pi / 2)[:, None] + np.array([-1e-12, 0.0, 1e-12])
+    xs = np.concatenate([rng.uniform(-7.0, 14.0, 3000), rng.uniform(-1e5, 1e5, 1000),
+                         edges.ravel()])
+    for x in xs:
+        s, c = elementary.sincos(x)
+        assert s == pytest.approx(math.sin(x), rel=4e-16, abs=4e-16 * max(1.0, abs(x) * 1e-11))
+        assert c == pytest.approx(math.cos(x), rel=4e-16, abs=4e-16 * max(1.0, abs(x) * 1e-11))
+    for x in np.concatenate([rng.uniform(-700.0, 700.0, 3000), rng.uniform(-1.0, 1.0, 1000)]):
+        assert elementary.exp(x) == pytest.approx(math.exp(x), rel=4e-16)
+    assert elementary.exp(-750.0) == 0.0
+    assert elementary.exp(750.0) == math.inf
+    assert elementary.exp(0.0) == 1.0

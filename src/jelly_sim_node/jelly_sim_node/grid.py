@@ -72,6 +72,11 @@ class Grid:
         """`gradient_stencil` of this geometry (computed once)."""
         return gradient_stencil(self.solid, self.dx)
 
+    @cached_property
+    def corner_masks(self) -> np.ndarray:
+        """`corner_masks` of this geometry (computed once)."""
+        return corner_masks(self.solid)
+
     @property
     def fluid(self) -> np.ndarray:
         return ~self.solid
@@ -132,16 +137,31 @@ def corner_weights(x, y, dx, nx, ny):
     return i0, j0, wx, wy
 
 
+def corner_masks(solid: np.ndarray) -> np.ndarray:
+    """For each square of four cell centres, by its south-west centre (j0, i0), which corners
+    are solid: bit 0 SW, 1 SE, 2 NW, 3 NE; (ny - 1, nx - 1) uint8. One lookup per agent
+    answers both "is a wall near" and "which fluid corners carry a value"."""
+    s = solid.astype(np.uint8)
+    return np.ascontiguousarray(s[:-1, :-1] | s[:-1, 1:] << 1 | s[1:, :-1] << 2 | s[1:, 1:] << 3)
+
+
 @nb.njit(cache=True, error_model="numpy", inline="always")
-def fluid_weights(solid, i0, j0, wx, wy):
+def fluid_weights(mask, wx, wy):
     """Bilinear weights of the four corners (SW, SE, NW, NE) over the fluid corners only.
 
-    Solid corners carry no value (tracer never lives in walls), so their weight is dropped and
-    the rest renormalised; with all four corners solid all weights are 0."""
-    w00 = 0.0 if solid[j0, i0] else (1.0 - wx) * (1.0 - wy)
-    w10 = 0.0 if solid[j0, i0 + 1] else wx * (1.0 - wy)
-    w01 = 0.0 if solid[j0 + 1, i0] else (1.0 - wx) * wy
-    w11 = 0.0 if solid[j0 + 1, i0 + 1] else wx * wy
+    Solid corners (bits of the `corner_masks` entry) carry no value (tracer never lives in
+    walls), so their weight is dropped and the rest renormalised; with all four corners solid
+    all weights are 0."""
+    w00 = (1.0 - wx) * (1.0 - wy)
+    w10 = wx * (1.0 - wy)
+    w01 = (1.0 - wx) * wy
+    w11 = wx * wy
+    if mask == 0:
+        return w00, w10, w01, w11
+    w00 = 0.0 if mask & 1 else w00
+    w10 = 0.0 if mask & 2 else w10
+    w01 = 0.0 if mask & 4 else w01
+    w11 = 0.0 if mask & 8 else w11
     total = w00 + w10 + w01 + w11
     if total <= 0.0:
         return 0.0, 0.0, 0.0, 0.0
@@ -213,25 +233,19 @@ def cell_is_solid(x, y, dx, size, solid):
     return solid[int(y / dx), int(x / dx)]
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def reset_into_fluid(x_old, y_old, x_new, y_new, dx, size, solid):
     """The wall reset f_ext (MODEL.md): a move that would end in a solid cell or outside the
     tank is put back on the fluid side. Slides along the wall when one axis of the move is
-    allowed (x first, then y), else stays put. ``x_old, y_old`` must be in fluid cells;
-    ``x_new, y_new`` are corrected in place. Returns the number of resets."""
-    resets = 0
-    for j in range(x_new.shape[0]):
-        if not cell_is_solid(x_new[j], y_new[j], dx, size, solid):
-            continue
-        resets += 1
-        if not cell_is_solid(x_new[j], y_old[j], dx, size, solid):
-            y_new[j] = y_old[j]
-        elif not cell_is_solid(x_old[j], y_new[j], dx, size, solid):
-            x_new[j] = x_old[j]
-        else:
-            x_new[j] = x_old[j]
-            y_new[j] = y_old[j]
-    return resets
+    allowed (x first, then y), else stays put. ``(x_old, y_old)`` must be in a fluid cell.
+    Returns (x, y, 1 if reset else 0)."""
+    if not cell_is_solid(x_new, y_new, dx, size, solid):
+        return x_new, y_new, 0
+    if not cell_is_solid(x_new, y_old, dx, size, solid):
+        return x_new, y_old, 1
+    if not cell_is_solid(x_old, y_new, dx, size, solid):
+        return x_old, y_new, 1
+    return x_old, y_old, 1
 
 
 @nb.njit(cache=True, error_model="numpy")

@@ -1,6 +1,7 @@
 """Stochastic Heun for dX = f(X) dt + g dW with additive noise (g constant per state row).
 
-The integrator knows nothing of jellyfish: it combines drifts the caller evaluates. One step:
+The integrator knows nothing of jellyfish: it combines drifts the caller evaluates, one
+component at a time, so that the stepper can fuse the scheme into its loop over agents. One step:
     predictor  X~ = X + f(X) dt + g dW
     corrector  X' = X + (f(X) + f(X~)) dt / 2 + g dW
 with the same Wiener increment dW in both stages (Heun for Stratonovich/additive noise;
@@ -24,28 +25,13 @@ def wiener_increments(rng: np.random.Generator, diffusion: np.ndarray, dt: float
     return rows, dw
 
 
-@nb.njit(cache=True, error_model="numpy")
-def heun_predict(state, drift0, rows, increments, dt, out):
-    """out = state + drift0 dt + increments (added on ``rows``)."""
-    n_vars, n = state.shape
-    for v in range(n_vars):
-        for j in range(n):
-            out[v, j] = state[v, j] + drift0[v, j] * dt
-    for r in range(rows.shape[0]):
-        v = rows[r]
-        for j in range(n):
-            out[v, j] += increments[r, j]
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def heun_predict(value, drift0, dt, noise):
+    """X~ = X + f(X) dt + g dW, for one component (``noise`` = its g dW)."""
+    return value + drift0 * dt + noise
 
 
-@nb.njit(cache=True, error_model="numpy")
-def heun_correct(state, drift0, drift1, rows, increments, dt, out):
-    """out = state + (drift0 + drift1) dt / 2 + increments (added on ``rows``)."""
-    n_vars, n = state.shape
-    half = 0.5 * dt
-    for v in range(n_vars):
-        for j in range(n):
-            out[v, j] = state[v, j] + (drift0[v, j] + drift1[v, j]) * half
-    for r in range(rows.shape[0]):
-        v = rows[r]
-        for j in range(n):
-            out[v, j] += increments[r, j]
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def heun_correct(value, drift0, drift1, dt, noise):
+    """X' = X + (f(X) + f(X~)) dt / 2 + g dW, for one component."""
+    return value + (drift0 + drift1) * (0.5 * dt) + noise

@@ -20,6 +20,7 @@ import math
 import numba as nb
 import numpy as np
 
+from . import elementary
 from .grid import corner_weights, face_bilinear, fluid_weights, weighted
 from .params import Config
 
@@ -80,20 +81,27 @@ def response(p1, p2, s):
         return 0.0
     if a > 20.0:
         return 1.0
-    return 1.0 / (1.0 + math.exp(-2.0 * a))
+    return 1.0 / (1.0 + elementary.exp(-2.0 * a))
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
 def bell_pulse(bell_phase, jv):
     """beta(varphi) = exp(J_v (cos varphi - 1)): 1 with the bell closed, small when open."""
-    return math.exp(jv * (math.cos(bell_phase) - 1.0))
+    return elementary.exp(jv * (elementary.sincos(bell_phase)[1] - 1.0))
 
 
 @nb.njit(cache=True, error_model="numpy")
 def bell_pulses(bell_phase, jv, out):
-    """`bell_pulse` of every agent into ``out``."""
+    """`bell_pulse` of every agent into ``out`` (a vectorised loop)."""
     for j in range(bell_phase.shape[0]):
         out[j] = bell_pulse(bell_phase[j], jv)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def headings(theta, sin_out, cos_out):
+    """sin theta and cos theta of every agent (a vectorised loop, shared by all terms)."""
+    for j in range(theta.shape[0]):
+        sin_out[j], cos_out[j] = elementary.sincos(theta[j])
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
@@ -113,30 +121,47 @@ def turn_toward(sin_theta, cos_theta, gx, gy):
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
 def tracer_response(phi, p):
-    """eps_phi = eps_phi0 T(S1, S2, phi) T(S1, S2 - 1, -phi): on for S2 < phi < 1 - S2."""
+    """eps_phi = eps_phi0 T(S1, S2, phi) T(S1, S2 - 1, -phi): on for S2 < phi < 1 - S2.
+
+    Both switches are logistic in the same variable: with e = exp(-2 S1 (phi - S2)) the upper
+    one's exponential is exp(-2 S1 (1 - 2 S2)) / e, so one exp serves both."""
     s1, s2 = p[P_S_PHI1], p[P_S_PHI2]
-    lower = response(s1, s2, phi)
-    if lower == 0.0:
+    a_lower = s1 * (phi - s2)
+    a_upper = s1 * (1.0 - s2 - phi)
+    if a_lower < -20.0 or a_upper < -20.0:  # as in `response`
         return 0.0
-    return p[P_EPS_PHI0] * lower * response(s1, s2 - 1.0, -phi)
+    if a_lower > 20.0:
+        return p[P_EPS_PHI0] * response(s1, s2 - 1.0, -phi)
+    if a_upper > 20.0:
+        return p[P_EPS_PHI0] * response(s1, s2, phi)
+    e_lower = elementary.exp(-2.0 * a_lower)
+    e_upper = elementary.exp(-2.0 * (a_lower + a_upper)) / e_lower
+    return p[P_EPS_PHI0] / ((1.0 + e_lower) * (1.0 + e_upper))
+
+
+def _wall_directions() -> np.ndarray:
+    """delta_n of Appendix A for each corner mask (grid.corner_masks: bit 0 SW, 1 SE, 2 NW,
+    3 NE solid). B0 = north-east, B1 = south-east, B2 = south-west, B3 = north-west (MODEL.md);
+    delta_n points toward the solid corners. Mask 0 (no wall) is unused."""
+    out = np.zeros(16)
+    for mask in range(16):
+        b2, b1, b3, b0 = ((mask >> bit) & 1 for bit in range(4))
+        out[mask] = math.pi * (b0 / 4 - b1 / 4 + b2 * 5 / 4 - b3 * 5 / 4
+                               + b0 * b3 * 1.5 - b1 * b2 * 1.5 - b2 * b3)
+    return out
+
+
+WALL_DIRECTIONS = _wall_directions()
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
-def wall_normal(solid, i0, j0):
-    """(B, delta_n) of Appendix A from the square of cell centres around the agent.
-
-    B0 = north-east, B1 = south-east, B2 = south-west, B3 = north-west corner (MODEL.md);
+def wall_normal(mask):
+    """(B, delta_n) of Appendix A for the corner mask of the agent's square of cell centres.
     B = 1 if any corner is solid (MODEL.md's decision; the paper's polynomial differs only
-    when all four are solid), delta_n points toward the solid corners."""
-    b0 = 1.0 if solid[j0 + 1, i0 + 1] else 0.0
-    b1 = 1.0 if solid[j0, i0 + 1] else 0.0
-    b2 = 1.0 if solid[j0, i0] else 0.0
-    b3 = 1.0 if solid[j0 + 1, i0] else 0.0
-    if b0 + b1 + b2 + b3 == 0.0:
+    when all four are solid)."""
+    if mask == 0:
         return 0.0, 0.0
-    delta_n = math.pi * (b0 / 4.0 - b1 / 4.0 + b2 * 5.0 / 4.0 - b3 * 5.0 / 4.0
-                         + b0 * b3 * 1.5 - b1 * b2 * 1.5 - b2 * b3)
-    return 1.0, delta_n
+    return 1.0, WALL_DIRECTIONS[mask]
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
@@ -171,29 +196,34 @@ def repulsion(j, x, y, radius, nbr_start, nbr_index):
 # -- the whole drift ---------------------------------------------------------------------------
 
 @nb.njit(cache=True, error_model="numpy")
-def drift(state, pulse, out, p, dx, size, solid,
-          tracer, tracer_gx, tracer_gy,
+def drift(state, pulse, sin_t, cos_t, out, p, dx, corner_masks, tracer, tracer_gx, tracer_gy,
           has_flow, u, v, absc_field, gcx_field, gcy_field, nbr_start, nbr_index):
     """d(state)/dt for all agents into ``out`` (5, N).
 
     ``pulse`` (N,) holds beta(varphi) of the state's bell phases (`bell_pulses`): the stepper
     evaluates it once per stage and reuses the corrector's value in the next predictor.
+    ``sin_t``, ``cos_t`` (N,) are scratch for the headings' sin and cos.
     Fields: tracer and its gradient at cell centres (ny, nx); the flow at the stage's time
     (face velocities u (ny, nx+1), v (ny+1, nx), |C| and grad |C| at centres). The Verlet list
-    must be valid for ``state``'s positions."""
-    ny, nx = solid.shape
-    n = state.shape[1]
+    must be valid for ``state``'s positions.
+
+    One loop body rather than a per-agent function: numba's inlining of a function with many
+    array arguments reference-counts each of them per call, which tripled the cost."""
+    ny, nx = tracer.shape
     lam = p[P_LAMBDA]
     use_tracer = p[P_EPS_PHI0] > 0.0
     use_current = p[P_EPS_U0] > 0.0
-    use_vorticity = p[P_EPS_C0] > 0.0
-    for j in range(n):
-        x = state[X, j]
-        y = state[Y, j]
-        theta = state[THETA, j]
-        sin_t = math.sin(theta)
-        cos_t = math.cos(theta)
+    use_vorticity = has_flow and p[P_EPS_C0] > 0.0
+    xs = state[X]
+    ys = state[Y]
+    headings(state[THETA], sin_t, cos_t)
+    for j in range(state.shape[1]):
+        x = xs[j]
+        y = ys[j]
+        sin_j = sin_t[j]
+        cos_j = cos_t[j]
         i0, j0, wx, wy = corner_weights(x, y, dx, nx, ny)
+        mask = corner_masks[j0, i0]
 
         ux = 0.0
         uy = 0.0
@@ -205,32 +235,32 @@ def drift(state, pulse, out, p, dx, size, solid,
         if use_current and speed_u > 0.0:
             # + sign: stable heading is arg(U) + pi, against the current.
             turn += (p[P_EPS_U0] * response(p[P_S_U1], p[P_S_U2], speed_u)
-                     * (sin_t * ux - cos_t * uy) / speed_u)
-        if (has_flow and use_vorticity) or use_tracer:
-            w00, w10, w01, w11 = fluid_weights(solid, i0, j0, wx, wy)
-        if has_flow and use_vorticity:
+                     * (sin_j * ux - cos_j * uy) / speed_u)
+        if use_vorticity or use_tracer:
+            w00, w10, w01, w11 = fluid_weights(mask, wx, wy)
+        if use_vorticity:
             absc = weighted(absc_field, i0, j0, w00, w10, w01, w11)
             gcx = weighted(gcx_field, i0, j0, w00, w10, w01, w11)
             gcy = weighted(gcy_field, i0, j0, w00, w10, w01, w11)
             # + sign: away from rising vorticity.
             turn += (p[P_EPS_C0] * response(p[P_S_C1], p[P_S_C2], absc)
-                     * turn_toward(sin_t, cos_t, gcx, gcy))
+                     * turn_toward(sin_j, cos_j, gcx, gcy))
         if use_tracer:
             eps_phi = tracer_response(weighted(tracer, i0, j0, w00, w10, w01, w11), p)
             if eps_phi > 0.0:
                 gx = weighted(tracer_gx, i0, j0, w00, w10, w01, w11)
                 gy = weighted(tracer_gy, i0, j0, w00, w10, w01, w11)
                 # - sign: up the tracer gradient.
-                turn -= eps_phi * turn_toward(sin_t, cos_t, gx, gy)
-        near_wall, delta_n = wall_normal(solid, i0, j0)
+                turn -= eps_phi * turn_toward(sin_j, cos_j, gx, gy)
+        near_wall, delta_n = wall_normal(mask)
         if near_wall > 0.0:
             # Turn to delta_n + pi, away from the wall, at pi rad/s.
-            turn += math.pi * math.sin(theta - delta_n)
+            turn += math.pi * math.sin(state[THETA, j] - delta_n)
 
         speed = swimming_speed(pulse[j], speed_u, p)
-        rep_x, rep_y = repulsion(j, state[X], state[Y], p[P_RI], nbr_start, nbr_index)
-        out[X, j] = ux + speed * cos_t + rep_x
-        out[Y, j] = uy + speed * sin_t + rep_y
+        rep_x, rep_y = repulsion(j, xs, ys, p[P_RI], nbr_start, nbr_index)
+        out[X, j] = ux + speed * cos_j + rep_x
+        out[Y, j] = uy + speed * sin_j + rep_y
         out[THETA, j] = turn
         out[NOISE, j] = -lam * state[NOISE, j]
         out[BELL, j] = p[P_OMEGA]

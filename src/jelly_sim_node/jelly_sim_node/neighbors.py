@@ -112,16 +112,13 @@ class NeighborList:
         self.ref_x[:] = np.inf
 
 
-@nb.njit(cache=True, error_model="numpy")
-def moved_beyond(x, y, ref_x, ref_y, limit):
-    """True if any agent is further than ``limit`` from its reference position."""
-    limit2 = limit * limit
-    for j in range(x.shape[0]):
-        dx = x[j] - ref_x[j]
-        dy = y[j] - ref_y[j]
-        if not dx * dx + dy * dy <= limit2:  # also true for the inf of a forced build
-            return True
-    return False
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def outside_skin(x, y, ref_x, ref_y, limit2):
+    """True if (x, y) is further than sqrt(``limit2``) from its reference position (the list
+    must be rebuilt); also true for the inf reference of a forced build."""
+    dx = x - ref_x
+    dy = y - ref_y
+    return not dx * dx + dy * dy <= limit2
 
 
 @nb.njit(cache=True, error_model="numpy")

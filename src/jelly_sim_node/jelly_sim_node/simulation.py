@@ -56,9 +56,9 @@ Callback = Callable[["Simulation"], None]
 class Simulation:
     """ABP-jellyfish swarm and tracer in a tank, built from a validated `Config`.
 
-    ``seed`` defaults to ``cfg.run.seed``. The random stream is a PCG64 generator drawn from
-    inside the compiled loop in a fixed order, so a config and a seed give bit-identical
-    output whatever the number of threads (all kernels are serial)."""
+    ``seed`` defaults to ``cfg.run.seed``. The random stream is numpy's SFC64 generator (its
+    fastest normals on our CPUs; period at least 2^64) drawn in a fixed order, so a config and
+    a seed give bit-identical output whatever the number of threads (all kernels are serial)."""
 
     def __init__(self, cfg: Config, seed: int | None = None, flow=None):
         self.cfg = cfg
@@ -76,7 +76,7 @@ class Simulation:
         and the flow from its start (a flow passed to the constructor is kept as it is)."""
         g = self.grid
         self.flow = self._given_flow if self._given_flow is not None else flow_source(self.cfg, g)
-        self.rng = np.random.Generator(np.random.PCG64(self.seed))
+        self.rng = np.random.Generator(np.random.SFC64(self.seed))
         init = model.initial_state(self.cfg, g, self.rng)
         if state is not None:
             if state.ndim != 2 or state.shape[0] != model.N_VARS:
@@ -99,7 +99,11 @@ class Simulation:
         self._drift1 = np.zeros_like(self.state)
         self._pulse = np.zeros(n)
         self._pulse_next = np.zeros(n)
+        self._sin = np.zeros(n)
+        self._cos = np.zeros(n)
         self._source = np.zeros_like(self.tracer)
+        self._kernel_x = np.zeros(g.nx)
+        self._kernel_y = np.zeros(g.ny)
         self._u_mix = np.zeros((g.ny, g.nx + 1))
         self._v_mix = np.zeros((g.ny + 1, g.nx))
         self._absc_mix = np.zeros((g.ny, g.nx))
@@ -162,7 +166,8 @@ class Simulation:
         while done < n_steps:
             steps, needed = stepper.advance(
                 n_steps - done, self.dt, self.time, rows, increments[done:], self.state,
-                self.params, g.dx, g.size, g.solid, g.stencil, self.tracer, self.tracer_gx,
+                self.params, g.dx, g.size, g.solid, g.corner_masks, g.stencil, self.tracer,
+                self.tracer_gx,
                 self.tracer_gy, tr.r_s, tr.c_phi, tr.d_phi, tr.gamma,
                 self.flow.moving, a.time, b.time, a.u, a.v, b.u, b.v,
                 a.abs_vorticity, b.abs_vorticity,
@@ -170,8 +175,9 @@ class Simulation:
                 b.grad_abs_vorticity_x, b.grad_abs_vorticity_y,
                 nl.radius, nl.half_skin, c.cell_size, c.cells_x, c.table_size, c.bucket_start,
                 c.cursor, c.order, c.sorted_x, c.sorted_y, c.bucket_of, nl.start, nl.index,
-                nl.ref_x, nl.ref_y, self._predicted, self._drift0, self._drift1,
-                self._pulse, self._pulse_next, self._source, self._u_mix, self._v_mix,
+                nl.ref_x, nl.ref_y, self._predicted, self._drift0, self._drift1, self._pulse,
+                self._pulse_next, self._sin, self._cos, self._source, self._kernel_x,
+                self._kernel_y, self._u_mix, self._v_mix,
                 self._absc_mix, self._gcx_mix, self._gcy_mix, self._flux_x, self._flux_y,
                 self.counters)
             done += steps

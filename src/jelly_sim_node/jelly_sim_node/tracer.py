@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 
 import numba as nb
-import numpy as np
 
 # The Gaussian deposition kernel is evaluated within KERNEL_CUTOFF * R_s of the agent; beyond,
 # it is below e^-16 of its peak, and the renormalisation over the cells visited keeps the
@@ -21,10 +20,10 @@ KERNEL_CUTOFF = 4.0
 
 
 @nb.njit(cache=True, error_model="numpy")
-def deposit(x, y, dx, r_s, c_phi, solid, source):
+def deposit(x, y, dx, r_s, c_phi, solid, source, wx, wy):
     """Add one bell closure at (x, y) to ``source`` (ny, nx): each fluid cell centre gains
     C_phi K, K = exp(-|x_c - x|^2 / R_s^2) / (pi R_s^2) renormalised over fluid cells so that
-    sum K dx^2 = 1 (no tracer goes into walls)."""
+    sum K dx^2 = 1 (no tracer goes into walls). ``wx`` (nx,), ``wy`` (ny,) are scratch."""
     ny, nx = solid.shape
     reach = KERNEL_CUTOFF * r_s
     i_lo = max(math.floor((x - reach) / dx), 0)
@@ -32,8 +31,6 @@ def deposit(x, y, dx, r_s, c_phi, solid, source):
     j_lo = max(math.floor((y - reach) / dx), 0)
     j_hi = min(math.floor((y + reach) / dx), ny - 1)
     # Separable Gaussian: exp(-(a^2 + b^2)/R^2) = exp(-a^2/R^2) exp(-b^2/R^2).
-    wx = np.empty(i_hi - i_lo + 1)
-    wy = np.empty(j_hi - j_lo + 1)
     for i in range(i_lo, i_hi + 1):
         d = ((i + 0.5) * dx - x) / r_s
         wx[i - i_lo] = math.exp(-d * d)

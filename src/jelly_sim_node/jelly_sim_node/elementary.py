@@ -1,0 +1,70 @@
+"""sin, cos and exp for the hot loops, written so that LLVM vectorises loops over agents.
+
+numba calls libm for `math.sin`/`math.exp` one value at a time (~5 ns each on our CPUs) and
+ships no vector math library, so a loop that calls them never uses SIMD. These are the
+classic fdlibm reductions and polynomials (Cody-Waite argument reduction; the kernel_sin /
+kernel_cos minimax coefficients; a degree-13 Taylor polynomial on |r| <= ln 2 / 2 for exp),
+branch-free so that a loop of them compiles to AVX code: about 1 ulp from libm, checked over
+wide ranges in tests/test_agent_physics.py.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+# pi/2 in three parts: k * PIO2_1 is exact for |k| < 2^20 (|x| < 1.6e6 rad).
+_PIO2_1 = 1.57079632673412561417e+00
+_PIO2_2 = 6.07710050630396597660e-11
+_PIO2_3 = 2.02226624871116645580e-21
+_TWO_OVER_PI = 0.63661977236758134308
+_S1, _S2, _S3 = -1.66666666666666324348e-01, 8.33333333332248946124e-03, -1.98412698298579493134e-04
+_S4, _S5, _S6 = 2.75573137070700676789e-06, -2.50507602534068634195e-08, 1.58969099521155010221e-10
+_C1, _C2, _C3 = 4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015872894767294178e-05
+_C4, _C5, _C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11
+
+_LN2_HI = 6.93147180369123816490e-01
+_LN2_LO = 1.90821492927058770002e-10
+_INV_LN2 = 1.44269504088896338700e+00
+# exp(x) = 2^k exp(r): the 2^k of every normal exponent, looked up rather than bit-built.
+_POW2 = 2.0 ** np.arange(-1022, 1024, dtype=np.float64)
+_EXP_MIN = -708.0  # below, exp(x) < 3.3e-308: returned as 0
+_EXP_MAX = 709.0
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def sincos(x):
+    """(sin x, cos x) for |x| < 1.6e6."""
+    k = math.floor(x * _TWO_OVER_PI + 0.5)
+    r = ((x - k * _PIO2_1) - k * _PIO2_2) - k * _PIO2_3
+    z = r * r
+    s = r + r * z * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
+    c = 1.0 - 0.5 * z + z * z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6)))))
+    # Quadrant k mod 4 from floats (an integer & 3 stops the vectoriser).
+    odd = k * 0.5 != math.floor(k * 0.5)
+    upper = k * 0.25 - math.floor(k * 0.25) >= 0.5  # quadrant 2 or 3
+    a = c if odd else s
+    b = s if odd else c
+    sin_x = -a if upper else a
+    cos_x = -b if upper != odd else b
+    return sin_x, cos_x
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def exp(x):
+    """e^x; 0 below -708, inf above 709."""
+    xc = min(max(x, _EXP_MIN), _EXP_MAX)
+    k = math.floor(xc * _INV_LN2 + 0.5)
+    r = (xc - k * _LN2_HI) - k * _LN2_LO
+    p = 1.0 + r * (1.0 + r * (1.0 / 2 + r * (1.0 / 6 + r * (1.0 / 24 + r * (1.0 / 120 + r * (
+        1.0 / 720 + r * (1.0 / 5040 + r * (1.0 / 40320 + r * (1.0 / 362880 + r * (
+            1.0 / 3628800 + r * (1.0 / 39916800 + r * (1.0 / 479001600
+                                                       + r / 6227020800.0))))))))))))
+    e = p * _POW2[int(k) + 1022]
+    if x < _EXP_MIN:
+        e = 0.0
+    if x > _EXP_MAX:
+        e = math.inf
+    return e
