@@ -1,7 +1,9 @@
 """Cost of the per-frame swarm statistics: milliseconds per frame, per measure and in all.
 
 Targets (issue "Swarm statistics"): one frame of N = 1024 agents, all measures, under 5 ms;
-N = 100000 under 1 s. Single thread (NUMBA_NUM_THREADS=1, no query workers).
+N = 100000 under 1 s. NUMBA_NUM_THREADS=1 and no query workers; "all measures" overlaps the
+Delaunay triangulation with the nearest-neighbour query on a second thread (the default of
+`SwarmStatistics`), and is also timed with everything on one thread.
 
 Frames: N = 1024 uniform in the 72 m start box of the paper's grid 2 (90 m tank, 41 cells,
 R_c = 1 m); N = 100000 at the same agent density (a 711 m box in an 800 m tank) and, as the
@@ -61,12 +63,13 @@ def _time_ms(fn, repeats: int) -> dict[str, float]:
 def _case(positions: np.ndarray, tank: TankGeometry, tracer: np.ndarray,
           repeats: int) -> dict:
     stats = SwarmStatistics(tank, cluster_radius=CLUSTER_RADIUS)
+    one_thread = SwarmStatistics(tank, cluster_radius=CLUSTER_RADIUS, overlap=False)
     no_voronoi = SwarmStatistics(tank, cluster_radius=CLUSTER_RADIUS, voronoi=False)
-    nb = stats.neighbours(positions)
+    nb = one_thread.neighbours(positions)
     nb.delaunay_edges()
 
     def delaunay_fresh():
-        nb._cache.clear()
+        nb._triangulation = None
         return nb.delaunay_edges()
 
     def voronoi_bonds():
@@ -75,8 +78,8 @@ def _case(positions: np.ndarray, tank: TankGeometry, tracer: np.ndarray,
         hexatic_order(nb, "voronoi")
 
     case = {
-        "neighbours (tree + 24-nearest query)": _time_ms(lambda: stats.neighbours(positions),
-                                                         repeats),
+        "neighbours (tree + 24-nearest query)": _time_ms(
+            lambda: one_thread.neighbours(positions), repeats),
         "R (6 nearest)": _time_ms(lambda: mean_square_distance(nb, 6), repeats),
         "hex (24 nearest)": _time_ms(lambda: hexatic_order(nb, 24), repeats),
         "delaunay triangulation": _time_ms(delaunay_fresh, repeats),
@@ -89,6 +92,8 @@ def _case(positions: np.ndarray, tank: TankGeometry, tracer: np.ndarray,
         "density map": _time_ms(lambda: density_map(nb.points, tank), repeats),
         "all measures (SwarmStatistics.compute)": _time_ms(
             lambda: stats.compute(positions, tracer), repeats),
+        "all measures on one thread (overlap=False)": _time_ms(
+            lambda: one_thread.compute(positions, tracer), repeats),
         "all but the Voronoi variants": _time_ms(
             lambda: no_voronoi.compute(positions, tracer), repeats),
     }
@@ -101,7 +106,7 @@ def run(repeats_small: int = 200, repeats_large: int = 5) -> dict:
     tracer = np.random.default_rng(1).uniform(0.0, 1.0, (CELLS, CELLS))
     results: dict = {"machine": {"python": platform.python_version(),
                                  "processor": platform.processor() or platform.machine(),
-                                 "cpus": os.cpu_count(), "threads": 1,
+                                 "cpus": os.cpu_count(), "threads": "1 (+1 for the overlap)",
                                  "load_average": os.getloadavg()[0]}}
     for label, (positions, tank) in _frames().items():
         repeats = repeats_small if positions.shape[0] < 10_000 else repeats_large

@@ -165,6 +165,20 @@ def test_delaunay_and_nearest_lists_give_the_same_clusters(r_c):
     assert parts[0] == parts[1]
 
 
+def test_triangulating_on_the_helper_thread_gives_the_same_measures():
+    rng = np.random.default_rng(4)
+    points = np.concatenate([rng.uniform(5, 85, (600, 2)), rng.normal(40, 1.0, (200, 2))])
+    points[::50] = np.nan
+    tank = TankGeometry.walled(90.0, 41)
+    tracer = rng.uniform(0, 1, (41, 41))
+    a = SwarmStatistics(tank, cluster_radius=1.0, overlap=True).compute(points, tracer)
+    b = SwarmStatistics(tank, cluster_radius=1.0, overlap=False).compute(points, tracer)
+    for name in ("R", "R_voronoi", "hex", "hex_voronoi", "mean_cluster_size", "tracer_ratio"):
+        assert getattr(a, name) == getattr(b, name), name
+    np.testing.assert_array_equal(a.cluster_labels, b.cluster_labels)
+    np.testing.assert_array_equal(a.bond_order_voronoi, b.bond_order_voronoi)
+
+
 # -- freud (padded box: freud has no open boundaries) ---------------------------------------------
 
 def _freud_system(points):

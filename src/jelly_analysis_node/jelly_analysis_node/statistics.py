@@ -39,7 +39,9 @@ direction, so they are left out of the Hex averages.
 
 from __future__ import annotations
 
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numba as nb
 import numpy as np
@@ -116,6 +118,12 @@ class TankGeometry:
         return (np.arange(self.cells) + 0.5) * self.dx
 
 
+@lru_cache(maxsize=1)
+def _triangulator() -> ThreadPoolExecutor:
+    """The one helper thread that triangulates frames (made on first use)."""
+    return ThreadPoolExecutor(1, thread_name_prefix="delaunay")
+
+
 class FrameNeighbours:
     """The neighbours of one frame, found once and shared by all measures.
 
@@ -124,13 +132,18 @@ class FrameNeighbours:
             excluded from every measure and counted in ``n_missing``.
         k_nearest: how many nearest neighbours one ``cKDTree`` query fetches; measures may use
             any k <= k_nearest. Capped at n_agents - 1.
+        triangulate: start the Delaunay triangulation at once, on a helper thread, while
+            this thread runs the nearest-neighbour query (Qhull releases the GIL: on two
+            cores a frame costs the longer of the two, not their sum). Without it the
+            triangulation is made on first use, in the calling thread.
 
     Internally the valid agents are kept in the tree's spatial order (better cache locality
     for the query and the triangulation); ``agent_of_point`` maps back to input rows and
     :meth:`to_agents` scatters per-point results to (N,) arrays with NaN for lost tracks.
     """
 
-    def __init__(self, positions: np.ndarray, k_nearest: int = M_NEAREST) -> None:
+    def __init__(self, positions: np.ndarray, k_nearest: int = M_NEAREST,
+                 triangulate: bool = False) -> None:
         positions = np.asarray(positions, dtype=np.float64)
         if positions.ndim != 2 or positions.shape[1] != 2:
             raise ValueError(f"positions must have shape (N, 2), got {positions.shape}")
@@ -151,6 +164,9 @@ class FrameNeighbours:
         self.x = np.ascontiguousarray(self.points[:, 0])
         self.y = np.ascontiguousarray(self.points[:, 1])
         self._cache: dict[str, object] = {}
+        self._triangulation: Future | None = None
+        if triangulate:
+            self._triangulation = _triangulator().submit(self._triangulate)
         self.agent_of_point = valid_rows[order]
         self._point_of_valid = np.empty(self.n_agents, dtype=np.intp)
         self._point_of_valid[order] = np.arange(self.n_agents)
@@ -195,10 +211,10 @@ class FrameNeighbours:
         agent, even a coincident one, is a vertex; it is also faster than the default
         merging. Collinear frames (and P = 2) fall back to the 1-D Delaunay graph: each
         agent linked to its neighbours along the line."""
-        edges = self._cache.get("delaunay_edges")
-        if edges is None:
-            edges = self._cache["delaunay_edges"] = self._triangulate()
-        return edges
+        if self._triangulation is None:
+            self._triangulation = Future()
+            self._triangulation.set_result(self._triangulate())
+        return self._triangulation.result()
 
     def _triangulate(self) -> np.ndarray:
         p = self.n_agents
@@ -238,7 +254,7 @@ class FrameNeighbours:
         dense = (np.empty(0, dtype=np.intp) if complete
                  else np.flatnonzero(distance[:, -1] < radius))
         if method == "auto":
-            method = ("delaunay" if "delaunay_edges" in self._cache
+            method = ("delaunay" if self._triangulation is not None
                       or dense.size > 0.05 * self.n_agents else "nearest")
         if method == "delaunay":
             edges = self.delaunay_edges()
@@ -583,6 +599,8 @@ class SwarmStatistics:
         cluster_radius: R_c [m], links shorter than this join clusters (default 0.5 m,
             the paper's grid 1; 1 m on grid 2).
         voronoi: also compute R and Hex over the Delaunay neighbours (one triangulation).
+        overlap: triangulate on a helper thread during the nearest-neighbour query (see
+            `FrameNeighbours`); False keeps every frame on the calling thread.
 
     Example::
 
@@ -593,7 +611,7 @@ class SwarmStatistics:
 
     def __init__(self, tank: TankGeometry | None = None, *, n_nearest: int = N_NEAREST,
                  m_nearest: int = M_NEAREST, cluster_radius: float = 0.5,
-                 voronoi: bool = True) -> None:
+                 voronoi: bool = True, overlap: bool = True) -> None:
         if n_nearest < 1 or m_nearest < 1:
             raise ValueError(f"n_nearest and m_nearest must be >= 1, got {n_nearest}, "
                              f"{m_nearest}")
@@ -604,10 +622,12 @@ class SwarmStatistics:
         self.m_nearest = int(m_nearest)
         self.cluster_radius = float(cluster_radius)
         self.voronoi = bool(voronoi)
+        self.overlap = bool(overlap)
 
     def neighbours(self, positions: np.ndarray) -> FrameNeighbours:
         """The shared neighbour query for one frame."""
-        return FrameNeighbours(positions, k_nearest=max(self.n_nearest, self.m_nearest))
+        return FrameNeighbours(positions, k_nearest=max(self.n_nearest, self.m_nearest),
+                               triangulate=self.voronoi and self.overlap)
 
     def compute(self, positions: np.ndarray, tracer: np.ndarray | None = None) -> FrameMetrics:
         """All measures for one frame.
