@@ -164,45 +164,54 @@ def wall_normal(mask):
     return 1.0, WALL_DIRECTIONS[mask]
 
 
-@nb.njit(cache=True, error_model="numpy", inline="always")
-def repulsion(j, x, y, radius, nbr_start, nbr_index):
-    """(1/N^a) sum_k I(x_k, x_j), I = d_hat (1 - R_i/|d|), d = x_k - x_j, over |d| < R_i.
+@nb.njit(cache=True, error_model="numpy")
+def repulsion(x, y, radius, nbr_start, nbr_index, rep_x, rep_y, rep_n):
+    """(1/N^a) sum_k I(x_k, x_j), I = d_hat (1 - R_i/|d|), d = x_k - x_j, over |d| < R_i, of
+    every agent j into ``rep_x``, ``rep_y``; ``rep_n`` (N,) is scratch for N^a.
 
-    Candidates come from the Verlet list of agent j (neighbors.py)."""
-    xj = x[j]
-    yj = y[j]
+    The Verlet list (neighbors.py) holds each pair once: its term is added to one agent and
+    subtracted from the other (I is odd in d), half the work of a per-agent sum. Sums run
+    in list order, so runs stay bit-reproducible."""
     r2max = radius * radius
     core = CORE_FRACTION * radius
-    sum_x = 0.0
-    sum_y = 0.0
-    count = 0
-    for k in range(nbr_start[j], nbr_start[j + 1]):
-        other = nbr_index[k]
-        dx = x[other] - xj
-        dy = y[other] - yj
-        r2 = dx * dx + dy * dy
-        if r2 < r2max:
-            count += 1
-            r = math.sqrt(r2)
-            if r > COINCIDENT_DISTANCE:
-                f = (1.0 - radius / max(r, core)) / r
-                sum_x += f * dx
-                sum_y += f * dy
-    if count == 0:
-        return 0.0, 0.0
-    return sum_x / count, sum_y / count
+    rep_x[:] = 0.0
+    rep_y[:] = 0.0
+    rep_n[:] = 0.0
+    for j in range(x.shape[0]):
+        xj = x[j]
+        yj = y[j]
+        for k in range(nbr_start[j], nbr_start[j + 1]):
+            other = nbr_index[k]
+            dx = x[other] - xj
+            dy = y[other] - yj
+            r2 = dx * dx + dy * dy
+            if r2 < r2max:
+                rep_n[j] += 1.0
+                rep_n[other] += 1.0
+                r = math.sqrt(r2)
+                if r > COINCIDENT_DISTANCE:
+                    # (1 - R_i / |d|) / |d|, capped in the core
+                    f = (r - radius) / r2 if r > core else (1.0 - radius / core) / r
+                    rep_x[j] += f * dx
+                    rep_y[j] += f * dy
+                    rep_x[other] -= f * dx
+                    rep_y[other] -= f * dy
+    for j in range(x.shape[0]):
+        if rep_n[j] > 0.0:
+            rep_x[j] /= rep_n[j]
+            rep_y[j] /= rep_n[j]
 
 
 # -- the whole drift ---------------------------------------------------------------------------
 
 @nb.njit(cache=True, error_model="numpy")
-def drift(state, pulse, sin_t, cos_t, out, p, dx, corner_masks, tracer, tracer_gx, tracer_gy,
+def drift(state, pulse, work, out, p, dx, corner_masks, tracer, tracer_gx, tracer_gy,
           has_flow, u, v, absc_field, gcx_field, gcy_field, nbr_start, nbr_index):
     """d(state)/dt for all agents into ``out`` (5, N).
 
     ``pulse`` (N,) holds beta(varphi) of the state's bell phases (`bell_pulses`): the stepper
     evaluates it once per stage and reuses the corrector's value in the next predictor.
-    ``sin_t``, ``cos_t`` (N,) are scratch for the headings' sin and cos.
+    ``work`` (5, N) is scratch: the headings' sin and cos, and the repulsion (`repulsion`).
     Fields: tracer and its gradient at cell centres (ny, nx); the flow at the stage's time
     (face velocities u (ny, nx+1), v (ny+1, nx), |C| and grad |C| at centres). The Verlet list
     must be valid for ``state``'s positions.
@@ -216,7 +225,9 @@ def drift(state, pulse, sin_t, cos_t, out, p, dx, corner_masks, tracer, tracer_g
     use_vorticity = has_flow and p[P_EPS_C0] > 0.0
     xs = state[X]
     ys = state[Y]
+    sin_t, cos_t, rep_x, rep_y = work[0], work[1], work[2], work[3]
     headings(state[THETA], sin_t, cos_t)
+    repulsion(xs, ys, p[P_RI], nbr_start, nbr_index, rep_x, rep_y, work[4])
     for j in range(state.shape[1]):
         x = xs[j]
         y = ys[j]
@@ -258,9 +269,8 @@ def drift(state, pulse, sin_t, cos_t, out, p, dx, corner_masks, tracer, tracer_g
             turn += math.pi * math.sin(state[THETA, j] - delta_n)
 
         speed = swimming_speed(pulse[j], speed_u, p)
-        rep_x, rep_y = repulsion(j, xs, ys, p[P_RI], nbr_start, nbr_index)
-        out[X, j] = ux + speed * cos_j + rep_x
-        out[Y, j] = uy + speed * sin_j + rep_y
+        out[X, j] = ux + speed * cos_j + rep_x[j]
+        out[Y, j] = uy + speed * sin_j + rep_y[j]
         out[THETA, j] = turn
         out[NOISE, j] = -lam * state[NOISE, j]
         out[BELL, j] = p[P_OMEGA]

@@ -1,7 +1,8 @@
 """Neighbour search for the short-range repulsion, O(N): Verlet lists built from cell lists.
 
-A Verlet list holds, per agent, every other agent within ``R_i + skin`` at the time it was
-built (the reference positions). While no agent has moved more than skin / 2 from its
+A Verlet list holds every pair of agents within ``R_i + skin`` at the time it was built (the
+reference positions), once: under the lower index of the two (a half list, so that each
+pair's force is computed once and given to both). While no agent has moved more than skin / 2 from its
 reference, every pair closer than R_i is in the list, so the list is exact; it is rebuilt as
 soon as one agent moves further (checked before every drift evaluation, predictor included).
 Agents move ~1.5 mm per step, so a list serves ~15-30 steps.
@@ -164,7 +165,7 @@ def build_neighbor_list(x, y, radius, cell_size, cells_x, table_size, bucket_sta
                     continue
             for k in range(bucket_start[bk], bucket_start[bk + 1]):
                 other = order[k]
-                if other == j:
+                if other <= j:
                     continue
                 dx = sorted_x[k] - xj
                 dy = sorted_y[k] - yj

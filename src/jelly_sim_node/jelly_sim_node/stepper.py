@@ -31,8 +31,7 @@ def advance(n_steps, dt, t0, noise_rows, increments, state, p, dx, size, solid, 
             has_flow, t_a, t_b, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
             nbr_radius, half_skin, cell_size, cells_x, table_size, bucket_start, cursor, order,
             sorted_x, sorted_y, bucket_of, nbr_start, nbr_index, ref_x, ref_y,
-            predicted, drift0, drift1, pulse, pulse_next, sin_t, cos_t, source, kernel_x,
-            kernel_y,
+            predicted, drift0, drift1, pulse, pulse_next, work, source, kernel_x, kernel_y,
             u_mix, v_mix, absc_mix, gcx_mix, gcy_mix, flux_x, flux_y, counters):
     """Advance ``state`` (5, N) and ``tracer`` (ny, nx) in place by ``n_steps`` steps from t0.
 
@@ -76,7 +75,7 @@ def advance(n_steps, dt, t0, noise_rows, increments, state, p, dx, size, solid, 
         if has_flow:  # the flow at t, blended once per stage rather than per agent
             _blend_flow(w0, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
                         u_mix, v_mix, absc_mix, gcx_mix, gcy_mix)
-        drift(state, pulse, sin_t, cos_t, drift0, p, dx, corner_masks, tracer, tracer_gx,
+        drift(state, pulse, work, drift0, p, dx, corner_masks, tracer, tracer_gx,
               tracer_gy, has_flow, u_mix, v_mix, absc_mix, gcx_mix, gcy_mix, nbr_start,
               nbr_index)
         stale = False
@@ -103,7 +102,7 @@ def advance(n_steps, dt, t0, noise_rows, increments, state, p, dx, size, solid, 
         if has_flow:  # ... and at t + dt
             _blend_flow(w1, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
                         u_mix, v_mix, absc_mix, gcx_mix, gcy_mix)
-        drift(predicted, pulse_next, sin_t, cos_t, drift1, p, dx, corner_masks, tracer,
+        drift(predicted, pulse_next, work, drift1, p, dx, corner_masks, tracer,
               tracer_gx, tracer_gy, has_flow, u_mix, v_mix, absc_mix, gcx_mix, gcy_mix,
               nbr_start, nbr_index)
         stale = False
