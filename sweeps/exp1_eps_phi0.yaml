@@ -30,7 +30,7 @@ snapshots: []                  # Fig. 5a-d: the run's most clustered state (tau*
 snapshot_at_tau: true
 run_files: keep                # ~0.9 MB per simulated minute per run; 64 runs ~ 850 MB
 figures:
-  panels: [summary, snapshots, timeseries, csd]
+  panels: [summary, snapshots, timeseries, csd_time, csd]
   x: eps_phi0
   xscale: log
   snapshots: {show: [tau_R]}

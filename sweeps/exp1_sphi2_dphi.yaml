@@ -32,11 +32,13 @@ snapshots: [100]               # Fig. 3a is taken at 100 s
 snapshot_at_tau: true          # Fig. 7: at the clustering time tau*_R
 run_files: keep                # 336 runs ~ 4.5 GB
 figures:
-  panels: [summary, times, transients, csd, snapshots, timeseries]
+  panels: [summary, times, transients, clusters, csd_time, csd, snapshots, timeseries]
   x: s_phi2
   series: d_phi
   transients: {select: {d_phi: 0.001}}
-  csd: {select: {s_phi2: 0.01, d_phi: 0.001}}
+  csd: {select: {s_phi2: 0.01, d_phi: 0.001}}        # Fig. 3c
+  csd_time: {select: {s_phi2: 0.01, d_phi: 0.001}}   # Fig. 3b
+  clusters: {select: {s_phi2: 0.01, d_phi: 0.001}, time: 100}   # Fig. 3a
   snapshots: {show: [tau_R], rows: d_phi}
 quick:                         # smoke variant (run by the tests): 4 tasks of 40 s
   runs: 1

@@ -34,7 +34,7 @@ snapshots: [1800, 3600]        # Fig. 8a-d: 7200 s (the final frame)
 snapshot_at_tau: true
 run_files: drop
 figures:
-  panels: [summary, snapshots, timeseries, csd]
+  panels: [summary, snapshots, timeseries, csd_time, csd]
   x: gamma
   gamma_crit: true
   snapshots: {show: [final]}

@@ -87,6 +87,31 @@ def test_known_answers_survive_the_pipeline(tmp_path):
         assert float(m["mean_cluster_size_window"]) == pytest.approx(8 / 5)
 
 
+def test_time_resolved_csd_averages_to_the_windowed_csd(tmp_path):
+    """rho_c(K, t) in bins of 3 frames (1.5 s, about 300 s / 200): its sample-weighted mean
+    over the bins that tile a window is that window's csd (same per-cluster normalisation)."""
+    times = np.arange(0.0, 300.0, 0.5)
+    runs = [write_run(tmp_path / f"run{k}.nc", *swarm(k, times=times, contract=0.6),
+                      times=times) for k in range(2)]
+    out = tmp_path / "metrics.nc"
+    # bins start 0.25 s before the frames 0, 1.5, 3, ...: 30 s is the first frame of a bin,
+    # 100 s the last frame of one
+    assert main(["analyze", *map(str, runs), "--rc", "0.8", "--window", "30", "100",
+                 "--out", str(out), "--quiet"]) == 0
+    with xr.open_dataset(out) as m:
+        rho, samples = m["csd_over_time"], m["csd_time_samples"]
+        assert rho.dims == ("csd_time", "cluster_size") and rho.attrs["units"] == "1"
+        assert m["csd_time"].attrs["units"] == "s"
+        assert m["csd_time"].attrs["bin_width"] == pytest.approx(1.5)
+        assert m.sizes["csd_time"] == 200 and (samples.values == 6).all()  # 3 frames, 2 runs
+        np.testing.assert_allclose(rho.sum("cluster_size"), 1.0, rtol=1e-12)
+        inside = (m["csd_time"] >= 30) & (m["csd_time"] <= 100)
+        assert int(samples[inside].sum()) == 2 * 141  # frames 30, 30.5, ..., 100 of 2 runs
+        window_mean = (rho * samples)[inside].sum("csd_time") / samples[inside].sum()
+        np.testing.assert_allclose(window_mean, m["csd"], rtol=1e-12, atol=1e-15)
+        assert not np.allclose(rho[inside].values, m["csd"].values)  # the CSD does vary
+
+
 def test_nan_positions_are_counted_per_frame_not_propagated(tmp_path):
     x, y = swarm(3)
     x[10, :5] = np.nan

@@ -207,6 +207,23 @@ def test_results_agree_with_the_per_run_files(finished):
         csd = point["csd"].values[: direct.sizes["cluster_size"]]
         np.testing.assert_allclose(csd, direct["csd"].values, rtol=1e-12)
         assert np.all(point["csd"].values[direct.sizes["cluster_size"]:] == 0)
+        # rho_c(K, t), run-averaged, gathered as combine_runs makes it; over the bins that
+        # tile a window (0.5 s bins: one frame each here) it averages to that window's csd
+        width = direct.sizes["cluster_size"]
+        assert res["csd_over_time"].dims == ("eps_phi0", "behaviour", "csd_time",
+                                             "cluster_size")
+        np.testing.assert_allclose(point["csd_over_time"].values[:, :width],
+                                   direct["csd_over_time"].values, rtol=1e-12)
+        rho, samples = point["csd_over_time"], point["csd_time_samples"]
+        for name, (t0, t1) in (("csd", (2.0, 8.0)), ("csd_onset", (0.0, 2.0))):
+            inside = (point["csd_time"] >= t0) & (point["csd_time"] <= t1)
+            mean = (rho * samples)[inside].sum("csd_time") / samples[inside].sum()
+            np.testing.assert_allclose(mean, point[name], rtol=1e-12, atol=1e-15,
+                                       err_msg=name)
+        with xr.open_dataset(tasks[0].metrics_file) as task_file:  # per task: the one run
+            np.testing.assert_allclose(
+                task_file["csd_over_time"].values,
+                an.combine_runs(runs[:1], cluster_radius=0.5)["csd_over_time"].values)
         onset = np.mean([np.mean(r.series["mean_cluster_size"][r.times <= 2.0]) for r in runs])
         assert float(point["mean_cluster_size_window_onset"]) == pytest.approx(onset)
         # the point's ensemble file is what `jelly-sim analyze` would write for these runs

@@ -23,7 +23,11 @@ Extremes, from the smoothed ensemble-mean (normalised) series (searched over all
 tau_hex, R_voronoi_max, tau_R_voronoi, hex_voronoi_max, tau_hex_voronoi, tracer_ratio_max,
 tau_tracer_ratio`` (and ``..._run(run)`` from each smoothed run); ``R_min_absolute`` [m].
 Cluster-size distribution: ``csd(cluster_size)`` averaged over the window and the runs,
-``csd_run(run, cluster_size)``, ``csd_time(time, cluster_size)``; windowed means
+``csd_run(run, cluster_size)``; over time ``csd_over_time(csd_time, cluster_size)`` (paper
+Fig. 3b), the same per-cluster fractions averaged over the frames of time bins of about
+duration / 200 (a whole number of frames, width in the ``csd_time`` attribute ``bin_width``)
+and the runs, with the sample counts ``csd_time_samples(csd_time)`` (the ``csd`` of a window
+the bins tile is their sample-weighted mean); windowed means
 ``mean_cluster_size_window`` etc. Density: ``density(y, x)`` [1/m^2], time-averaged and
 ensemble-averaged, ``density_run(run, y, x)``, with ``solid(y, x)``.
 """
@@ -392,14 +396,25 @@ def combine_runs(runs: Sequence[RunSeries], *, cluster_radius: float,
     with np.errstate(invalid="ignore", divide="ignore"):
         ensemble_csd = (np.nansum(csd_runs * frames_used[:, None], axis=0)
                         / frames_used.sum()) if frames_used.sum() else np.full(width, np.nan)
-        frame_csd = csd_sum / csd_frames[:, None]
+    # rho_c(K, t) in time bins (files stay small): the mean over the bin's (run, frame)
+    # samples, so csd is the sample-weighted mean of the bins that tile its window.
+    bin_of, bin_centres, bin_width = ts.time_bins(times)
+    binned_sum = np.zeros((bin_centres.size, width))
+    binned_samples = np.zeros(bin_centres.size)
+    np.add.at(binned_sum, bin_of, csd_sum)
+    np.add.at(binned_samples, bin_of, csd_frames)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        binned_csd = binned_sum / binned_samples[:, None]
     window_text = f"{csd_window[0]:g}-{csd_window[1]:g} s"
     put("csd", ("cluster_size",), ensemble_csd[1:], "1",
         f"rho_c(K): fraction of clusters of size K, averaged over {window_text} and the runs")
     put("csd_run", ("run", "cluster_size"), csd_runs[:, 1:], "1",
         f"rho_c(K) of each run over {window_text}")
-    put("csd_time", ("time", "cluster_size"), frame_csd[:, 1:].astype(np.float32), "1",
-        "rho_c(K) per frame, ensemble mean")
+    put("csd_over_time", ("csd_time", "cluster_size"), binned_csd[:, 1:], "1",
+        f"rho_c(K, t): fraction of clusters of size K, averaged over the frames of a "
+        f"{bin_width:g} s time bin and the runs")
+    put("csd_time_samples", ("csd_time",), binned_samples, "1",
+        "(run, frame) samples with clusters averaged in each time bin of csd_over_time")
     for name in WINDOWED:
         per_run = data[f"{name}_run"][1]
         mean, std = ts.windowed_mean(per_run, times, csd_window)
@@ -421,6 +436,8 @@ def combine_runs(runs: Sequence[RunSeries], *, cluster_radius: float,
     coords = {
         "time": ("time", times, {"units": "s", "long_name": "time"}),
         "run": ("run", np.arange(len(runs), dtype=np.int32)),
+        "csd_time": ("csd_time", bin_centres, {"units": "s", "long_name": "centre of the "
+                     "time bin of csd_over_time", "bin_width": bin_width}),
         "cluster_size": ("cluster_size", sizes.astype(np.int32),
                          {"units": "1", "long_name": "K: agents in a cluster"}),
         "x_centre": ("x", tank.x_centres, {"units": "m", "long_name": "x of cell centres"}),
@@ -497,6 +514,13 @@ def write_metrics(metrics: xr.Dataset, path: str | Path) -> Path:
 
 
 # -- plots ------------------------------------------------------------------------------------------
+
+def csd_time_edges(csd_time: xr.DataArray) -> np.ndarray:
+    """(B + 1,) edges [s] of the time bins of ``csd_over_time`` from their centres."""
+    centres = np.asarray(csd_time.values, dtype=np.float64)
+    width = float(csd_time.attrs.get("bin_width", np.diff(centres[:2]).sum() or 1.0))
+    return np.concatenate([centres - width / 2, centres[-1:] + width / 2])
+
 
 def plot_metrics(metrics: xr.Dataset | str | Path, out_dir: str | Path | None = None
                  ) -> list[Path]:
@@ -612,14 +636,12 @@ def plot_metrics(metrics: xr.Dataset | str | Path, out_dir: str | Path | None = 
     ax_csd.set_ylabel("rho_c(K)")
     ax_csd.set_title(f"(a) CSD over {float(window[0]):g}-{float(window[-1]):g} s")
     ax_csd.legend(fontsize=8)
-    frame_csd = np.ma.masked_invalid(np.where(ds["csd_time"].values > 0,
-                                              ds["csd_time"].values, np.nan))
-    if frame_csd.count() and sizes.size:
+    binned = np.ma.masked_invalid(np.where(ds["csd_over_time"].values > 0,
+                                           ds["csd_over_time"].values, np.nan))
+    if binned.count() and sizes.size:
         edges_k = np.concatenate([sizes - 0.5, [sizes[-1] + 0.5]])
-        mid = (t[1:] + t[:-1]) / 2 if t.size > 1 else t
-        step = t[1] - t[0] if t.size > 1 else 1.0
-        edges_t = np.concatenate([[t[0] - step / 2], mid, [t[-1] + step / 2]])
-        mesh = ax_time.pcolormesh(edges_t, edges_k, frame_csd.T, norm=LogNorm())
+        mesh = ax_time.pcolormesh(csd_time_edges(ds["csd_time"]), edges_k, binned.T,
+                                  norm=LogNorm())
         fig.colorbar(mesh, ax=ax_time, label="rho_c(K)")
         ax_time.set_yscale("log")
     for edge in window:

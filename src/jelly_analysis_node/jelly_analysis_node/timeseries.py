@@ -9,8 +9,9 @@ The paper's chain for a plotted series q(t), as implemented by ``jelly_analysis_
    ensemble mean (:func:`extreme`).
 
 The cluster-size distribution is averaged over a time window (default 30-200 s, the paper's
-"maintenance of clusters" phase) with :func:`windowed_distribution`, and density maps with
-:func:`time_average`. All functions take plain arrays; times are in seconds.
+"maintenance of clusters" phase) with :func:`windowed_distribution` and over the time bins of
+:func:`time_bins` for rho_c(K, t); density maps with :func:`time_average`. All functions take
+plain arrays; times are in seconds.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from scipy.ndimage import convolve1d
 SMOOTHING_WINDOW = 20.0  # [s], the paper's kernel smoother
 NORMALISATION_SPAN = 5.0  # [s], "the value near t = 0": mean over the first 5 s
 CSD_WINDOW = (30.0, 200.0)  # [s], the paper's cluster-maintenance window
+CSD_TIME_BINS = 200  # about this many time bins for rho_c(K, t) (paper Fig. 3b)
 KERNEL_TRUNCATE = 4.0  # Gaussian cut at 4 standard deviations (weight < 3.4e-4)
 
 
@@ -186,6 +188,29 @@ def windowed_distribution(size_counts: np.ndarray, times: np.ndarray,
     if frames.shape[0] == 0:
         return np.full(counts.shape[-1], np.nan)
     return frames.mean(axis=0)
+
+
+def time_bins(times: np.ndarray, n_bins: int = CSD_TIME_BINS
+              ) -> tuple[np.ndarray, np.ndarray, float]:
+    """Consecutive time bins of a whole number m of frames, m dt about (t_end - t0) / n_bins.
+
+    A bin spans [t0 - dt/2 + k w, t0 - dt/2 + (k + 1) w), w = m dt (dt the median frame
+    interval, w >= dt), so each frame lies mid-bin (no edge rounding) and bins that start at
+    a window's first frame and end at its last hold exactly the window's frames.
+
+    Returns:
+        (bin index of each frame (T,), bin centres (B,) [s], bin width w [s]).
+    """
+    times = np.asarray(times, dtype=np.float64)
+    if times.size == 0:
+        return np.empty(0, dtype=np.intp), np.empty(0), 1.0
+    dt = float(np.median(np.diff(times))) if times.size > 1 else 1.0
+    span = float(times[-1] - times[0])
+    width = dt * max(1, round(span / n_bins / dt))
+    start = times[0] - dt / 2
+    index = np.floor((times - start) / width).astype(np.intp)
+    centres = start + (np.arange(index[-1] + 1) + 0.5) * width
+    return index, centres, width
 
 
 def windowed_mean(values: np.ndarray, times: np.ndarray,

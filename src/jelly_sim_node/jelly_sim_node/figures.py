@@ -14,13 +14,18 @@ panel (file suffix)       content (paper figure)
 ``transients``            phi_J (dashed) and phi_tank (solid) against time with the
                           analytic slope J, tau_sat = 1/J and the range of tau*_R (Fig. 6a)
 ``times``                 tau*_R and tau*_Phi against the swept parameter (Fig. 6b)
+``clusters``              a swarm snapshot, each cluster (links < R_c) in its own colour,
+                          solitary agents grey (Fig. 3a)
+``csd_time``              rho_c(K, t), the run-averaged CSD in time bins, as a colour map
+                          with the averaging windows dashed (Fig. 3b)
 ``csd``                   cluster-size distributions on log axes in the analysis windows
-                          with a log-normal fit, and the CSD over time (Fig. 3b-c)
+                          with a log-normal fit (Fig. 3c)
 ``snapshots``             swarm over the tracer, the recruitment region
                           S_phi2 < phi < 1 - S_phi2 marked, flow arrows where the flow
                           moves (Figs. 5a-d, 7, 8a-d, 11, 12a-f)
 ``flow``                  |C| with the flow, and the decision regions |U| > S_U2
-                          (counter-current) and |C| > S_C2 (turbulence avoidance) (Fig. 10)
+                          (counter-current) and |C| > S_C2 (turbulence avoidance) with the
+                          turning shock (:func:`turning_shock`) (Fig. 10)
 ``density``               time-averaged density maps rho-bar (Fig. 12g-l)
 ``timeseries``            R, Hex, Phi and N against time for every point (overview)
 ========================  ==============================================================
@@ -38,6 +43,8 @@ The ``figures:`` block (all optional)::
       gamma_crit: true                    # mark Gamma_crit = J / S_phi2 on the x axis
       transients: {select: {d_phi: 0.001}}
       csd: {select: {s_phi2: 0.01, d_phi: 0.001}}
+      csd_time: {select: {...}}           # (default: the csd selection, one point for Fig. 3)
+      clusters: {select: {...}, time: 100}  # the snapshot nearest 100 s (default: csd's)
       snapshots: {show: [tau_R], rows: d_phi, select: {...}}
       flow: {select: {behaviour: all}, time: 4800}
 
@@ -56,8 +63,8 @@ from typing import Any
 
 import numpy as np
 
-PANELS = ("summary", "transients", "times", "csd", "snapshots", "flow", "density",
-          "timeseries")
+PANELS = ("summary", "transients", "times", "clusters", "csd_time", "csd", "snapshots", "flow",
+          "density", "timeseries")
 #: The paper's log-normal CSD of Fig. 3c: ln K with mean 0.3 and standard deviation 0.45.
 PAPER_LOGNORMAL = (0.3, 0.45)
 DPI = 130
@@ -357,9 +364,17 @@ def fig_summary(ds, h, out: Path, stem: str) -> list[Path]:
     return [_save(fig, out / f"{stem}_summary.png")]
 
 
-def _window_text(ds, which: str) -> str:
+def _windows(ds) -> dict[str, tuple[float, float]]:
+    """The sweep's averaging windows: the CSD window ('clustering') and the named ones."""
     sweep = json.loads(ds.attrs.get("sweep_json", "{}"))
-    w = (sweep.get("analysis") or {}).get("windows", {}).get(which)
+    window = np.atleast_1d(ds.attrs.get("csd_window", [np.nan, np.nan]))
+    named = (sweep.get("analysis") or {}).get("windows") or {}
+    return {"clustering": (float(window[0]), float(window[-1])),
+            **{k: (float(v[0]), float(v[1])) for k, v in named.items()}}
+
+
+def _window_text(ds, which: str) -> str:
+    w = _windows(ds).get(which)
     return f"{w[0]:g}-{w[1]:g} s" if w else which
 
 
@@ -484,18 +499,72 @@ def _integer_log_axis(axis) -> None:
     axis.set_minor_formatter(NullFormatter())
 
 
-def fig_csd(ds, h, out: Path, stem: str) -> list[Path]:
-    """Fig. 3b-c: the CSD in each window on log axes with a log-normal fit; CSD over time."""
+def _fig3_selection(h, panel: str) -> dict[str, Any] | None:
+    """Fig. 3 shows one point: ``figures.<panel>.select``, else the csd panel's."""
+    return (h.get(panel) or {}).get("select", (h.get("csd") or {}).get("select"))
+
+
+def _fig3_point(ds, h, panel: str):
+    """The point of :func:`_fig3_selection` (the first remaining one if that leaves several):
+    (point dataset, label)."""
+    chosen = _fig3_selection(h, panel)
+    sub = select(ds, chosen)
+    coords, sub = next(point_iter(sub, [a for a in axes_of(sub) if a in sub.dims]))
+    return sub, label_of({**(chosen or {}), **coords})
+
+
+#: Window colours as in the paper's Fig. 3 (onset green, clustering red; end blue as in 3c).
+WINDOW_COLOURS = {"onset": "tab:green", "clustering": "tab:red", "end": "tab:blue"}
+
+
+def fig_csd_time(ds, h, out: Path, stem: str) -> list[Path]:
+    """Fig. 3b: rho_c(K, t) (``csd_over_time``: per-cluster fractions averaged over the frames
+    of each time bin and the runs) on a log K axis and log colours; dashed lines: the
+    averaging windows of ``csd`` (Fig. 3c)."""
+    from jelly_analysis_node.analyze import csd_time_edges
     from matplotlib.colors import LogNorm
 
-    spec = h.get("csd") or {}
-    sub = select(ds, spec.get("select"))
-    rest = [a for a in axes_of(sub) if a in sub.dims]
-    coords, sub = next(point_iter(sub, rest))  # the first remaining point
-    label = label_of({**(spec.get("select") or {}), **coords})
+    if "csd_over_time" not in ds:
+        raise FigureError("csd_time: no csd_over_time in the results (written since the "
+                          "time-binned CSD; re-gather with `jelly-sim sweep --aggregate-only`)")
+    sub, label = _fig3_point(ds, h, "csd_time")
+    rho = np.asarray(sub["csd_over_time"].values, dtype=float)
+    rho = np.ma.masked_invalid(np.where(rho > 0, rho, np.nan))
+    if not rho.count():
+        raise FigureError(f"csd_time: no clusters at {label or 'the point'}")
+    largest = int(np.nonzero(rho.count(axis=0))[0].max()) + 1
+    edges_k = np.arange(0.5, largest + 1.0)
+    edges_t = csd_time_edges(sub["csd_time"])
+    fig = _figure(8, 4.8)
+    ax = fig.subplots()
+    mesh = ax.pcolormesh(edges_t, edges_k, rho[:, :largest].T, norm=LogNorm(),
+                         cmap="magma_r", shading="flat")
+    fig.colorbar(mesh, ax=ax, label="rho_c(K): fraction of clusters, mean of the runs (log)")
+    ax.set_yscale("log")
+    ax.set_ylim(0.5, largest + 0.5)
+    _integer_log_axis(ax.yaxis)
+    for name, (t0, t1) in sorted(_windows(ds).items(), key=lambda item: item[1]):
+        for k, edge in enumerate((t0, t1)):
+            ax.axvline(edge, color=WINDOW_COLOURS.get(name, "0.4"), ls="--", lw=1.2,
+                       label=f"{name} window {t0:g}-{t1:g} s" if k == 0 else None)
+    ax.set_xlim(edges_t[0], edges_t[-1])
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("cluster size K (agents)")
+    width = float(sub["csd_time"].attrs.get("bin_width", np.nan))
+    ax.set_title(f"(b) CSD over time in {width:g} s bins, R_c = "
+                 f"{float(ds.attrs.get('cluster_radius', np.nan)):g} m", fontsize=10)
+    fig.legend(fontsize=8, loc="outside lower center", ncol=3,
+               title="dashed: averaging windows of the CSDs (Fig. 3c)", title_fontsize=8)
+    _suptitle(fig, f"{_title(ds)}; {label}", fontsize=9)
+    return [_save(fig, out / f"{stem}_csd_time.png")]
+
+
+def fig_csd(ds, h, out: Path, stem: str) -> list[Path]:
+    """Fig. 3c: the CSD in each window on log axes with a log-normal fit."""
+    sub, label = _fig3_point(ds, h, "csd")
     sizes = sub["cluster_size"].values
-    fig = _figure(12, 4.6)
-    ax, ax_t = fig.subplots(1, 2)
+    fig = _figure(7.5, 4.8)
+    ax = fig.subplots()
     window = np.atleast_1d(ds.attrs.get("csd_window", [np.nan, np.nan]))
     curves = [("onset", "csd_onset", "k"), ("clustering", "csd", "tab:red"),
               ("end", "csd_end", "tab:blue")]
@@ -538,30 +607,6 @@ def fig_csd(ds, h, out: Path, stem: str) -> list[Path]:
                  f"{float(ds.attrs.get('cluster_radius', np.nan)):g} m")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7)
-    t = ds["time"].values
-    frame = np.asarray(sub["csd_time"].values, dtype=float)
-    frame = np.ma.masked_invalid(np.where(frame > 0, frame, np.nan))
-    if frame.count():
-        last = int(np.nonzero(frame.count(axis=0))[0].max()) + 1
-        edges_k = np.arange(0.5, last + 1.0)
-        step = t[1] - t[0] if t.size > 1 else 1.0
-        edges_t = np.concatenate([t - step / 2, [t[-1] + step / 2]])
-        mesh = ax_t.pcolormesh(edges_t, edges_k, frame[:, :last].T, norm=LogNorm(),
-                               cmap="magma_r", shading="flat")
-        fig.colorbar(mesh, ax=ax_t, label="rho_c(K), ensemble mean")
-        if last > 12:
-            ax_t.set_yscale("log")
-            ax_t.set_ylim(0.5, last + 0.5)
-            _integer_log_axis(ax_t.yaxis)
-    colors = {"onset": "tab:green", "csd": "tab:red", "end": "tab:blue"}
-    sweep = json.loads(ds.attrs.get("sweep_json", "{}"))
-    windows = {"csd": list(window), **((sweep.get("analysis") or {}).get("windows") or {})}
-    for name, w in windows.items():
-        for edge in w:
-            ax_t.axvline(float(edge), color=colors.get(name, "0.4"), ls="--", lw=0.9)
-    ax_t.set_xlabel("time [s]")
-    ax_t.set_ylabel("cluster size K")
-    ax_t.set_title("(b) CSD over time; dashed: averaging windows")
     _suptitle(fig, f"{_title(ds)}; {label}", fontsize=9)
     return [_save(fig, out / f"{stem}_csd.png")]
 
@@ -695,22 +740,155 @@ def _capped(u: np.ndarray, v: np.ndarray, solid: np.ndarray):
     return u * factor, v * factor, cap
 
 
+def _snapshot_of(ds, selection, time, panel: str):
+    """The first point of ``selection``, its first finished run and the kept snapshot
+    nearest ``time`` [s] (None: the last): (coords, point dataset, run, snapshot index)."""
+    sub = select(ds, selection)
+    coords, sub = next(point_iter(sub, [a for a in axes_of(sub) if a in sub.dims]))
+    done = np.flatnonzero(np.asarray(sub["done"].values).ravel())
+    if done.size == 0:
+        raise FigureError(f"{panel}: no finished run at {label_of(coords) or 'the point'}")
+    run = int(done[0])
+    times = sub["snapshot_time"].values[run]
+    wanted = float(times[-1] if time is None else time)
+    k = int(np.nanargmin(np.abs(times - wanted)))
+    if abs(times[k] - wanted) > 1.0:
+        NOTES.append(f"no snapshot at {wanted:g} s kept, the nearest ({times[k]:g} s) drawn")
+    return coords, sub, run, k
+
+
+def cluster_labels(x: np.ndarray, y: np.ndarray, cluster_radius: float
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Each agent's cluster from :func:`jelly_analysis_node.statistics.find_clusters` (links
+    shorter than R_c; label 0 the largest, -1 a lost track) and the cluster sizes."""
+    from jelly_analysis_node.statistics import FrameNeighbours, find_clusters
+
+    neighbours = FrameNeighbours(np.column_stack([x, y]))
+    clusters = find_clusters(neighbours, cluster_radius)
+    return neighbours.to_agents(clusters.labels, fill=-1), clusters.sizes
+
+
+CLUSTER_PALETTE = "tab20"  # qualitative; cluster labels cycle through its 20 colours
+SOLITARY_GREY = (0.65, 0.65, 0.65)
+
+
+def _in_clusters(labels: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+    """(N,) bool: the agent belongs to a cluster of K >= 2 (label -1: a lost track)."""
+    labels = np.asarray(labels)
+    return (labels >= 0) & (np.asarray(sizes)[np.maximum(labels, 0)] >= 2)
+
+
+def cluster_colours(labels: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+    """(N, 3) RGB per agent: its cluster's colour (by label) if the cluster has K >= 2,
+    grey for solitary agents and lost tracks."""
+    from matplotlib import colormaps
+
+    palette = np.asarray(colormaps[CLUSTER_PALETTE].colors)
+    return np.where(_in_clusters(labels, sizes)[:, None],
+                    palette[np.asarray(labels) % len(palette)], SOLITARY_GREY)
+
+
+def fig_clusters(ds, h, out: Path, stem: str) -> list[Path]:
+    """Fig. 3a: one snapshot's decomposition into clusters (links shorter than R_c), each
+    cluster (K >= 2) in its own colour, solitary agents grey, over the tank."""
+    from matplotlib import colormaps
+    from matplotlib.lines import Line2D
+
+    selection = _fig3_selection(h, "clusters")
+    coords, sub, run, k = _snapshot_of(ds, selection, (h.get("clusters") or {}).get("time"),
+                                       "clusters")
+    cfg = point_config(sub)
+    r_c = float(ds.attrs["cluster_radius"])
+    x = np.asarray(sub["snap_x"].values[run, k], dtype=float)
+    y = np.asarray(sub["snap_y"].values[run, k], dtype=float)
+    labels, sizes = cluster_labels(x, y, r_c)
+    colours = cluster_colours(labels, sizes)
+    member = _in_clusters(labels, sizes)
+    palette = colormaps[CLUSTER_PALETTE].colors
+    size = cfg["tank"]["size"]
+    solid = np.asarray(sub["solid"].values).astype(bool)
+    fig = _figure(6.4, 6.2)
+    ax = fig.subplots()
+    ax.imshow(np.ma.masked_where(~solid, np.ones(solid.shape)), origin="lower",
+              extent=(0, size, 0, size), cmap="Greys", vmin=0, vmax=1.3,
+              interpolation="nearest")
+    dot = 6 if x.size > 500 else 12
+    ax.scatter(x[~member], y[~member], s=dot, c=colours[~member], lw=0)
+    ax.scatter(x[member], y[member], s=dot * 1.6, lw=0.2, edgecolors="k", c=colours[member])
+    ax.set_xlim(0, size)
+    ax.set_ylim(0, size)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    n_clusters = int((sizes >= 2).sum())
+    t = float(sub["snapshot_time"].values[run, k])
+    ax.set_title(f"(a) clusters at t = {t:.0f} s, R_c = {r_c:g} m: {n_clusters} with K >= 2, "
+                 f"largest K = {int(sizes.max()) if sizes.size else 0}", fontsize=9)
+    fig.legend(handles=[
+        Line2D([], [], ls="", marker="o", color=palette[0], mec="k", mew=0.3,
+               label=f"cluster member ({int(member.sum())}), one colour per cluster "
+                     f"(colours repeat after {len(palette)})"),
+        Line2D([], [], ls="", marker="o", color=SOLITARY_GREY,
+               label=f"solitary agent, K = 1 ({int((~member).sum())})")],
+        fontsize=8, loc="outside lower center", ncol=1)
+    where = label_of({**(selection or {}), **coords})
+    _suptitle(fig, f"{_title(ds)}; {where + ', ' if where else ''}run {run}", fontsize=8)
+    return [_save(fig, out / f"{stem}_clusters.png")]
+
+
+def turning_shock(x: np.ndarray, y: np.ndarray, u: np.ndarray, v: np.ndarray,
+                  solid: np.ndarray, s_u2: float) -> list[np.ndarray]:
+    """The turning shock (paper Fig. 10b, green line), defined operationally: the parts of
+    the contour |U| = S_U2, the edge of the counter-current region |U| > S_U2, where the
+    flow carries agents into that region, U . grad|U| > 0.
+
+    ``x`` (nx,), ``y`` (ny,) cell centres [m], ``u``, ``v`` (ny, nx) [m/s]. The contour is
+    matplotlib's (contourpy) on the cell-centre speeds with the walls masked; U . grad|U|
+    (central differences, U = 0 in the walls as in :func:`abs_vorticity`) is interpolated
+    bilinearly onto the contour's vertices and every contour line is cut into its runs of
+    vertices where it is positive. Returns (P, 2) polylines [m], none if the contour is
+    empty."""
+    import contourpy
+    from scipy.interpolate import RegularGridInterpolator
+
+    u = np.where(solid, 0.0, u)
+    v = np.where(solid, 0.0, v)
+    speed = np.hypot(u, v)
+    grad_y, grad_x = np.gradient(speed, y, x)
+    inflow = np.where(solid, np.nan, u * grad_x + v * grad_y)
+    lines = contourpy.contour_generator(x, y, np.ma.masked_where(solid, speed),
+                                        line_type="Separate").lines(s_u2)
+    at_vertices = RegularGridInterpolator((y, x), inflow, bounds_error=False, fill_value=np.nan)
+    shock = []
+    for line in lines:
+        into = at_vertices(line[:, ::-1]) > 0
+        closed = line.shape[0] > 2 and np.allclose(line[0], line[-1])
+        if closed and into.all():
+            shock.append(line)
+            continue
+        if closed and into[0]:  # start the loop at a vertex outside, so no run wraps around
+            shift = int(np.argmin(into))
+            line, into = np.roll(line[:-1], -shift, axis=0), np.roll(into[:-1], -shift)
+            line, into = np.vstack([line, line[:1]]), np.append(into, into[0])
+        edges = np.diff(np.concatenate([[0], into.astype(np.int8), [0]]))
+        for start, stop in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
+            if stop - start >= 2:
+                shock.append(line[start:stop])
+    return shock
+
+
 def fig_flow(ds, h, out: Path, stem: str) -> list[Path]:
-    """Fig. 10: |C| with the flow; decision regions |U| > S_U2 and |C| > S_C2."""
+    """Fig. 10: |C| with the flow; decision regions |U| > S_U2 and |C| > S_C2 and the
+    turning shock (green): the edge |U| = S_U2 where the flow enters the counter-current
+    region, U . grad|U| > 0 (:func:`turning_shock`)."""
     from matplotlib.colors import LogNorm
 
     if "snap_u" not in ds or not np.nanmax(np.abs(ds["snap_u"].values)) > 0:
         raise FigureError("flow: the results hold no flow (U = 0 in every snapshot)")
     spec = h.get("flow") or {}
-    sub = select(ds, spec.get("select"))
-    coords, sub = next(point_iter(sub, [a for a in axes_of(sub) if a in sub.dims]))
+    coords, sub, run, k = _snapshot_of(ds, spec.get("select"), spec.get("time"), "flow")
     cfg = point_config(sub)
-    done = np.flatnonzero(np.asarray(sub["done"].values).ravel())
-    if done.size == 0:
-        raise FigureError(f"flow: no finished run at {label_of(coords) or 'the point'}")
-    run = int(done[0])
     times = sub["snapshot_time"].values[run]
-    k = int(np.nanargmin(np.abs(times - float(spec.get("time", times[-1])))))
     u = np.asarray(sub["snap_u"].values[run, k], dtype=float)
     v = np.asarray(sub["snap_v"].values[run, k], dtype=float)
     solid = np.asarray(sub["solid"].values).astype(bool)
@@ -732,7 +910,7 @@ def fig_flow(ds, h, out: Path, stem: str) -> list[Path]:
     uq, vq, cap = _capped(u, v, solid)
     ax_a.quiver(xc[s, s], yc[s, s], uq[s, s], vq[s, s], color="tab:green", width=0.0035,
                 angles="xy", scale_units="xy", scale=cap / (2.4 * dx))
-    ax_a.set_title(f"(a) flow U (arrows; longest = {cap:.2g} m/s or more) and |C|, "
+    ax_a.set_title(f"(a) flow U (arrows; longest = {cap:.2g} m/s or more)\nand |C|, "
                    f"t = {times[k]:.0f} s", fontsize=10)
     s_u2, s_c2 = cfg["counter_current"]["s_u2"], cfg["turbulence"]["s_c2"]
     im = ax_b.imshow(np.ma.masked_invalid(speed), origin="lower", extent=extent,
@@ -744,8 +922,16 @@ def fig_flow(ds, h, out: Path, stem: str) -> list[Path]:
                  lw=0.8, label=f"counter-current: |U| > S_U2 = {s_u2:g} m/s")
     ax_b.scatter(xc[ta], yc[ta], marker="s", s=22, facecolors="none", edgecolors="tab:red",
                  lw=0.8, label=f"turbulence avoidance: |C| > S_C2 = {s_c2:g} 1/s")
-    ax_b.set_title("(b) decision regions")
-    ax_b.legend(fontsize=7, loc="upper left", framealpha=0.9)
+    shock = turning_shock(sub["x_centre"].values, sub["y_centre"].values, u, v, solid, s_u2)
+    for n, line in enumerate(shock):
+        ax_b.plot(line[:, 0], line[:, 1], color="green", lw=2.5, solid_capstyle="round",
+                  label=None if n else "turning shock: |U| = S_U2 where U . grad|U| > 0\n"
+                                       "(the flow enters the counter-current region)")
+    if not shock:
+        ax_b.plot([], [], color="green", lw=2.5, label="turning shock (|U| = S_U2 with "
+                                                       "U . grad|U| > 0): none")
+    ax_b.set_title("(b) decision regions\n", fontsize=10)
+    ax_b.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14))  # off the tank
     walls = np.ma.masked_where(~solid, np.ones_like(u))
     for ax in (ax_a, ax_b):
         ax.imshow(walls, origin="lower", extent=extent, cmap="Greys", vmin=0, vmax=1.3,
@@ -872,12 +1058,13 @@ def summary_table(ds) -> str:
 
 
 DRAW = {"summary": fig_summary, "transients": fig_transients, "times": fig_times,
-        "csd": fig_csd, "snapshots": fig_snapshots, "flow": fig_flow, "density": fig_density,
+        "clusters": fig_clusters, "csd_time": fig_csd_time, "csd": fig_csd,
+        "snapshots": fig_snapshots, "flow": fig_flow, "density": fig_density,
         "timeseries": fig_timeseries}
 
 
 def default_panels(ds) -> list[str]:
-    panels = ["snapshots", "timeseries", "csd"]
+    panels = ["snapshots", "timeseries", "csd_time", "csd"]
     if numeric_axes(ds):
         panels.insert(0, "summary")
     if "snap_u" in ds and np.nanmax(np.abs(ds["snap_u"].values)) > 0:

@@ -62,8 +62,9 @@ results.nc: one coordinate per axis (numbers, or labels for a variant axis; attr
 ``q_run (axes, run, time)``, ``q_smooth (axes, time)``, the extremes ``R_min``, ``tau_R``, ...
 ``(axes)`` and per run ``R_min_run (axes, run)``, the window means ``*_window`` (and per run
 ``*_window_run``; ``*_window_<name>`` and ``csd_<name>`` for the named windows), ``csd``,
-``csd_time``, ``density``; swarm snapshots ``snap_x``, ``snap_y``, ``snap_theta`` (axes, run,
-snapshot, agent) and ``snap_tracer``, ``snap_u``, ``snap_v`` (axes, run, snapshot, y, x) with
+the time-resolved CSD ``csd_over_time (axes, csd_time, cluster_size)`` (runs averaged, time
+bins of about duration / 200) with ``csd_time_samples (axes, csd_time)``, ``density``; swarm
+snapshots ``snap_x``, ``snap_y``, ``snap_theta`` (axes, run, snapshot, agent) and ``snap_tracer``, ``snap_u``, ``snap_v`` (axes, run, snapshot, y, x) with
 ``snapshot_time`` and the labels ``t=300``, ..., ``tau_R``, ``final``; per point ``config``
 (JSON) and ``point_label``; per task ``done``, ``task_seed``, ``wall_sim_s``,
 ``wall_analysis_s``. A run that did not finish is NaN.
@@ -112,7 +113,7 @@ QUICK_KEYS = ("runs", "duration", "grid", "set", "analysis", "snapshots", "snaps
 ANALYSIS_KEYS = ("cluster_radius", "csd_window", "windows", "density_window",
                  "extremes_window", "smoothing_window", "voronoi", "stride")
 RESERVED_DIMS = ("run", "time", "cluster_size", "size_k", "x", "y", "agent", "snapshot",
-                 "point")
+                 "point", "csd_time")
 #: Config keys a sweep may not touch: seeds derive from the sweep, duration is `duration`.
 FORBIDDEN_KEYS = ("run.seed", "run.duration")
 SEED_BITS = 63
@@ -885,7 +886,7 @@ def _stack(sweep: Sweep, points: list[Point], point_sets: dict, done: np.ndarray
                 sizes[dim] = max(sizes.get(dim, 0), n)
         for name, var in ds.data_vars.items():
             template.setdefault(name, (var.dims, var.dtype, dict(var.attrs)))
-        for c in ("time", "cluster_size", "x_centre", "y_centre", "snapshot"):
+        for c in ("time", "cluster_size", "x_centre", "y_centre", "snapshot", "csd_time"):
             if c in ds.coords and (c not in coord_sets or ds[c].size > coord_sets[c].size):
                 coord_sets[c] = ds[c]
     axis_dims = tuple(a.name for a in sweep.axes)
@@ -933,7 +934,7 @@ def _stack(sweep: Sweep, points: list[Point], point_sets: dict, done: np.ndarray
             "overrides": json.dumps(list(axis.overrides))})
     for name, c in coord_sets.items():
         values = c.values
-        if name in ("time", "cluster_size", "snapshot") and values.size < sizes.get(
+        if name in ("time", "cluster_size", "snapshot", "csd_time") and values.size < sizes.get(
                 c.dims[0], values.size):
             continue
         coords[name] = (c.dims[0], values, dict(c.attrs))
