@@ -67,7 +67,8 @@ bins of about duration / 200) with ``csd_time_samples (axes, csd_time)``, ``dens
 snapshots ``snap_x``, ``snap_y``, ``snap_theta`` (axes, run, snapshot, agent) and
 ``snap_tracer``, ``snap_u``, ``snap_v`` (axes, run, snapshot, y, x) with ``snapshot_time``
 and the labels ``t=300``, ..., ``tau_R``, ``final``; per point ``config`` (JSON) and
-``point_label``; per task ``done``, ``task_seed``, ``wall_sim_s``, ``wall_analysis_s``. A run that did not finish is NaN.
+``point_label``; per task ``done``, ``task_seed``, ``wall_sim_s``, ``wall_analysis_s``.
+A run that did not finish is NaN.
 
 Resume: a task whose metrics file exists and matches its config, seed, snapshots and
 per-frame analysis settings (R_c, stride, Voronoi, density window; with snapshot_at_tau also
