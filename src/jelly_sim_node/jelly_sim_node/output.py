@@ -1,7 +1,10 @@
-"""Output writers: NetCDF (CF-style) run files, written frame by frame.
+"""Output writers: NetCDF (CF-style) run files.
 
-Each frame is appended and flushed as it comes, so a run that stops early (an error, a
-Ctrl-C) keeps everything computed up to its last frame.
+Frames are appended in blocks (netCDF4's per-call overhead, ~0.3 ms per variable, cost more
+than the simulation between two frames) and every block is synced to disk: at most
+``BLOCK_FRAMES`` frames or ``BLOCK_SECONDS`` of wall time are held in memory. A run that stops
+early (an error, a Ctrl-C) closes the writer, which writes what it holds, so the file keeps
+everything computed up to its last frame.
 """
 
 from __future__ import annotations
@@ -16,6 +19,9 @@ import numpy as np
 
 from . import __version__
 from .simulation import Frame, Simulation
+
+BLOCK_FRAMES = 64
+BLOCK_SECONDS = 2.0
 
 
 class NetCDFWriter:
@@ -78,30 +84,45 @@ class NetCDFWriter:
         self.closures = var("bell_closures", "i8", ("time",), "1", "bell closures so far")
         self.resets = var("wall_resets", "i8", ("time",), "1", "wall resets so far")
         self.tracer_mean = var("tracer_mean", "f8", ("time",), "1", "fluid-cell mean of phi")
-        self.n = 0
-        self._last_sync = time.monotonic()
+        self.n = 0  # frames written to the file
+        self._pending: list[Frame] = []
+        self._last_flush = time.monotonic()
 
     def write(self, frame: Frame) -> None:
-        k = self.n
-        self.time[k] = frame.time
-        self.x[k, :] = frame.x
-        self.y[k, :] = frame.y
-        self.theta[k, :] = frame.theta
-        self.bell[k, :] = frame.bell_phase
-        self.tracer[k, :, :] = frame.tracer
-        self.u[k, :, :] = frame.u
-        self.v[k, :, :] = frame.v
-        self.closures[k] = frame.bell_closures
-        self.resets[k] = frame.wall_resets
-        self.tracer_mean[k] = float(frame.tracer[self._fluid].mean())
-        self.n += 1
-        now = time.monotonic()
-        if now - self._last_sync > 2.0:  # bound what a hard kill can lose, without a sync per frame
-            self.ds.sync()
-            self._last_sync = now
+        self._pending.append(frame)
+        if (len(self._pending) >= BLOCK_FRAMES
+                or time.monotonic() - self._last_flush > BLOCK_SECONDS):
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the frames held in memory and sync the file."""
+        frames, self._pending = self._pending, []
+        self._last_flush = time.monotonic()
+        if not frames:
+            return
+        k0, k1 = self.n, self.n + len(frames)
+
+        def stack(name):
+            return np.stack([getattr(f, name) for f in frames])
+
+        self.time[k0:k1] = [f.time for f in frames]
+        self.x[k0:k1, :] = stack("x")
+        self.y[k0:k1, :] = stack("y")
+        self.theta[k0:k1, :] = stack("theta")
+        self.bell[k0:k1, :] = stack("bell_phase")
+        tracer = stack("tracer")
+        self.tracer[k0:k1, :, :] = tracer
+        self.u[k0:k1, :, :] = stack("u")
+        self.v[k0:k1, :, :] = stack("v")
+        self.closures[k0:k1] = [f.bell_closures for f in frames]
+        self.resets[k0:k1] = [f.wall_resets for f in frames]
+        self.tracer_mean[k0:k1] = tracer[:, self._fluid].mean(axis=1)
+        self.n = k1
+        self.ds.sync()
 
     def close(self) -> None:
         if self.ds.isopen():
+            self.flush()
             self.ds.close()
 
     def __enter__(self) -> Self:
