@@ -768,8 +768,16 @@ def cluster_labels(x: np.ndarray, y: np.ndarray, cluster_radius: float
     return neighbours.to_agents(clusters.labels, fill=-1), clusters.sizes
 
 
-CLUSTER_PALETTE = "tab20"  # qualitative; cluster labels cycle through its 20 colours
+CLUSTER_PALETTE = "tab20"  # qualitative; cluster labels cycle through its colours but the greys
 SOLITARY_GREY = (0.65, 0.65, 0.65)
+
+
+def _cluster_palette() -> np.ndarray:
+    """tab20 without its two greys (reserved for solitary agents): 18 colours."""
+    from matplotlib import colormaps
+
+    colours = np.asarray(colormaps[CLUSTER_PALETTE].colors)
+    return colours[np.ptp(colours, axis=1) > 0.01]
 
 
 def _in_clusters(labels: np.ndarray, sizes: np.ndarray) -> np.ndarray:
@@ -781,9 +789,7 @@ def _in_clusters(labels: np.ndarray, sizes: np.ndarray) -> np.ndarray:
 def cluster_colours(labels: np.ndarray, sizes: np.ndarray) -> np.ndarray:
     """(N, 3) RGB per agent: its cluster's colour (by label) if the cluster has K >= 2,
     grey for solitary agents and lost tracks."""
-    from matplotlib import colormaps
-
-    palette = np.asarray(colormaps[CLUSTER_PALETTE].colors)
+    palette = _cluster_palette()
     return np.where(_in_clusters(labels, sizes)[:, None],
                     palette[np.asarray(labels) % len(palette)], SOLITARY_GREY)
 
@@ -791,7 +797,6 @@ def cluster_colours(labels: np.ndarray, sizes: np.ndarray) -> np.ndarray:
 def fig_clusters(ds, h, out: Path, stem: str) -> list[Path]:
     """Fig. 3a: one snapshot's decomposition into clusters (links shorter than R_c), each
     cluster (K >= 2) in its own colour, solitary agents grey, over the tank."""
-    from matplotlib import colormaps
     from matplotlib.lines import Line2D
 
     selection = _fig3_selection(h, "clusters")
@@ -804,7 +809,7 @@ def fig_clusters(ds, h, out: Path, stem: str) -> list[Path]:
     labels, sizes = cluster_labels(x, y, r_c)
     colours = cluster_colours(labels, sizes)
     member = _in_clusters(labels, sizes)
-    palette = colormaps[CLUSTER_PALETTE].colors
+    palette = _cluster_palette()
     size = cfg["tank"]["size"]
     solid = np.asarray(sub["solid"].values).astype(bool)
     fig = _figure(6.4, 6.2)
