@@ -14,7 +14,6 @@ SIGKILL, each with a bounded wait) and `Probe` shuts its context down on exit.
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -29,6 +28,8 @@ os.environ["ROS_STATIC_PEERS"] = ""
 os.environ.pop("ROS_LOCALHOST_ONLY", None)
 
 import rclpy
+from jelly_msgs_py.processes import local_ros_env as ros_env
+from jelly_msgs_py.processes import stop_process
 from jelly_msgs_py.spin import call_service
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import (
@@ -69,14 +70,6 @@ class DomainIds:
         return self.base + self.k - 1
 
 
-def ros_env(domain_id: int) -> dict[str, str]:
-    env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               ROS_STATIC_PEERS="", PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0")
-    env.pop("ROS_LOCALHOST_ONLY", None)
-    return env
-
-
 class NodeProcess:
     """``python -m module [args] --ros-args [ros_args]`` in its own process, output to a file.
 
@@ -102,15 +95,7 @@ class NodeProcess:
     def stop(self, timeout: float = 8.0) -> int:
         if self.returncode is not None:
             return self.returncode
-        for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
-            if self.proc.poll() is not None:
-                break
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(wait)
-            except subprocess.TimeoutExpired:
-                continue
-        self.returncode = self.proc.wait(5.0)
+        self.returncode = stop_process(self.proc, timeout)
         self.log.close()
         return self.returncode
 

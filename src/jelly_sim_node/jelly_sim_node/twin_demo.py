@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -34,6 +33,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+from jelly_msgs_py.processes import local_ros_env, stop_process
 
 REPO = Path(__file__).resolve().parents[3]
 TREX_DEMO = REPO / "data" / "trex_demo"
@@ -49,29 +49,19 @@ class Child:
 
     def __init__(self, name: str, module: str, domain: int, log_dir: Path,
                  args: Sequence[str] = (), ros_args: Sequence[str] = ()) -> None:
-        env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-                   ROS_STATIC_PEERS="", PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0")
-        env.pop("ROS_LOCALHOST_ONLY", None)
         self.name = name
         self.log_path = log_dir / f"{name}.log"
         self.log = open(self.log_path, "w")  # noqa: SIM115 - open for the process's life
         self.proc = subprocess.Popen([sys.executable, "-m", module, *args, "--ros-args",
-                                      *ros_args], env=env, cwd=REPO, stdout=self.log,
+                                      *ros_args], env=local_ros_env(domain), cwd=REPO,
+                                     stdout=self.log,
                                      stderr=subprocess.STDOUT)
 
     def alive(self) -> bool:
         return self.proc.poll() is None
 
     def stop(self, timeout: float = 10.0) -> int:
-        for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
-            if self.proc.poll() is not None:
-                break
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(wait)
-            except subprocess.TimeoutExpired:
-                continue
-        rc = self.proc.wait(5.0)
+        rc = stop_process(self.proc, timeout)
         self.log.close()
         return rc
 
