@@ -13,7 +13,9 @@ from __future__ import annotations
 import math
 
 import numba as nb
-import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
 
 # pi/2 in three parts: k * PIO2_1 is exact for |k| < 2^20 (|x| < 1.6e6 rad).
 _PIO2_1 = 1.57079632673412561417e+00
@@ -28,8 +30,12 @@ _C4, _C5, _C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.1359
 _LN2_HI = 6.93147180369123816490e-01
 _LN2_LO = 1.90821492927058770002e-10
 _INV_LN2 = 1.44269504088896338700e+00
-# exp(x) = 2^k exp(r): the 2^k of every normal exponent, looked up rather than bit-built.
-_POW2 = 2.0 ** np.arange(-1022, 1024, dtype=np.float64)
+# The fast-math flag of numba's kernels that use these: only contraction (a * b + c in one FMA
+# instruction, one rounding instead of two; twice the polynomial throughput). No reassociation
+# or finite-math assumptions, so results stay bit-reproducible run to run.
+FMA = {"contract"}
+
+_INV_FACT13 = 1.0 / 6227020800.0  # a product: a division would dominate the polynomial
 _EXP_MIN = -708.0  # below, exp(x) < 3.3e-308: returned as 0
 _EXP_MAX = 709.0
 
@@ -52,6 +58,17 @@ def sincos(x):
     return sin_x, cos_x
 
 
+@intrinsic
+def _pow2(typingctx, k):
+    """2.0 ** k for an int64 k in [-1022, 1023], built from its exponent bits: a table lookup
+    here would be a gather instruction in SIMD loops, slow on our CPUs."""
+    def codegen(context, builder, signature, args):
+        biased = builder.add(args[0], ir.Constant(ir.IntType(64), 1023))
+        return builder.bitcast(builder.shl(biased, ir.Constant(ir.IntType(64), 52)),
+                               ir.DoubleType())
+    return types.float64(types.int64), codegen
+
+
 @nb.njit(cache=True, error_model="numpy", inline="always")
 def exp(x):
     """e^x; 0 below -708, inf above 709."""
@@ -61,8 +78,8 @@ def exp(x):
     p = 1.0 + r * (1.0 + r * (1.0 / 2 + r * (1.0 / 6 + r * (1.0 / 24 + r * (1.0 / 120 + r * (
         1.0 / 720 + r * (1.0 / 5040 + r * (1.0 / 40320 + r * (1.0 / 362880 + r * (
             1.0 / 3628800 + r * (1.0 / 39916800 + r * (1.0 / 479001600
-                                                       + r / 6227020800.0))))))))))))
-    e = p * _POW2[int(k) + 1022]
+                                                       + r * _INV_FACT13))))))))))))
+    e = p * _pow2(int(k))
     if x < _EXP_MIN:
         e = 0.0
     if x > _EXP_MAX:
