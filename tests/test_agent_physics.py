@@ -191,11 +191,13 @@ def test_wall_normal_matches_appendix_a_directions():
     for (ne, se, sw, nw), expected in cases.items():
         solid[:] = False
         solid[1, 1], solid[0, 1], solid[0, 0], solid[1, 0] = ne, se, sw, nw
-        near, delta = model.wall_normal(corner_masks(solid)[0, 0])
-        assert near == 1.0
-        assert np.exp(1j * delta) == pytest.approx(np.exp(1j * expected), abs=1e-12)
+        mask = corner_masks(solid)[0, 0]
+        # The torque's table: pi (cos delta_n, sin delta_n), so pi sin(theta - delta_n).
+        turn = complex(model.WALL_COS[mask], model.WALL_SIN[mask])
+        assert turn == pytest.approx(math.pi * np.exp(1j * expected), abs=1e-12)
     solid[:] = False
-    assert model.wall_normal(corner_masks(solid)[0, 0]) == (0.0, 0.0)
+    mask = corner_masks(solid)[0, 0]
+    assert (model.WALL_COS[mask], model.WALL_SIN[mask]) == (0.0, 0.0)
 
 
 def test_vectorisable_sin_cos_exp_match_libm():

@@ -42,7 +42,7 @@ def compiled_drift(sim, snapshot, has_flow):
     assert needed <= nl.index.size
     pulse = np.zeros(sim.n_agents)
     model.bell_pulses(sim.state[model.BELL], sim.params[model.P_JV], pulse)
-    model.drift(sim.state, pulse, np.zeros((5, sim.n_agents)), out, sim.params, g.dx,
+    model.drift(sim.state, pulse, np.zeros((3, sim.n_agents)), np.zeros(model.BLOCK_SIZE), out, sim.params, g.dx,
                 g.corner_masks, sim.tracer, sim.tracer_gx, sim.tracer_gy, has_flow, a.u, a.v, a.abs_vorticity,
                 a.grad_abs_vorticity_x, a.grad_abs_vorticity_y, nl.start, nl.index)
     return out

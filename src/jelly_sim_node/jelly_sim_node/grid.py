@@ -11,6 +11,7 @@ Conventions (used everywhere):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -114,26 +115,33 @@ class Grid:
 
 # -- kernels on plain arrays (numba) ---------------------------------------------------------
 
+# The sampling kernels index with unsigned integers: numba then skips its negative-index
+# wrap-around, which was a third of the instructions of the agents' field lookups.
+_ONE = np.uintp(1)
+
+
 @nb.njit(cache=True, error_model="numpy", inline="always")
-def corner_weights(x, y, dx, nx, ny):
-    """The square of four cell centres around (x, y) and the bilinear weights.
+def _lower_index(f, n):
+    """The cell index floor(f) clamped to [0, n - 2] and the weight f - floor(f) (0 or 1
+    where clamped; a NaN gives index 0)."""
+    i = math.floor(f)
+    w = f - i
+    if not i >= 0.0:
+        i, w = 0.0, 0.0
+    elif i > n - 2.0:
+        i, w = n - 2.0, 1.0
+    return np.uintp(i), w
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def corner_weights(x, y, inv_dx, nx, ny):
+    """The square of four cell centres around (x, y) and the bilinear weights
+    (``inv_dx`` = 1 / dx: a product is a quarter of the cost of a division).
 
     Returns (i0, j0, wx, wy): the south-west centre is (j0, i0); corners are clamped to the
-    grid so the indices are always valid."""
-    fx = x / dx - 0.5
-    fy = y / dx - 0.5
-    i0 = int(np.floor(fx))
-    j0 = int(np.floor(fy))
-    wx = fx - i0
-    wy = fy - j0
-    if i0 < 0:
-        i0, wx = 0, 0.0
-    elif i0 > nx - 2:
-        i0, wx = nx - 2, 1.0
-    if j0 < 0:
-        j0, wy = 0, 0.0
-    elif j0 > ny - 2:
-        j0, wy = ny - 2, 1.0
+    grid so the (unsigned) indices are always valid."""
+    i0, wx = _lower_index(x * inv_dx - 0.5, nx)
+    j0, wy = _lower_index(y * inv_dx - 0.5, ny)
     return i0, j0, wx, wy
 
 
@@ -172,25 +180,21 @@ def fluid_weights(mask, wx, wy):
 @nb.njit(cache=True, error_model="numpy", inline="always")
 def weighted(field_, i0, j0, w00, w10, w01, w11):
     """Sum of a centre field over the square of corners with the given weights."""
-    return (w00 * field_[j0, i0] + w10 * field_[j0, i0 + 1]
-            + w01 * field_[j0 + 1, i0] + w11 * field_[j0 + 1, i0 + 1])
+    return (w00 * field_[j0, i0] + w10 * field_[j0, i0 + _ONE]
+            + w01 * field_[j0 + _ONE, i0] + w11 * field_[j0 + _ONE, i0 + _ONE])
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
-def face_bilinear(face, x, y, dx, offset_x, offset_y):
+def face_bilinear(face, x, y, inv_dx, offset_x, offset_y):
     """Bilinear interpolation of a MAC face array at (x, y).
 
     ``offset_x``/``offset_y`` are the positions of face (0, 0) in cells: u has (0, 0.5),
     v has (0.5, 0)."""
     ny, nx = face.shape
-    fx = x / dx - offset_x
-    fy = y / dx - offset_y
-    i0 = min(max(int(np.floor(fx)), 0), nx - 2)
-    j0 = min(max(int(np.floor(fy)), 0), ny - 2)
-    wx = min(max(fx - i0, 0.0), 1.0)
-    wy = min(max(fy - j0, 0.0), 1.0)
-    return ((1.0 - wx) * (1.0 - wy) * face[j0, i0] + wx * (1.0 - wy) * face[j0, i0 + 1]
-            + (1.0 - wx) * wy * face[j0 + 1, i0] + wx * wy * face[j0 + 1, i0 + 1])
+    i0, wx = _lower_index(x * inv_dx - offset_x, nx)
+    j0, wy = _lower_index(y * inv_dx - offset_y, ny)
+    return weighted(face, i0, j0, (1.0 - wx) * (1.0 - wy), wx * (1.0 - wy), (1.0 - wx) * wy,
+                    wx * wy)
 
 
 def gradient_stencil(solid: np.ndarray, dx: float) -> np.ndarray:

@@ -1,7 +1,7 @@
 """Stochastic Heun for dX = f(X) dt + g dW with additive noise (g constant per state row).
 
-The integrator knows nothing of jellyfish: it combines drifts the caller evaluates, one
-component at a time, so that the stepper can fuse the scheme into its loop over agents. One step:
+The integrator knows nothing of jellyfish: it combines drifts the caller evaluates, row by row
+of a state array (SIMD loops). One step:
     predictor  X~ = X + f(X) dt + g dW
     corrector  X' = X + (f(X) + f(X~)) dt / 2 + g dW
 with the same Wiener increment dW in both stages (Heun for Stratonovich/additive noise;
@@ -10,28 +10,50 @@ with additive noise it is also the Ito Heun scheme, weak order 2, strong order 1
 
 from __future__ import annotations
 
+import math
+
 import numba as nb
 import numpy as np
 
 
-def wiener_increments(rng: np.random.Generator, diffusion: np.ndarray, dt: float,
-                      n_steps: int, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """g dW for ``n_steps`` steps of ``n`` particles: (rows, increments) with ``rows`` the
-    state rows whose amplitude g is non-zero and ``increments`` (n_steps, len(rows), n).
-    Drawn in one vectorised call, in a fixed order, so the stream depends only on the seed."""
+def noise_rows(diffusion: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The state rows with a non-zero amplitude g, and their g sqrt(dt)."""
     rows = np.flatnonzero(diffusion)
-    dw = rng.standard_normal((n_steps, rows.size, n))
-    dw *= (diffusion[rows] * np.sqrt(dt))[None, :, None]
-    return rows, dw
+    return rows, diffusion[rows] * math.sqrt(dt)
 
 
-@nb.njit(cache=True, error_model="numpy", inline="always")
-def heun_predict(value, drift0, dt, noise):
-    """X~ = X + f(X) dt + g dW, for one component (``noise`` = its g dW)."""
-    return value + drift0 * dt + noise
+@nb.njit(cache=True)
+def draw_increments(rng, amplitude, out):
+    """g dW of one step into ``out`` (k, N): ``amplitude`` (k,) times standard normals of the
+    numpy Generator ``rng``, row by row, agent by agent. numba's Generator gives the numbers
+    numpy's would, in this order, at a third of the cost: the stream depends only on the seed."""
+    for r in range(out.shape[0]):
+        for j in range(out.shape[1]):
+            out[r, j] = rng.standard_normal() * amplitude[r]
 
 
-@nb.njit(cache=True, error_model="numpy", inline="always")
-def heun_correct(value, drift0, drift1, dt, noise):
-    """X' = X + (f(X) + f(X~)) dt / 2 + g dW, for one component."""
-    return value + (drift0 + drift1) * (0.5 * dt) + noise
+@nb.njit(cache=True, error_model="numpy")
+def predict(state, drift0, dt, rows, increments, out):
+    """X~ = X + f(X) dt + g dW into ``out``; ``increments`` (k, N) drive the state ``rows``."""
+    for v in range(state.shape[0]):
+        x, f, o = state[v], drift0[v], out[v]
+        for j in range(x.shape[0]):
+            o[j] = x[j] + f[j] * dt
+    for r in range(rows.shape[0]):
+        o, dw = out[rows[r]], increments[r]
+        for j in range(o.shape[0]):
+            o[j] += dw[j]
+
+
+@nb.njit(cache=True, error_model="numpy")
+def correct(state, drift0, drift1, dt, rows, increments, out):
+    """X' = X + (f(X) + f(X~)) dt / 2 + g dW into ``out``, with the predictor's increments."""
+    half_dt = 0.5 * dt
+    for v in range(state.shape[0]):
+        x, f0, f1, o = state[v], drift0[v], drift1[v], out[v]
+        for j in range(x.shape[0]):
+            o[j] = x[j] + (f0[j] + f1[j]) * half_dt
+    for r in range(rows.shape[0]):
+        o, dw = out[rows[r]], increments[r]
+        for j in range(o.shape[0]):
+            o[j] += dw[j]

@@ -73,15 +73,16 @@ def response(p1, p2, s):
     """T(p1, p2, s) = (1 + tanh(p1 (s - p2))) / 2: a smooth on-off switch at s = p2.
 
     Evaluated as the equal logistic 1 / (1 + exp(-2 p1 (s - p2))): half the cost of tanh and
-    accurate where T is tiny (1 + tanh loses all digits there). Far from the threshold it
-    skips the exp: below 4e-18 it returns 0 (such a torque changes no bit of a heading of
-    order 1 in a step) and above 1 - 4e-18 it returns 1 (what the division rounds to)."""
+    accurate where T is tiny (1 + tanh loses all digits there). Below 4e-18 it is 0 (such a
+    torque changes no bit of a heading of order 1 in a step) and above 1 - 4e-18 it is 1 (what
+    the division rounds to). Branch-free, so that the loop over agents vectorises."""
     a = p1 * (s - p2)
+    t = 1.0 / (1.0 + elementary.exp(-2.0 * min(max(a, -20.0), 20.0)))
     if a < -20.0:
-        return 0.0
+        t = 0.0
     if a > 20.0:
-        return 1.0
-    return 1.0 / (1.0 + elementary.exp(-2.0 * a))
+        t = 1.0
+    return t
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
@@ -90,18 +91,11 @@ def bell_pulse(bell_phase, jv):
     return elementary.exp(jv * (elementary.sincos(bell_phase)[1] - 1.0))
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath=elementary.FMA)
 def bell_pulses(bell_phase, jv, out):
     """`bell_pulse` of every agent into ``out`` (a vectorised loop)."""
     for j in range(bell_phase.shape[0]):
         out[j] = bell_pulse(bell_phase[j], jv)
-
-
-@nb.njit(cache=True, error_model="numpy")
-def headings(theta, sin_out, cos_out):
-    """sin theta and cos theta of every agent (a vectorised loop, shared by all terms)."""
-    for j in range(theta.shape[0]):
-        sin_out[j], cos_out[j] = elementary.sincos(theta[j])
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
@@ -114,29 +108,14 @@ def swimming_speed(pulse, flow_speed, p):
 def turn_toward(sin_theta, cos_theta, gx, gy):
     """sin(theta - arg(g)) without atan2; a zero vector gives no torque."""
     norm = math.sqrt(gx * gx + gy * gy)
-    if norm == 0.0:
-        return 0.0
-    return (sin_theta * gx - cos_theta * gy) / norm
+    return (sin_theta * gx - cos_theta * gy) / norm if norm > 0.0 else 0.0
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
 def tracer_response(phi, p):
-    """eps_phi = eps_phi0 T(S1, S2, phi) T(S1, S2 - 1, -phi): on for S2 < phi < 1 - S2.
-
-    Both switches are logistic in the same variable: with e = exp(-2 S1 (phi - S2)) the upper
-    one's exponential is exp(-2 S1 (1 - 2 S2)) / e, so one exp serves both."""
+    """eps_phi = eps_phi0 T(S1, S2, phi) T(S1, S2 - 1, -phi): on for S2 < phi < 1 - S2."""
     s1, s2 = p[P_S_PHI1], p[P_S_PHI2]
-    a_lower = s1 * (phi - s2)
-    a_upper = s1 * (1.0 - s2 - phi)
-    if a_lower < -20.0 or a_upper < -20.0:  # as in `response`
-        return 0.0
-    if a_lower > 20.0:
-        return p[P_EPS_PHI0] * response(s1, s2 - 1.0, -phi)
-    if a_upper > 20.0:
-        return p[P_EPS_PHI0] * response(s1, s2, phi)
-    e_lower = elementary.exp(-2.0 * a_lower)
-    e_upper = elementary.exp(-2.0 * (a_lower + a_upper)) / e_lower
-    return p[P_EPS_PHI0] / ((1.0 + e_lower) * (1.0 + e_upper))
+    return p[P_EPS_PHI0] * response(s1, s2, phi) * response(s1, s2 - 1.0, -phi)
 
 
 def _wall_directions() -> np.ndarray:
@@ -151,17 +130,12 @@ def _wall_directions() -> np.ndarray:
     return out
 
 
-WALL_DIRECTIONS = _wall_directions()
-
-
-@nb.njit(cache=True, error_model="numpy", inline="always")
-def wall_normal(mask):
-    """(B, delta_n) of Appendix A for the corner mask of the agent's square of cell centres.
-    B = 1 if any corner is solid (MODEL.md's decision; the paper's polynomial differs only
-    when all four are solid)."""
-    if mask == 0:
-        return 0.0, 0.0
-    return 1.0, WALL_DIRECTIONS[mask]
+# The wall torque pi sin(theta - delta_n) = sin(theta) WALL_COS - cos(theta) WALL_SIN, with
+# WALL_COS = B pi cos(delta_n), WALL_SIN = B pi sin(delta_n) per corner mask (B = 1 if any corner
+# is solid: MODEL.md's decision; the paper's polynomial differs only when all four are solid).
+# A table lookup and two products instead of a branch and a sine keep the agent loop SIMD.
+WALL_COS = np.where(np.arange(16) > 0, math.pi * np.cos(_wall_directions()), 0.0)
+WALL_SIN = np.where(np.arange(16) > 0, math.pi * np.sin(_wall_directions()), 0.0)
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -204,76 +178,103 @@ def repulsion(x, y, radius, nbr_start, nbr_index, rep_x, rep_y, rep_n):
 
 # -- the whole drift ---------------------------------------------------------------------------
 
-@nb.njit(cache=True, error_model="numpy")
-def drift(state, pulse, work, out, p, dx, corner_masks, tracer, tracer_gx, tracer_gy,
+# Scratch of the drift (`drift`), one block of SENSE_BLOCK agents at a time: rows of one flat
+# array at fixed offsets, so that LLVM sees every access of the SIMD loop in one array at
+# constant distances (no runtime alias checks, which stop it vectorising). The block stays in L1.
+SENSE_BLOCK = 128
+(B_THETA, B_NOISE, B_PULSE, B_PHI, B_PHI_GX, B_PHI_GY, B_UX, B_UY, B_ABSC, B_GCX, B_GCY,
+ B_WALL_COS, B_WALL_SIN, B_TURN, B_DRIFT_X, B_DRIFT_Y) = (row * SENSE_BLOCK for row in range(16))
+BLOCK_SIZE = 16 * SENSE_BLOCK
+
+
+@nb.njit(cache=True, error_model="numpy", fastmath=elementary.FMA)
+def drift(state, pulse, work, block, out, p, dx, corner_masks, tracer, tracer_gx, tracer_gy,
           has_flow, u, v, absc_field, gcx_field, gcy_field, nbr_start, nbr_index):
     """d(state)/dt for all agents into ``out`` (5, N).
 
     ``pulse`` (N,) holds beta(varphi) of the state's bell phases (`bell_pulses`): the stepper
     evaluates it once per stage and reuses the corrector's value in the next predictor.
-    ``work`` (5, N) is scratch: the headings' sin and cos, and the repulsion (`repulsion`).
-    Fields: tracer and its gradient at cell centres (ny, nx); the flow at the stage's time
-    (face velocities u (ny, nx+1), v (ny+1, nx), |C| and grad |C| at centres). The Verlet list
-    must be valid for ``state``'s positions.
+    ``work`` (3, N) is scratch for the repulsion (`repulsion`), ``block`` (BLOCK_SIZE,) for
+    the rest. Fields: tracer and its gradient at cell centres (ny, nx); the flow at the stage's
+    time (face velocities u (ny, nx+1), v (ny+1, nx), |C| and grad |C| at centres). The Verlet
+    list must be valid for ``state``'s positions.
 
-    One loop body rather than a per-agent function: numba's inlining of a function with many
-    array arguments reference-counts each of them per call, which tripled the cost."""
+    Per block of agents, one scalar loop gathers what each senses (field values at scattered
+    cells), one branch-free loop turns that into the turning rate and speed, which LLVM
+    compiles to SIMD (the headings' sin and cos, the responses' exponentials, the square roots
+    and divisions), and one loop writes the drift."""
     ny, nx = tracer.shape
+    inv_dx = 1.0 / dx
     lam = p[P_LAMBDA]
+    omega = p[P_OMEGA]
     use_tracer = p[P_EPS_PHI0] > 0.0
-    use_current = p[P_EPS_U0] > 0.0
+    use_current = has_flow and p[P_EPS_U0] > 0.0
     use_vorticity = has_flow and p[P_EPS_C0] > 0.0
     xs = state[X]
     ys = state[Y]
-    sin_t, cos_t, rep_x, rep_y = work[0], work[1], work[2], work[3]
-    headings(state[THETA], sin_t, cos_t)
-    repulsion(xs, ys, p[P_RI], nbr_start, nbr_index, rep_x, rep_y, work[4])
-    for j in range(state.shape[1]):
-        x = xs[j]
-        y = ys[j]
-        sin_j = sin_t[j]
-        cos_j = cos_t[j]
-        i0, j0, wx, wy = corner_weights(x, y, dx, nx, ny)
-        mask = corner_masks[j0, i0]
-
-        ux = 0.0
-        uy = 0.0
-        turn = state[NOISE, j]
-        if has_flow:
-            ux = face_bilinear(u, x, y, dx, 0.0, 0.5)
-            uy = face_bilinear(v, x, y, dx, 0.5, 0.0)
-        speed_u = math.sqrt(ux * ux + uy * uy)
-        if use_current and speed_u > 0.0:
-            # + sign: stable heading is arg(U) + pi, against the current.
-            turn += (p[P_EPS_U0] * response(p[P_S_U1], p[P_S_U2], speed_u)
-                     * (sin_j * ux - cos_j * uy) / speed_u)
-        if use_vorticity or use_tracer:
-            w00, w10, w01, w11 = fluid_weights(mask, wx, wy)
-        if use_vorticity:
-            absc = weighted(absc_field, i0, j0, w00, w10, w01, w11)
-            gcx = weighted(gcx_field, i0, j0, w00, w10, w01, w11)
-            gcy = weighted(gcy_field, i0, j0, w00, w10, w01, w11)
-            # + sign: away from rising vorticity.
-            turn += (p[P_EPS_C0] * response(p[P_S_C1], p[P_S_C2], absc)
-                     * turn_toward(sin_j, cos_j, gcx, gcy))
-        if use_tracer:
-            eps_phi = tracer_response(weighted(tracer, i0, j0, w00, w10, w01, w11), p)
-            if eps_phi > 0.0:
-                gx = weighted(tracer_gx, i0, j0, w00, w10, w01, w11)
-                gy = weighted(tracer_gy, i0, j0, w00, w10, w01, w11)
+    rep_x, rep_y = work[0], work[1]
+    repulsion(xs, ys, p[P_RI], nbr_start, nbr_index, rep_x, rep_y, work[2])
+    if not has_flow:  # read below but not gathered
+        block[B_UX:B_UX + SENSE_BLOCK] = 0.0
+        block[B_UY:B_UY + SENSE_BLOCK] = 0.0
+    n = state.shape[1]
+    for start in range(0, n, SENSE_BLOCK):
+        m = min(SENSE_BLOCK, n - start)
+        for b in range(m):  # gather
+            j = start + b
+            x = xs[j]
+            y = ys[j]
+            block[B_THETA + b] = state[THETA, j]
+            block[B_NOISE + b] = state[NOISE, j]
+            block[B_PULSE + b] = pulse[j]
+            i0, j0, wx, wy = corner_weights(x, y, inv_dx, nx, ny)
+            mask = corner_masks[j0, i0]
+            block[B_WALL_COS + b] = WALL_COS[mask]
+            block[B_WALL_SIN + b] = WALL_SIN[mask]
+            if has_flow:
+                block[B_UX + b] = face_bilinear(u, x, y, inv_dx, 0.0, 0.5)
+                block[B_UY + b] = face_bilinear(v, x, y, inv_dx, 0.5, 0.0)
+            if use_vorticity or use_tracer:
+                w00, w10, w01, w11 = fluid_weights(mask, wx, wy)
+                if use_vorticity:
+                    block[B_ABSC + b] = weighted(absc_field, i0, j0, w00, w10, w01, w11)
+                    block[B_GCX + b] = weighted(gcx_field, i0, j0, w00, w10, w01, w11)
+                    block[B_GCY + b] = weighted(gcy_field, i0, j0, w00, w10, w01, w11)
+                if use_tracer:
+                    block[B_PHI + b] = weighted(tracer, i0, j0, w00, w10, w01, w11)
+                    block[B_PHI_GX + b] = weighted(tracer_gx, i0, j0, w00, w10, w01, w11)
+                    block[B_PHI_GY + b] = weighted(tracer_gy, i0, j0, w00, w10, w01, w11)
+        for b in range(m):  # turning rate and speed (SIMD)
+            sin_t, cos_t = elementary.sincos(block[B_THETA + b])
+            ux = block[B_UX + b]
+            uy = block[B_UY + b]
+            speed_u = math.sqrt(ux * ux + uy * uy)
+            # Turn to delta_n + pi, away from the wall, at pi rad/s (0 away from walls).
+            turn = (block[B_NOISE + b] + sin_t * block[B_WALL_COS + b]
+                    - cos_t * block[B_WALL_SIN + b])
+            if use_current:
+                # + sign: stable heading is arg(U) + pi, against the current.
+                turn += (p[P_EPS_U0] * response(p[P_S_U1], p[P_S_U2], speed_u)
+                         * turn_toward(sin_t, cos_t, ux, uy))
+            if use_vorticity:
+                # + sign: away from rising vorticity.
+                turn += (p[P_EPS_C0] * response(p[P_S_C1], p[P_S_C2], block[B_ABSC + b])
+                         * turn_toward(sin_t, cos_t, block[B_GCX + b], block[B_GCY + b]))
+            if use_tracer:
                 # - sign: up the tracer gradient.
-                turn -= eps_phi * turn_toward(sin_j, cos_j, gx, gy)
-        near_wall, delta_n = wall_normal(mask)
-        if near_wall > 0.0:
-            # Turn to delta_n + pi, away from the wall, at pi rad/s.
-            turn += math.pi * math.sin(state[THETA, j] - delta_n)
-
-        speed = swimming_speed(pulse[j], speed_u, p)
-        out[X, j] = ux + speed * cos_j + rep_x[j]
-        out[Y, j] = uy + speed * sin_j + rep_y[j]
-        out[THETA, j] = turn
-        out[NOISE, j] = -lam * state[NOISE, j]
-        out[BELL, j] = p[P_OMEGA]
+                turn -= (tracer_response(block[B_PHI + b], p)
+                         * turn_toward(sin_t, cos_t, block[B_PHI_GX + b], block[B_PHI_GY + b]))
+            speed = swimming_speed(block[B_PULSE + b], speed_u, p)
+            block[B_TURN + b] = turn
+            block[B_DRIFT_X + b] = ux + speed * cos_t
+            block[B_DRIFT_Y + b] = uy + speed * sin_t
+        for b in range(m):
+            j = start + b
+            out[X, j] = block[B_DRIFT_X + b] + rep_x[j]
+            out[Y, j] = block[B_DRIFT_Y + b] + rep_y[j]
+            out[THETA, j] = block[B_TURN + b]
+            out[NOISE, j] = -lam * block[B_NOISE + b]
+            out[BELL, j] = omega
 
 
 def initial_state(cfg: Config, grid, rng: np.random.Generator) -> np.ndarray:

@@ -16,12 +16,9 @@ import numpy as np
 from . import model, stepper
 from .flow import flow_source
 from .grid import Grid, gradient
-from .integrator import wiener_increments
+from .integrator import noise_rows
 from .neighbors import NeighborList
 from .params import Config
-
-# Wiener increments are drawn in blocks of at most this many numbers (bounded memory).
-_NOISE_BLOCK = 1 << 20
 
 #: Config sections a running simulation can take over (`Simulation.update_config`): the model
 #: coefficients. Every other section (agents, tank, run, flow, output) shapes the state, the grid
@@ -94,12 +91,15 @@ class Simulation:
         self.step_count = 0
         self.counters = np.zeros(3, np.int64)
         self.neighbors = NeighborList.allocate(n, g.size, self.cfg.repulsion.interaction_radius)
+        self._noise_rows, self._noise_amplitude = noise_rows(self.diffusion, self.dt)
+        self._increments = np.zeros((self._noise_rows.size, n))
         self._predicted = np.zeros_like(self.state)
         self._drift0 = np.zeros_like(self.state)
         self._drift1 = np.zeros_like(self.state)
         self._pulse = np.zeros(n)
         self._pulse_next = np.zeros(n)
-        self._work = np.zeros((5, n))
+        self._work = np.zeros((3, n))
+        self._block = np.zeros(model.BLOCK_SIZE)
         self._source = np.zeros_like(self.tracer)
         self._kernel_x = np.zeros(g.nx)
         self._kernel_y = np.zeros(g.ny)
@@ -126,6 +126,8 @@ class Simulation:
         self.cfg = cfg
         self.params = model.pack(cfg)
         self.diffusion = model.diffusion(cfg)
+        self._noise_rows, self._noise_amplitude = noise_rows(self.diffusion, self.dt)
+        self._increments = np.zeros((self._noise_rows.size, self.n_agents))
         if radius != old["repulsion.interaction_radius"]:  # the Verlet list is sized by R_i
             self.neighbors = NeighborList.allocate(self.n_agents, self.grid.size, radius)
 
@@ -149,7 +151,7 @@ class Simulation:
         done = 0
         while done < n_steps:
             a, b = self.flow.bracket(self.time)
-            chunk = min(n_steps - done, max(1, _NOISE_BLOCK // self.n_agents))
+            chunk = n_steps - done
             if b.time > a.time:  # do not step past the later snapshot
                 chunk = max(1, min(chunk, math.ceil((b.time - self.time) / self.dt - 1e-9)))
             self._advance_compiled(chunk, a, b)
@@ -159,12 +161,12 @@ class Simulation:
         g, nl = self.grid, self.neighbors
         c = nl.cells
         tr = self.cfg.tracer
-        rows, increments = wiener_increments(self.rng, self.diffusion, self.dt, n_steps,
-                                             self.n_agents)
         done = 0
+        redraw = True
         while done < n_steps:
             steps, needed = stepper.advance(
-                n_steps - done, self.dt, self.time, rows, increments[done:], self.state,
+                n_steps - done, self.dt, self.time, self.rng, redraw, self._noise_rows,
+                self._noise_amplitude, self._increments, self.state,
                 self.params, g.dx, g.size, g.solid, g.corner_masks, g.stencil, self.tracer,
                 self.tracer_gx,
                 self.tracer_gy, tr.r_s, tr.c_phi, tr.d_phi, tr.gamma,
@@ -175,12 +177,13 @@ class Simulation:
                 nl.radius, nl.half_skin, c.cell_size, c.cells_x, c.table_size, c.bucket_start,
                 c.cursor, c.order, c.sorted_x, c.sorted_y, c.bucket_of, nl.start, nl.index,
                 nl.ref_x, nl.ref_y, self._predicted, self._drift0, self._drift1, self._pulse,
-                self._pulse_next, self._work, self._source, self._kernel_x,
+                self._pulse_next, self._work, self._block, self._source, self._kernel_x,
                 self._kernel_y, self._u_mix, self._v_mix,
                 self._absc_mix, self._gcx_mix, self._gcy_mix, self._flux_x, self._flux_y,
                 self.counters)
             done += steps
             self.step_count += steps
+            redraw = not needed  # a step cut short by the list's growth keeps its increments
             if needed:
                 nl.grow(needed)
 

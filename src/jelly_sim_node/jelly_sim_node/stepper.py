@@ -1,10 +1,11 @@
 """One compiled loop that advances agents and tracer by many steps of dt.
 
-Per step (MODEL.md "Integration"): take the step's dW; refresh the Verlet list if needed;
-drift at the current state; one pass writes the Heun predictor, its wall reset and the list
-check; drift at the predicted state (with the flow at t + dt); one pass writes the Heun
-corrector, its wall reset, the wrapped angles, the bell closures' deposits and the list check
-for the next step; the tracer is transported over dt and its gradient refreshed.
+Per step (MODEL.md "Integration"): draw the step's g dW; refresh the Verlet list if needed;
+drift at the current state; the Heun predictor (integrator.py, row by row), then one pass for
+its wall reset and the list check; drift at the predicted state (with the flow at t + dt); the
+Heun corrector, then one pass that puts it onto the state with its wall reset, the wrapped
+angles, the bell closures' deposits and the list check for the next step; the tracer is
+transported over dt and its gradient refreshed.
 Only this module knows the order of the stages; the physics is in model.py and tracer.py, the
 scheme in integrator.py and the walls in grid.py.
 """
@@ -14,11 +15,10 @@ from __future__ import annotations
 import math
 
 import numba as nb
-import numpy as np
 
 from .grid import blend, gradient, reset_into_fluid
-from .integrator import heun_correct, heun_predict
-from .model import BELL, N_VARS, P_JV, THETA, X, Y, bell_pulses, drift
+from .integrator import correct, draw_increments, predict
+from .model import BELL, NOISE, P_JV, THETA, X, Y, bell_pulses, drift
 from .neighbors import build_neighbor_list, outside_skin
 from .tracer import apply_source, deposit, transport
 
@@ -26,16 +26,17 @@ TWO_PI = 2.0 * math.pi
 
 
 @nb.njit(cache=True, error_model="numpy")
-def advance(n_steps, dt, t0, noise_rows, increments, state, p, dx, size, solid, corner_masks,
+def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increments, state, p, dx, size, solid, corner_masks,
             stencil, tracer, tracer_gx, tracer_gy, r_s, c_phi, d_phi, gamma,
             has_flow, t_a, t_b, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
             nbr_radius, half_skin, cell_size, cells_x, table_size, bucket_start, cursor, order,
             sorted_x, sorted_y, bucket_of, nbr_start, nbr_index, ref_x, ref_y,
-            predicted, drift0, drift1, pulse, pulse_next, work, source, kernel_x, kernel_y,
+            predicted, drift0, drift1, pulse, pulse_next, work, block, source, kernel_x, kernel_y,
             u_mix, v_mix, absc_mix, gcx_mix, gcy_mix, flux_x, flux_y, counters):
     """Advance ``state`` (5, N) and ``tracer`` (ny, nx) in place by ``n_steps`` steps from t0.
 
-    ``increments`` (n_steps, k, N) are the Wiener increments g dW of the ``noise_rows`` (k,).
+    Each step draws its Wiener increments g dW of the ``noise_rows`` (k,) from the numpy
+    Generator ``rng`` into ``increments`` (k, N), with g sqrt(dt) = ``noise_amplitude`` (k,).
 
     The flow is linear in time between snapshots a (t_a) and b (t_b); outside [t_a, t_b] it is
     held at the nearer one. ``counters`` (3,) int64 accumulates [bell closures, wall resets,
@@ -43,15 +44,12 @@ def advance(n_steps, dt, t0, noise_rows, increments, state, p, dx, size, solid, 
 
     Returns (steps done, entries needed): when the Verlet list outgrows ``nbr_index`` the
     loop stops before the step and reports the size needed; the caller grows the buffer and
-    calls again (nothing of the unfinished step has been applied)."""
+    calls again with ``redraw`` False (nothing of the unfinished step has been applied, and
+    it reuses the increments it drew, so the stream stays that of the seed)."""
     n = state.shape[1]
     decay = math.exp(-gamma * dt)
     span = t_b - t_a
     skin2 = half_skin * half_skin
-    # noise_slot[v]: the row of ``increments`` driving state row v, or -1.
-    noise_slot = np.full(N_VARS, -1, np.int64)
-    for r in range(noise_rows.shape[0]):
-        noise_slot[noise_rows[r]] = r
     bell_pulses(state[BELL], p[P_JV], pulse)
     stale = False
     for j in range(n):
@@ -63,7 +61,8 @@ def advance(n_steps, dt, t0, noise_rows, increments, state, p, dx, size, solid, 
         if has_flow and span > 0.0:
             w0 = min(max((t - t_a) / span, 0.0), 1.0)
             w1 = min(max((t + dt - t_a) / span, 0.0), 1.0)
-        dw = increments[step]
+        if redraw or step > 0:
+            draw_increments(rng, noise_amplitude, increments)
 
         if stale:
             needed = build_neighbor_list(state[X], state[Y], nbr_radius, cell_size, cells_x,
@@ -75,15 +74,12 @@ def advance(n_steps, dt, t0, noise_rows, increments, state, p, dx, size, solid, 
         if has_flow:  # the flow at t, blended once per stage rather than per agent
             _blend_flow(w0, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
                         u_mix, v_mix, absc_mix, gcx_mix, gcy_mix)
-        drift(state, pulse, work, drift0, p, dx, corner_masks, tracer, tracer_gx,
+        drift(state, pulse, work, block, drift0, p, dx, corner_masks, tracer, tracer_gx,
               tracer_gy, has_flow, u_mix, v_mix, absc_mix, gcx_mix, gcy_mix, nbr_start,
               nbr_index)
+        predict(state, drift0, dt, noise_rows, increments, predicted)
         stale = False
-        for j in range(n):  # predictor
-            for v in range(N_VARS):
-                slot = noise_slot[v]
-                predicted[v, j] = heun_predict(state[v, j], drift0[v, j], dt,
-                                               dw[slot, j] if slot >= 0 else 0.0)
+        for j in range(n):  # the predictor's wall reset and list check
             xp, yp, _ = reset_into_fluid(state[X, j], state[Y, j], predicted[X, j],
                                          predicted[Y, j], dx, size, solid)
             predicted[X, j] = xp
@@ -102,33 +98,35 @@ def advance(n_steps, dt, t0, noise_rows, increments, state, p, dx, size, solid, 
         if has_flow:  # ... and at t + dt
             _blend_flow(w1, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
                         u_mix, v_mix, absc_mix, gcx_mix, gcy_mix)
-        drift(predicted, pulse_next, work, drift1, p, dx, corner_masks, tracer,
+        drift(predicted, pulse_next, work, block, drift1, p, dx, corner_masks, tracer,
               tracer_gx, tracer_gy, has_flow, u_mix, v_mix, absc_mix, gcx_mix, gcy_mix,
               nbr_start, nbr_index)
+        # The corrector into ``predicted`` (no longer needed), then onto the state with the
+        # wall reset (which needs the old position), wrapped angles and the bell closures.
+        correct(state, drift0, drift1, dt, noise_rows, increments, predicted)
         stale = False
         closures = 0
-        for j in range(n):  # corrector
-            x_old = state[X, j]
-            y_old = state[Y, j]
-            for v in range(N_VARS):
-                slot = noise_slot[v]
-                state[v, j] = heun_correct(state[v, j], drift0[v, j], drift1[v, j], dt,
-                                           dw[slot, j] if slot >= 0 else 0.0)
-            x_new, y_new, was_reset = reset_into_fluid(x_old, y_old, state[X, j], state[Y, j],
+        for j in range(n):
+            x_new, y_new, was_reset = reset_into_fluid(state[X, j], state[Y, j],
+                                                       predicted[X, j], predicted[Y, j],
                                                        dx, size, solid)
             state[X, j] = x_new
             state[Y, j] = y_new
+            state[NOISE, j] = predicted[NOISE, j]
             counters[1] += was_reset
             stale = stale or outside_skin(x_new, y_new, ref_x[j], ref_y[j], skin2)
             # A bell closure is each crossing of varphi = 0 mod 2 pi.
-            if state[BELL, j] >= TWO_PI:
-                state[BELL, j] -= TWO_PI * math.floor(state[BELL, j] / TWO_PI)
+            bell = predicted[BELL, j]
+            if bell >= TWO_PI:
+                bell -= TWO_PI * math.floor(bell / TWO_PI)
                 if c_phi > 0.0:
                     deposit(x_new, y_new, dx, r_s, c_phi, solid, source, kernel_x, kernel_y)
                 closures += 1
-            theta = state[THETA, j]
+            state[BELL, j] = bell
+            theta = predicted[THETA, j]
             if theta > math.pi or theta < -math.pi:
-                state[THETA, j] = theta - TWO_PI * math.floor((theta + math.pi) / TWO_PI)
+                theta -= TWO_PI * math.floor((theta + math.pi) / TWO_PI)
+            state[THETA, j] = theta
         # The corrector's bell phase is the predictor's (varphi + Omega dt), up to the last bit
         # and 2 pi: its pulse serves the next predictor.
         pulse, pulse_next = pulse_next, pulse
