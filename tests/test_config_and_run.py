@@ -165,3 +165,24 @@ def test_a_run_that_goes_bad_stops_clearly_and_keeps_what_was_written(tmp_path):
     ds = xr.load_dataset(out)
     assert np.allclose(ds["time"], [0.0, 0.5, 1.0, 1.5, 2.0])
     assert np.isfinite(ds["x"].values).all()
+
+
+def test_kernels_cache_under_a_hash_of_the_sources(tmp_path):
+    # numba tracks only each function's own file: a cached stepper must not outlive an edit
+    # of model.py, so the cache directory changes with any source of the package.
+    import shutil
+
+    import jelly_sim_node
+    import numba
+    from jelly_sim_node import stepper
+
+    here = jelly_sim_node.kernel_cache_dir()
+    assert numba.config.CACHE_DIR == str(here)
+    assert Path(stepper.advance._cache._cache_path).is_relative_to(here)
+    copy = tmp_path / "pkg"
+    shutil.copytree(Path(jelly_sim_node.__file__).parent, copy,
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    assert jelly_sim_node.kernel_cache_dir(copy) == here
+    model = copy / "model.py"
+    model.write_text(model.read_text() + "\n# an edit\n")
+    assert jelly_sim_node.kernel_cache_dir(copy) != here
