@@ -182,9 +182,9 @@ def repulsion(x, y, radius, nbr_start, nbr_index, rep_x, rep_y, rep_n):
 # array at fixed offsets, so that LLVM sees every access of the SIMD loop in one array at
 # constant distances (no runtime alias checks, which stop it vectorising). The block stays in L1.
 SENSE_BLOCK = 128
-(B_THETA, B_NOISE, B_PULSE, B_PHI, B_PHI_GX, B_PHI_GY, B_UX, B_UY, B_ABSC, B_GCX, B_GCY,
- B_WALL_COS, B_WALL_SIN, B_TURN, B_DRIFT_X, B_DRIFT_Y) = (row * SENSE_BLOCK for row in range(16))
-BLOCK_SIZE = 16 * SENSE_BLOCK
+(B_PHI, B_PHI_GX, B_PHI_GY, B_UX, B_UY, B_ABSC, B_GCX, B_GCY, B_WALL_COS, B_WALL_SIN, B_TURN,
+ B_DRIFT_X, B_DRIFT_Y) = (row * SENSE_BLOCK for row in range(13))
+BLOCK_SIZE = 13 * SENSE_BLOCK
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=elementary.FMA)
@@ -202,7 +202,7 @@ def drift(state, pulse, work, block, out, p, dx, corner_masks, tracer, tracer_gx
     Per block of agents, one scalar loop gathers what each senses (field values at scattered
     cells), one branch-free loop turns that into the turning rate and speed, which LLVM
     compiles to SIMD (the headings' sin and cos, the responses' exponentials, the square roots
-    and divisions), and one loop writes the drift."""
+    and divisions), and one loop per row writes the drift."""
     ny, nx = tracer.shape
     inv_dx = 1.0 / dx
     lam = p[P_LAMBDA]
@@ -224,9 +224,6 @@ def drift(state, pulse, work, block, out, p, dx, corner_masks, tracer, tracer_gx
             j = start + b
             x = xs[j]
             y = ys[j]
-            block[B_THETA + b] = state[THETA, j]
-            block[B_NOISE + b] = state[NOISE, j]
-            block[B_PULSE + b] = pulse[j]
             i0, j0, wx, wy = corner_weights(x, y, inv_dx, nx, ny)
             mask = corner_masks[j0, i0]
             block[B_WALL_COS + b] = WALL_COS[mask]
@@ -244,13 +241,14 @@ def drift(state, pulse, work, block, out, p, dx, corner_masks, tracer, tracer_gx
                     block[B_PHI + b] = weighted(tracer, i0, j0, w00, w10, w01, w11)
                     block[B_PHI_GX + b] = weighted(tracer_gx, i0, j0, w00, w10, w01, w11)
                     block[B_PHI_GY + b] = weighted(tracer_gy, i0, j0, w00, w10, w01, w11)
+        theta, noise, beta = state[THETA, start:], state[NOISE, start:], pulse[start:]
         for b in range(m):  # turning rate and speed (SIMD)
-            sin_t, cos_t = elementary.sincos(block[B_THETA + b])
+            sin_t, cos_t = elementary.sincos(theta[b])
             ux = block[B_UX + b]
             uy = block[B_UY + b]
             speed_u = math.sqrt(ux * ux + uy * uy)
             # Turn to delta_n + pi, away from the wall, at pi rad/s (0 away from walls).
-            turn = (block[B_NOISE + b] + sin_t * block[B_WALL_COS + b]
+            turn = (noise[b] + sin_t * block[B_WALL_COS + b]
                     - cos_t * block[B_WALL_SIN + b])
             if use_current:
                 # + sign: stable heading is arg(U) + pi, against the current.
@@ -264,17 +262,23 @@ def drift(state, pulse, work, block, out, p, dx, corner_masks, tracer, tracer_gx
                 # - sign: up the tracer gradient.
                 turn -= (tracer_response(block[B_PHI + b], p)
                          * turn_toward(sin_t, cos_t, block[B_PHI_GX + b], block[B_PHI_GY + b]))
-            speed = swimming_speed(block[B_PULSE + b], speed_u, p)
+            speed = swimming_speed(beta[b], speed_u, p)
             block[B_TURN + b] = turn
             block[B_DRIFT_X + b] = ux + speed * cos_t
             block[B_DRIFT_Y + b] = uy + speed * sin_t
+        # One output row per loop: few enough arrays for LLVM to vectorise with alias checks.
+        out_x, out_y, out_theta = out[X, start:], out[Y, start:], out[THETA, start:]
+        out_noise, out_bell = out[NOISE, start:], out[BELL, start:]
         for b in range(m):
-            j = start + b
-            out[X, j] = block[B_DRIFT_X + b] + rep_x[j]
-            out[Y, j] = block[B_DRIFT_Y + b] + rep_y[j]
-            out[THETA, j] = block[B_TURN + b]
-            out[NOISE, j] = -lam * block[B_NOISE + b]
-            out[BELL, j] = omega
+            out_x[b] = block[B_DRIFT_X + b] + rep_x[start + b]
+        for b in range(m):
+            out_y[b] = block[B_DRIFT_Y + b] + rep_y[start + b]
+        for b in range(m):
+            out_theta[b] = block[B_TURN + b]
+        for b in range(m):
+            out_noise[b] = -lam * noise[b]
+        for b in range(m):
+            out_bell[b] = omega
 
 
 def initial_state(cfg: Config, grid, rng: np.random.Generator) -> np.ndarray:
