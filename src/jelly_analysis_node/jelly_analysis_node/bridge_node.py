@@ -35,7 +35,7 @@ Parameters: ``source``, ``format``, ``fps`` (0 = the file's; a file without one 
 ``default_fps`` with a warning), ``calibration_file``, ``fit_tank_size``, ``fit_margin``,
 ``fit_flip_y``, ``tank_size`` (for the outside count; 0 = the calibration's, else
 /jelly/tank), ``replay_speed`` (1), ``loop`` (false), ``frame_step`` (publish every k-th frame,
-1), ``wait_for_subscribers`` (start the replay once this many subscribers listen, 0),
+1), ``wait_for_subscribers`` (start the replay 0.5 s after this many subscribers listen, 0),
 ``publish_poses`` (true), reader options ``trex_position``, ``fasttrack_part``,
 ``sleap_node``, ``mot_min_conf``, ``jump_factor``; live: ``live_heading`` (take the PoseArray
 yaw as theta, false), ``live_jump_threshold`` [m per frame] (0 = ``jump_factor`` x the median
@@ -45,6 +45,7 @@ step seen so far).
 from __future__ import annotations
 
 import sys
+import time
 import traceback
 from collections import deque
 from pathlib import Path
@@ -78,6 +79,10 @@ NODE_NAME = "jelly_bridge_node"
 TICK = 0.005  # [s] wall time between replay checks
 MAX_BURST = 8  # frames published per tick when replaying on a clock before skipping ahead
 FAST_BURST = 50  # frames per tick as fast as possible
+# [s] wall time between the subscribers of wait_for_subscribers appearing and the first frame:
+# discovery runs both ways, and a writer can match a reader before that reader has matched
+# the writer; best-effort samples sent in between are lost (a short file could vanish whole).
+SUBSCRIBER_SETTLE = 0.5
 
 
 def _d(description: str, type_: int, lo: float | None = None, hi: float | None = None,
@@ -106,7 +111,7 @@ PARAMETERS = (
                              "fast as possible", _D, 0.0, 1e6)),
     ("loop", False, _d("start again at the end of the file", _B)),
     ("frame_step", 1, _d("publish every k-th frame", _I, 1, 1_000_000, integer=True)),
-    ("wait_for_subscribers", 0, _d("start the replay once this many subscribers "
+    ("wait_for_subscribers", 0, _d("start the replay 0.5 s after this many subscribers "
                                    "listen to /jelly/observed/agents", _I, 0, 1000,
                                    integer=True)),
     ("publish_poses", True, _d("also publish /jelly/observed/poses", _B)),
@@ -166,6 +171,7 @@ class BridgeNode(Node):
         self.loops = 0
         self.finished = False
         self._start_clock: int | None = None  # [ns] node clock at the replay's start
+        self._subscribed_since: float | None = None  # [s] monotonic, wait_for_subscribers met
         self._loop_offset = 0.0
 
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -309,8 +315,15 @@ class BridgeNode(Node):
     def _tick(self) -> None:
         if self.tracks is None or self.finished:
             return
-        if self.pub_agents.get_subscription_count() < self.p["wait_for_subscribers"]:
-            return
+        wanted = self.p["wait_for_subscribers"]
+        if wanted > 0:
+            if self.pub_agents.get_subscription_count() < wanted:
+                self._subscribed_since = None
+                return
+            if self._subscribed_since is None:
+                self._subscribed_since = time.monotonic()
+            if time.monotonic() - self._subscribed_since < SUBSCRIBER_SETTLE:
+                return
         idx, times, speed = self._indices, self._times, float(self.p["replay_speed"])
         if speed == 0:
             for _ in range(FAST_BURST):
