@@ -172,8 +172,9 @@ def test_kernels_cache_under_a_hash_of_the_sources(tmp_path):
     # of model.py, so the cache directory changes with any source of the package.
     import shutil
 
-    import jelly_sim_node
     import numba
+
+    import jelly_sim_node
     from jelly_sim_node import stepper
 
     here = jelly_sim_node.kernel_cache_dir()
