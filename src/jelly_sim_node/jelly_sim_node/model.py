@@ -134,8 +134,10 @@ def _wall_directions() -> np.ndarray:
 # WALL_COS = B pi cos(delta_n), WALL_SIN = B pi sin(delta_n) per corner mask (B = 1 if any corner
 # is solid: MODEL.md's decision; the paper's polynomial differs only when all four are solid).
 # A table lookup and two products instead of a branch and a sine keep the agent loop SIMD.
-WALL_COS = np.where(np.arange(16) > 0, math.pi * np.cos(_wall_directions()), 0.0)
-WALL_SIN = np.where(np.arange(16) > 0, math.pi * np.sin(_wall_directions()), 0.0)
+_DELTA_N = _wall_directions()
+_B_PI = np.where(np.arange(16) > 0, math.pi, 0.0)
+WALL_COS = _B_PI * np.cos(_DELTA_N)
+WALL_SIN = _B_PI * np.sin(_DELTA_N)
 
 
 @nb.njit(cache=True, error_model="numpy")
