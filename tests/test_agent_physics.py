@@ -149,7 +149,7 @@ def test_no_agent_is_ever_in_a_solid_cell_over_a_long_dense_run():
         assert not sim.grid.in_solid(x, y).any()
         assert sim.state.shape[1] == n and np.isfinite(sim.state).all()
     assert sim.counters[1] > 100  # moves into walls did happen and were reset
-    assert sim.neighbors.index.size > 8 * n + 64  # the packed start outgrew the Verlet list
+    assert sim.neighbors.capacity > 4 * n + 64  # the packed start outgrew the Verlet list
 
 
 def _linear_tracer(sim: Simulation, low: float, high: float) -> None:

@@ -141,37 +141,35 @@ WALL_SIN = _B_PI * np.sin(_DELTA_N)
 
 
 @nb.njit(cache=True, error_model="numpy")
-def repulsion(x, y, radius, nbr_start, nbr_index, rep_x, rep_y, rep_n):
+def repulsion(x, y, radius, pairs, count, rep_x, rep_y, rep_n):
     """(1/N^a) sum_k I(x_k, x_j), I = d_hat (1 - R_i/|d|), d = x_k - x_j, over |d| < R_i, of
     every agent j into ``rep_x``, ``rep_y``; ``rep_n`` (N,) is scratch for N^a.
 
-    The Verlet list (neighbors.py) holds each pair once: its term is added to one agent and
-    subtracted from the other (I is odd in d), half the work of a per-agent sum. Sums run
-    in list order, so runs stay bit-reproducible."""
+    The Verlet list (neighbors.py: ``pairs``, ``count``) holds each pair once: its term is
+    added to one agent and subtracted from the other (I is odd in d), half the work of a
+    per-agent sum. Sums run in list order, so runs stay bit-reproducible."""
     r2max = radius * radius
     core = CORE_FRACTION * radius
     rep_x[:] = 0.0
     rep_y[:] = 0.0
     rep_n[:] = 0.0
-    for j in range(x.shape[0]):
-        xj = x[j]
-        yj = y[j]
-        for k in range(nbr_start[j], nbr_start[j + 1]):
-            other = nbr_index[k]
-            dx = x[other] - xj
-            dy = y[other] - yj
-            r2 = dx * dx + dy * dy
-            if r2 < r2max:
-                rep_n[j] += 1.0
-                rep_n[other] += 1.0
-                r = math.sqrt(r2)
-                if r > COINCIDENT_DISTANCE:
-                    # (1 - R_i / |d|) / |d|, capped in the core
-                    f = (r - radius) / r2 if r > core else (1.0 - radius / core) / r
-                    rep_x[j] += f * dx
-                    rep_y[j] += f * dy
-                    rep_x[other] -= f * dx
-                    rep_y[other] -= f * dy
+    for k in range(count[0]):
+        j = pairs[0, k]
+        other = pairs[1, k]
+        dx = x[other] - x[j]
+        dy = y[other] - y[j]
+        r2 = dx * dx + dy * dy
+        if r2 < r2max:
+            rep_n[j] += 1.0
+            rep_n[other] += 1.0
+            r = math.sqrt(r2)
+            if r > COINCIDENT_DISTANCE:
+                # (1 - R_i / |d|) / |d|, capped in the core
+                f = (r - radius) / r2 if r > core else (1.0 - radius / core) / r
+                rep_x[j] += f * dx
+                rep_y[j] += f * dy
+                rep_x[other] -= f * dx
+                rep_y[other] -= f * dy
     for j in range(x.shape[0]):
         if rep_n[j] > 0.0:
             rep_x[j] /= rep_n[j]
@@ -191,7 +189,7 @@ BLOCK_SIZE = 13 * SENSE_BLOCK
 
 @nb.njit(cache=True, error_model="numpy", fastmath=elementary.FMA)
 def drift(state, pulse, work, block, out, p, dx, corner_masks, tracer, tracer_gx, tracer_gy,
-          has_flow, u, v, absc_field, gcx_field, gcy_field, nbr_start, nbr_index):
+          has_flow, u, v, absc_field, gcx_field, gcy_field, nbr_pairs, nbr_count):
     """d(state)/dt for all agents into ``out`` (5, N).
 
     ``pulse`` (N,) holds beta(varphi) of the state's bell phases (`bell_pulses`): the stepper
@@ -215,7 +213,7 @@ def drift(state, pulse, work, block, out, p, dx, corner_masks, tracer, tracer_gx
     xs = state[X]
     ys = state[Y]
     rep_x, rep_y = work[0], work[1]
-    repulsion(xs, ys, p[P_RI], nbr_start, nbr_index, rep_x, rep_y, work[2])
+    repulsion(xs, ys, p[P_RI], nbr_pairs, nbr_count, rep_x, rep_y, work[2])
     if not has_flow:  # read below but not gathered
         block[B_UX:B_UX + SENSE_BLOCK] = 0.0
         block[B_UY:B_UY + SENSE_BLOCK] = 0.0

@@ -1,8 +1,9 @@
 """Neighbour search for the short-range repulsion, O(N): Verlet lists built from cell lists.
 
 A Verlet list holds every pair of agents within ``R_i + skin`` at the time it was built (the
-reference positions), once: under the lower index of the two (a half list, so that each
-pair's force is computed once and given to both). While no agent has moved more than skin / 2 from its
+reference positions), once, as (lower index, other index) in order of the lower index (a half
+list: each pair's force is computed once and given to both; a flat pair list rather than one
+list per agent, so that sparse swarms cost nothing per agent). While no agent has moved more than skin / 2 from its
 reference, every pair closer than R_i is in the list, so the list is exact; it is rebuilt as
 soon as one agent moves further (checked before every drift evaluation, predictor included).
 Agents move ~1.5 mm per step, so a list serves ~15-30 steps.
@@ -88,13 +89,14 @@ SKIN_FRACTION = 0.3
 
 @dataclass
 class NeighborList:
-    """Verlet list in CSR form: the neighbours of agent j are ``index[start[j]:start[j+1]]``."""
+    """Verlet list as pairs: pair k joins agents ``pairs[0, k] < pairs[1, k]``, for
+    k < ``count[0]``."""
 
     radius: float  # R_i + skin
     half_skin: float
     cells: CellList
-    start: np.ndarray  # (N + 1,) int64
-    index: np.ndarray  # (capacity,) int64
+    pairs: np.ndarray  # (2, capacity) int64
+    count: np.ndarray  # (1,) int64
     ref_x: np.ndarray  # (N,) positions at the last build
     ref_y: np.ndarray
     builds: int = 0
@@ -104,12 +106,17 @@ class NeighborList:
         skin = SKIN_FRACTION * interaction_radius
         radius = interaction_radius + skin
         ref = np.full(n_agents, np.inf)  # forces a build at the first check
+        capacity = 4 * n_agents + 64
         return cls(radius, 0.5 * skin, CellList.allocate(n_agents, size, radius),
-                   np.zeros(n_agents + 1, np.int64), np.zeros(8 * n_agents + 64, np.int64),
-                   ref, ref.copy())
+                   np.zeros((2, capacity), np.int64), np.zeros(1, np.int64), ref, ref.copy())
+
+    @property
+    def capacity(self) -> int:
+        return self.pairs.shape[1]
 
     def grow(self, needed: int) -> None:
-        self.index = np.zeros(max(2 * needed, 2 * self.index.size), np.int64)
+        capacity = max(2 * needed, 2 * self.capacity)
+        self.pairs = np.zeros((2, capacity), np.int64)
         self.ref_x[:] = np.inf
 
 
@@ -124,17 +131,17 @@ def outside_skin(x, y, ref_x, ref_y, limit2):
 
 @nb.njit(cache=True, error_model="numpy")
 def build_neighbor_list(x, y, radius, cell_size, cells_x, table_size, bucket_start, cursor,
-                        order, sorted_x, sorted_y, bucket_of, start, index, ref_x, ref_y):
-    """Fill the Verlet list for positions (x, y). Returns the number of entries needed; if it
-    exceeds ``index.size`` nothing valid is written (grow and call again)."""
+                        order, sorted_x, sorted_y, bucket_of, pairs, count, ref_x, ref_y):
+    """Fill the Verlet list ``pairs`` (2, capacity), ``count`` (1,) for positions (x, y).
+    Returns the number of pairs; if it exceeds the capacity nothing valid is written (grow
+    and call again)."""
     n = x.shape[0]
     build_cell_list(x, y, cell_size, cells_x, table_size, bucket_start, cursor, order,
                     sorted_x, sorted_y, bucket_of)
     r2max = radius * radius
-    capacity = index.shape[0]
-    count = 0
+    capacity = pairs.shape[1]
+    listed = 0
     for j in range(n):
-        start[j] = count
         xj = x[j]
         yj = y[j]
         fx = xj / cell_size
@@ -170,12 +177,13 @@ def build_neighbor_list(x, y, radius, cell_size, cells_x, table_size, bucket_sta
                 dx = sorted_x[k] - xj
                 dy = sorted_y[k] - yj
                 if dx * dx + dy * dy < r2max:
-                    if count < capacity:
-                        index[count] = other
-                    count += 1
-    start[n] = count
-    if count <= capacity:
+                    if listed < capacity:
+                        pairs[0, listed] = j
+                        pairs[1, listed] = other
+                    listed += 1
+    if listed <= capacity:
+        count[0] = listed
         for j in range(n):
             ref_x[j] = x[j]
             ref_y[j] = y[j]
-    return count
+    return listed
