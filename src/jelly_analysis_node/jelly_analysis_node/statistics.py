@@ -2,7 +2,8 @@
 Appendix C; MODEL.md "Statistics").
 
 One :class:`FrameNeighbours` is built per frame and shared by every measure: a single
-``cKDTree`` k-nearest query (k = max(n, m)) serves R_n and Hex_m, and a single Delaunay
+k-nearest query (k = max(n, m); pykdtree's, 1.4-1.7x faster than ``cKDTree.query`` for
+k = 25 and exact alike) serves R_n and Hex_m, and a single Delaunay
 triangulation serves the Voronoi variants and the clusters (without the Voronoi variants the
 clusters come from the nearest lists instead). :class:`SwarmStatistics` holds the settings
 and the tank and turns positions (+ tracer) into a :class:`FrameMetrics`; the measures are also
@@ -39,15 +40,22 @@ direction, so they are left out of the Hex averages.
 
 from __future__ import annotations
 
+import os
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from functools import lru_cache
 
-import numba as nb
-import numpy as np
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import connected_components
-from scipy.spatial import Delaunay, QhullError, cKDTree
+# pykdtree parallelises its queries with OpenMP over all cores unless told otherwise; a frame
+# is one task (the sweep's workers and the triangulation thread already fill the cores), as
+# with cKDTree's default workers=1. Set before OpenMP starts, i.e. before the import.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numba as nb  # noqa: E402
+import numpy as np  # noqa: E402
+from pykdtree.kdtree import KDTree  # noqa: E402
+from scipy.sparse import csr_matrix  # noqa: E402
+from scipy.sparse.csgraph import connected_components  # noqa: E402
+from scipy.spatial import Delaunay, QhullError, cKDTree  # noqa: E402
 
 N_NEAREST = 6  # n of R_n
 M_NEAREST = 24  # m of Hex_m
@@ -178,8 +186,8 @@ class FrameNeighbours:
         k = self.k_nearest
         if k == 0:
             return np.empty((self.n_agents, 0)), np.empty((self.n_agents, 0), dtype=np.intp)
-        distance, index = self._tree.query(self.points, k=k + 1)
-        index = self._point_of_valid[index]
+        distance, index = KDTree(self.points).query(self.points, k=k + 1)
+        index = index.astype(np.intp)
         # The point itself is column 0 unless a coincident agent was returned first.
         rows = np.arange(self.n_agents)
         for r in np.flatnonzero(index[:, 0] != rows):
