@@ -319,3 +319,21 @@ def test_cli_dry_run_lists_tasks_with_seeds_and_status(finished, cluster, capsys
     assert sw.main([str(path), "--out", str(out), "--scheduler", cluster,
                     "--no-progress"]) == 1
     assert "4 skipped, 4 failed" in capsys.readouterr().out
+
+
+def test_metrics_files_are_written_without_a_distributed_lock(cluster, tmp_path, monkeypatch):
+    """While a distributed client is active, xarray guards each variable it writes with a
+    distributed lock (a round trip to the scheduler each, ~1 s per metrics file);
+    write_metrics takes a local lock instead."""
+    import distributed
+    from jelly_analysis_node.analyze import write_metrics
+
+    def refuse(self, *args, **kwargs):
+        raise AssertionError("a distributed.Lock was taken")
+
+    monkeypatch.setattr(distributed.Lock, "__init__", refuse)
+    metrics = xr.Dataset({"R": ("time", np.arange(5.0)), "hex": ("time", np.ones(5))})
+    with distributed.Client(cluster):
+        write_metrics(metrics, tmp_path / "m.nc")
+    with xr.open_dataset(tmp_path / "m.nc") as back:
+        assert back["R"].values.tolist() == [0.0, 1.0, 2.0, 3.0, 4.0]

@@ -35,6 +35,7 @@ ensemble-averaged, ``density_run(run, y, x)``, with ``solid(y, x)``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time as wallclock
@@ -509,8 +510,22 @@ def write_metrics(metrics: xr.Dataset, path: str | Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     encoding = {name: {"zlib": True, "complevel": 4} for name, v in metrics.data_vars.items()
                 if v.dtype.kind in "fi" and v.ndim >= 1}
-    metrics.to_netcdf(path, encoding=encoding)
+    with _local_file_lock():
+        metrics.to_netcdf(path, encoding=encoding)
     return path
+
+
+def _local_file_lock():
+    """While a dask-distributed client is active (on a sweep's workers, or with a scheduler
+    given), xarray guards every write with a distributed lock: a round trip to the scheduler
+    for each variable, 0.8-1 s for one metrics file, longer than the analysis of a short run.
+    Each file here is written by one process: dask's synchronous scheduler makes xarray take
+    a thread lock instead. The data are numpy arrays, so nothing is computed by dask."""
+    try:
+        import dask
+    except ImportError:
+        return contextlib.nullcontext()
+    return dask.config.set(scheduler="synchronous")
 
 
 # -- plots ------------------------------------------------------------------------------------------
