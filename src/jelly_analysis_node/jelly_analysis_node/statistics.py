@@ -50,12 +50,12 @@ from functools import lru_cache
 # with cKDTree's default workers=1. Set before OpenMP starts, i.e. before the import.
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import numba as nb  # noqa: E402
-import numpy as np  # noqa: E402
-from pykdtree.kdtree import KDTree  # noqa: E402
-from scipy.sparse import csr_matrix  # noqa: E402
-from scipy.sparse.csgraph import connected_components  # noqa: E402
-from scipy.spatial import Delaunay, QhullError, cKDTree  # noqa: E402
+import numba as nb
+import numpy as np
+from pykdtree.kdtree import KDTree
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import Delaunay, QhullError, cKDTree
 
 N_NEAREST = 6  # n of R_n
 M_NEAREST = 24  # m of Hex_m
