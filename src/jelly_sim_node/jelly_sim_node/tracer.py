@@ -13,42 +13,65 @@ import math
 
 import numba as nb
 
+from .elementary import FMA, exp
+
 # The Gaussian deposition kernel is evaluated within KERNEL_CUTOFF * R_s of the agent; beyond,
 # it is below e^-16 of its peak, and the renormalisation over the cells visited keeps the
 # deposited total exactly C_phi per closure.
 KERNEL_CUTOFF = 4.0
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath=FMA)
 def deposit(x, y, dx, r_s, c_phi, solid, source, wx, wy):
     """Add one bell closure at (x, y) to ``source`` (ny, nx): each fluid cell centre gains
     C_phi K, K = exp(-|x_c - x|^2 / R_s^2) / (pi R_s^2) renormalised over fluid cells so that
-    sum K dx^2 = 1 (no tracer goes into walls). ``wx`` (nx,), ``wy`` (ny,) are scratch."""
+    sum K dx^2 = 1 (no tracer goes into walls). ``wx`` (nx,), ``wy`` (ny,) are scratch.
+
+    The kernel is separable, exp(-(a^2 + b^2)/R^2) = exp(-a^2/R^2) exp(-b^2/R^2): its sum
+    over the box is (sum wx)(sum wy) less the solid cells', and each row of the box gets a
+    multiple of wx (loops without branches, which LLVM compiles to SIMD); the solid cells of
+    the box, where ``source`` is always 0, are reset to 0 after."""
     ny, nx = solid.shape
     reach = KERNEL_CUTOFF * r_s
     i_lo = max(math.floor((x - reach) / dx), 0)
     i_hi = min(math.floor((x + reach) / dx), nx - 1)
     j_lo = max(math.floor((y - reach) / dx), 0)
     j_hi = min(math.floor((y + reach) / dx), ny - 1)
-    # Separable Gaussian: exp(-(a^2 + b^2)/R^2) = exp(-a^2/R^2) exp(-b^2/R^2).
-    for i in range(i_lo, i_hi + 1):
-        d = ((i + 0.5) * dx - x) / r_s
-        wx[i - i_lo] = math.exp(-d * d)
-    for jj in range(j_lo, j_hi + 1):
-        d = ((jj + 0.5) * dx - y) / r_s
-        wy[jj - j_lo] = math.exp(-d * d)
-    total = 0.0
-    for jj in range(j_lo, j_hi + 1):
-        for i in range(i_lo, i_hi + 1):
-            if not solid[jj, i]:
-                total += wy[jj - j_lo] * wx[i - i_lo]
+    width = i_hi - i_lo + 1
+    height = j_hi - j_lo + 1
+    inv_r = 1.0 / r_s
+    sum_x = 0.0
+    for a in range(width):
+        d = ((i_lo + a + 0.5) * dx - x) * inv_r
+        wx[a] = exp(-d * d)
+    for a in range(width):
+        sum_x += wx[a]
+    sum_y = 0.0
+    for b in range(height):
+        d = ((j_lo + b + 0.5) * dx - y) * inv_r
+        wy[b] = exp(-d * d)
+    for b in range(height):
+        sum_y += wy[b]
+    total = sum_x * sum_y
+    walls = 0
+    for b in range(height):
+        for a in range(width):
+            if solid[j_lo + b, i_lo + a]:
+                total -= wy[b] * wx[a]
+                walls += 1
     if total <= 0.0:
         return
     scale = c_phi / (total * dx * dx)
-    for jj in range(j_lo, j_hi + 1):
-        for i in range(i_lo, i_hi + 1):
-            if not solid[jj, i]:
-                source[jj, i] += scale * wy[jj - j_lo] * wx[i - i_lo]
+    for b in range(height):
+        weight = scale * wy[b]
+        row = source[j_lo + b]
+        for a in range(width):
+            row[i_lo + a] += weight * wx[a]
+    if walls:
+        for b in range(height):
+            for a in range(width):
+                if solid[j_lo + b, i_lo + a]:
+                    source[j_lo + b, i_lo + a] = 0.0
 
 
 @nb.njit(cache=True, error_model="numpy")
