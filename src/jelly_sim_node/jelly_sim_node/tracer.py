@@ -21,6 +21,19 @@ from .elementary import FMA, exp
 KERNEL_CUTOFF = 4.0
 
 
+@nb.njit(cache=True, error_model="numpy", fastmath=FMA, inline="always")
+def _gaussian_1d(lo, count, dx, centre, inv_r, out):
+    """exp(-((c + 1/2) dx - centre)^2 / R_s^2) of the cells c = lo ... lo + count - 1 into
+    ``out``; returns their sum."""
+    for a in range(count):
+        d = ((lo + a + 0.5) * dx - centre) * inv_r
+        out[a] = exp(-d * d)
+    total = 0.0
+    for a in range(count):
+        total += out[a]
+    return total
+
+
 @nb.njit(cache=True, error_model="numpy", fastmath=FMA)
 def deposit(x, y, dx, r_s, c_phi, solid, source, wx, wy):
     """Add one bell closure at (x, y) to ``source`` (ny, nx): each fluid cell centre gains
@@ -40,19 +53,8 @@ def deposit(x, y, dx, r_s, c_phi, solid, source, wx, wy):
     width = i_hi - i_lo + 1
     height = j_hi - j_lo + 1
     inv_r = 1.0 / r_s
-    sum_x = 0.0
-    for a in range(width):
-        d = ((i_lo + a + 0.5) * dx - x) * inv_r
-        wx[a] = exp(-d * d)
-    for a in range(width):
-        sum_x += wx[a]
-    sum_y = 0.0
-    for b in range(height):
-        d = ((j_lo + b + 0.5) * dx - y) * inv_r
-        wy[b] = exp(-d * d)
-    for b in range(height):
-        sum_y += wy[b]
-    total = sum_x * sum_y
+    total = (_gaussian_1d(i_lo, width, dx, x, inv_r, wx)
+             * _gaussian_1d(j_lo, height, dx, y, inv_r, wy))
     walls = 0
     for b in range(height):
         for a in range(width):
@@ -77,17 +79,17 @@ def deposit(x, y, dx, r_s, c_phi, solid, source, wx, wy):
 @nb.njit(cache=True, error_model="numpy")
 def apply_source(tracer, source, c_phi):
     """Coupling with saturation (Appendix B): a cell gains C_phi c where phi + C_phi c <= 1,
-    else C_phi (1 - phi), so phi never exceeds 1. ``source`` holds C_phi c and is cleared."""
-    ny, nx = tracer.shape
-    for j in range(ny):
-        for i in range(nx):
-            s = source[j, i]
-            if s != 0.0:
-                if 1.0 - tracer[j, i] - s > 0.0:
-                    tracer[j, i] += s
-                else:
-                    tracer[j, i] += c_phi * (1.0 - tracer[j, i])
-                source[j, i] = 0.0
+    else C_phi (1 - phi), so phi never exceeds 1. ``source`` holds C_phi c and is cleared.
+
+    One branch-free pass over all cells (SIMD): a cell without deposit (c = 0) gains exactly
+    0 either way, as 0 <= phi <= 1."""
+    phi = tracer.ravel()
+    gain = source.ravel()
+    for k in range(phi.size):
+        p = phi[k]
+        s = gain[k]
+        phi[k] = p + s if 1.0 - p - s > 0.0 else p + c_phi * (1.0 - p)
+        gain[k] = 0.0
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
