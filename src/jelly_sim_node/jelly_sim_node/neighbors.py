@@ -1,18 +1,18 @@
 """Neighbour search for the short-range repulsion, O(N): Verlet lists built from cell lists.
 
 A Verlet list holds every pair of agents within ``R_i + skin`` at the time it was built (the
-reference positions), once, as (lower index, other index) in order of the lower index (a half
-list: each pair's force is computed once and given to both; a flat pair list rather than one
-list per agent, so that sparse swarms cost nothing per agent). While no agent has moved more than skin / 2 from its
-reference, every pair closer than R_i is in the list, so the list is exact; it is rebuilt as
-soon as one agent moves further (checked before every drift evaluation, predictor included).
-Agents move ~1.5 mm per step, so a list serves ~15-30 steps.
+reference positions), once, as (lower index, other index): a half list, each pair's force
+computed once and given to both, and a flat list of pairs rather than one list per agent, so
+that sparse swarms cost nothing per agent. While no agent has moved more than skin / 2 from
+its reference, every pair closer than R_i is in the list, so the list is exact; it is rebuilt
+as soon as one agent moves further (checked before every drift evaluation, predictor
+included). Agents move ~1.5 mm per step, so a list serves ~15-30 steps.
 
 The lists are built with a cell list: cells of edge ``2 (R_i + skin)``, so the disc around an
 agent overlaps at most the 2 x 2 block of cells nearest to it. Cells are hashed into a table
 of ~2N buckets (a power of two), so memory stays O(N) whatever the tank size. Agents are
-counting-sorted by bucket; neighbours are stored in index order of the cell sort, so sums
-over them run in a fixed order (bit-reproducible runs).
+counting-sorted by bucket (in index order within one) and the pairs listed in that order, so
+sums over them run in a fixed order (bit-reproducible runs).
 """
 
 from __future__ import annotations
@@ -90,7 +90,7 @@ SKIN_FRACTION = 0.3
 @dataclass
 class NeighborList:
     """Verlet list as pairs: pair k joins agents ``pairs[0, k] < pairs[1, k]``, for
-    k < ``count[0]``."""
+    k < ``count[0]``, in cell order of ``pairs[0]``."""
 
     radius: float  # R_i + skin
     half_skin: float
@@ -141,9 +141,13 @@ def build_neighbor_list(x, y, radius, cell_size, cells_x, table_size, bucket_sta
     r2max = radius * radius
     capacity = pairs.shape[1]
     listed = 0
-    for j in range(n):
-        xj = x[j]
-        yj = y[j]
+    # Agents in cell order: the buckets scanned by one agent are the next one's, still cached
+    # (in index order every agent's scan is a cache miss once N outgrows the cache), and the
+    # repulsion then reads the pairs' positions in the same spatial order.
+    for s in range(n):
+        j = order[s]
+        xj = sorted_x[s]
+        yj = sorted_y[s]
         fx = xj / cell_size
         fy = yj / cell_size
         cx = int(fx)
