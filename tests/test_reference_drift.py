@@ -38,13 +38,13 @@ def compiled_drift(sim, snapshot, has_flow):
     needed = build_neighbor_list(sim.state[model.X], sim.state[model.Y], nl.radius, c.cell_size,
                                  c.cells_x, c.table_size, c.bucket_start, c.cursor, c.order,
                                  c.sorted_x, c.sorted_y, c.bucket_of, nl.pairs, nl.count,
-                                 nl.ref_x, nl.ref_y)
+                                 nl.members, nl.member_of, nl.ref_x, nl.ref_y)
     assert needed <= nl.capacity
     pulse = np.zeros(sim.n_agents)
     model.bell_pulses(sim.state[model.BELL], sim.params[model.P_JV], pulse)
-    model.drift(sim.state, pulse, np.zeros((3, sim.n_agents)), np.zeros(model.BLOCK_SIZE), out, sim.params, g.dx,
+    model.drift(sim.state, pulse, np.zeros((model.REPULSION_ROWS, sim.n_agents)), np.zeros(model.BLOCK_SIZE), out, sim.params, g.dx,
                 g.corner_masks, sim.tracer, sim.tracer_gx, sim.tracer_gy, has_flow, a.u, a.v, a.abs_vorticity,
-                a.grad_abs_vorticity_x, a.grad_abs_vorticity_y, nl.pairs, nl.count)
+                a.grad_abs_vorticity_x, a.grad_abs_vorticity_y, nl.pairs, nl.count, nl.members)
     return out
 
 

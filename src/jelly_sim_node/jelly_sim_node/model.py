@@ -141,39 +141,53 @@ WALL_SIN = _B_PI * np.sin(_DELTA_N)
 
 
 @nb.njit(cache=True, error_model="numpy")
-def repulsion(x, y, radius, pairs, count, rep_x, rep_y, rep_n):
+def repulsion(x, y, radius, pairs, count, members, work):
     """(1/N^a) sum_k I(x_k, x_j), I = d_hat (1 - R_i/|d|), d = x_k - x_j, over |d| < R_i, of
-    every agent j into ``rep_x``, ``rep_y``; ``rep_n`` (N,) is scratch for N^a.
+    every agent j into ``work[0]``, ``work[1]`` (x, y); ``work`` is (REPULSION_ROWS, N).
 
-    The Verlet list (neighbors.py: ``pairs``, ``count``) holds each pair once: its term is
-    added to one agent and subtracted from the other (I is odd in d), half the work of a
-    per-agent sum. Sums run in list order, so runs stay bit-reproducible."""
+    The Verlet list (neighbors.py: ``pairs`` of members, ``count``, ``members``) holds each
+    pair once: its term is added to one agent and subtracted from the other (I is odd in d),
+    half the work of a per-agent sum. The sums run over compact copies of the members'
+    positions in cell order (cached, where the agents' own order is random in space) and in
+    list order, so runs stay bit-reproducible."""
     r2max = radius * radius
     core = CORE_FRACTION * radius
+    rep_x, rep_y = work[0], work[1]
+    mx, my, sum_x, sum_y, n_close = work[2], work[3], work[4], work[5], work[6]
     rep_x[:] = 0.0
     rep_y[:] = 0.0
-    rep_n[:] = 0.0
+    n_members = count[1]
+    for m in range(n_members):
+        mx[m] = x[members[m]]
+        my[m] = y[members[m]]
+        sum_x[m] = 0.0
+        sum_y[m] = 0.0
+        n_close[m] = 0.0
     for k in range(count[0]):
         j = pairs[0, k]
         other = pairs[1, k]
-        dx = x[other] - x[j]
-        dy = y[other] - y[j]
+        dx = mx[other] - mx[j]
+        dy = my[other] - my[j]
         r2 = dx * dx + dy * dy
         if r2 < r2max:
-            rep_n[j] += 1.0
-            rep_n[other] += 1.0
+            n_close[j] += 1.0
+            n_close[other] += 1.0
             r = math.sqrt(r2)
             if r > COINCIDENT_DISTANCE:
                 # (1 - R_i / |d|) / |d|, capped in the core
                 f = (r - radius) / r2 if r > core else (1.0 - radius / core) / r
-                rep_x[j] += f * dx
-                rep_y[j] += f * dy
-                rep_x[other] -= f * dx
-                rep_y[other] -= f * dy
-    for j in range(x.shape[0]):
-        if rep_n[j] > 0.0:
-            rep_x[j] /= rep_n[j]
-            rep_y[j] /= rep_n[j]
+                sum_x[j] += f * dx
+                sum_y[j] += f * dy
+                sum_x[other] -= f * dx
+                sum_y[other] -= f * dy
+    for m in range(n_members):
+        if n_close[m] > 0.0:
+            rep_x[members[m]] = sum_x[m] / n_close[m]
+            rep_y[members[m]] = sum_y[m] / n_close[m]
+
+
+# Rows of the repulsion's scratch (`repulsion`): the result (x, y) and five member rows.
+REPULSION_ROWS = 7
 
 
 # -- the whole drift ---------------------------------------------------------------------------
@@ -189,12 +203,13 @@ BLOCK_SIZE = 13 * SENSE_BLOCK
 
 @nb.njit(cache=True, error_model="numpy", fastmath=elementary.FMA)
 def drift(state, pulse, work, block, out, p, dx, corner_masks, tracer, tracer_gx, tracer_gy,
-          has_flow, u, v, absc_field, gcx_field, gcy_field, nbr_pairs, nbr_count):
+          has_flow, u, v, absc_field, gcx_field, gcy_field, nbr_pairs, nbr_count,
+          nbr_members):
     """d(state)/dt for all agents into ``out`` (5, N).
 
     ``pulse`` (N,) holds beta(varphi) of the state's bell phases (`bell_pulses`): the stepper
     evaluates it once per stage and reuses the corrector's value in the next predictor.
-    ``work`` (3, N) is scratch for the repulsion (`repulsion`), ``block`` (BLOCK_SIZE,) for
+    ``work`` (REPULSION_ROWS, N) is scratch for the repulsion (`repulsion`), ``block`` (BLOCK_SIZE,) for
     the rest. Fields: tracer and its gradient at cell centres (ny, nx); the flow at the stage's
     time (face velocities u (ny, nx+1), v (ny+1, nx), |C| and grad |C| at centres). The Verlet
     list must be valid for ``state``'s positions.
@@ -212,8 +227,8 @@ def drift(state, pulse, work, block, out, p, dx, corner_masks, tracer, tracer_gx
     use_vorticity = has_flow and p[P_EPS_C0] > 0.0
     xs = state[X]
     ys = state[Y]
+    repulsion(xs, ys, p[P_RI], nbr_pairs, nbr_count, nbr_members, work)
     rep_x, rep_y = work[0], work[1]
-    repulsion(xs, ys, p[P_RI], nbr_pairs, nbr_count, rep_x, rep_y, work[2])
     if not has_flow:  # read below but not gathered
         block[B_UX:B_UX + SENSE_BLOCK] = 0.0
         block[B_UY:B_UY + SENSE_BLOCK] = 0.0

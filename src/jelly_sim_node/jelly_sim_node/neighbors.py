@@ -89,14 +89,18 @@ SKIN_FRACTION = 0.3
 
 @dataclass
 class NeighborList:
-    """Verlet list as pairs: pair k joins agents ``pairs[0, k] < pairs[1, k]``, for
-    k < ``count[0]``, in cell order of ``pairs[0]``."""
+    """Verlet list as pairs of members: pair k < ``count[0]`` joins members ``pairs[0, k]``
+    and ``pairs[1, k]``; member m < ``count[1]`` is agent ``members[m]``. The members are the
+    agents with a listed neighbour, numbered in cell order, so the repulsion works on
+    compact, spatially ordered copies of their positions (see `model.repulsion`)."""
 
     radius: float  # R_i + skin
     half_skin: float
     cells: CellList
     pairs: np.ndarray  # (2, capacity) int64
-    count: np.ndarray  # (1,) int64
+    count: np.ndarray  # (2,) int64: pairs, members
+    members: np.ndarray  # (N,) int64
+    member_of: np.ndarray  # (N,) int64 scratch of the build
     ref_x: np.ndarray  # (N,) positions at the last build
     ref_y: np.ndarray
     builds: int = 0
@@ -108,7 +112,8 @@ class NeighborList:
         ref = np.full(n_agents, np.inf)  # forces a build at the first check
         capacity = 4 * n_agents + 64
         return cls(radius, 0.5 * skin, CellList.allocate(n_agents, size, radius),
-                   np.zeros((2, capacity), np.int64), np.zeros(1, np.int64), ref, ref.copy())
+                   np.zeros((2, capacity), np.int64), np.zeros(2, np.int64),
+                   np.zeros(n_agents, np.int64), np.zeros(n_agents, np.int64), ref, ref.copy())
 
     @property
     def capacity(self) -> int:
@@ -131,16 +136,19 @@ def outside_skin(x, y, ref_x, ref_y, limit2):
 
 @nb.njit(cache=True, error_model="numpy")
 def build_neighbor_list(x, y, radius, cell_size, cells_x, table_size, bucket_start, cursor,
-                        order, sorted_x, sorted_y, bucket_of, pairs, count, ref_x, ref_y):
-    """Fill the Verlet list ``pairs`` (2, capacity), ``count`` (1,) for positions (x, y).
-    Returns the number of pairs; if it exceeds the capacity nothing valid is written (grow
-    and call again)."""
+                        order, sorted_x, sorted_y, bucket_of, pairs, count, members,
+                        member_of, ref_x, ref_y):
+    """Fill the Verlet list (``pairs``, ``count``, ``members``: see `NeighborList`) for
+    positions (x, y). Returns the number of pairs; if it exceeds the capacity nothing valid
+    is written (grow and call again)."""
     n = x.shape[0]
     build_cell_list(x, y, cell_size, cells_x, table_size, bucket_start, cursor, order,
                     sorted_x, sorted_y, bucket_of)
     r2max = radius * radius
     capacity = pairs.shape[1]
     listed = 0
+    n_members = 0
+    member_of[:] = -1
     # Agents in cell order: the buckets scanned by one agent are the next one's, still cached
     # (in index order every agent's scan is a cache miss once N outgrows the cache), and the
     # repulsion then reads the pairs' positions in the same spatial order.
@@ -181,12 +189,21 @@ def build_neighbor_list(x, y, radius, cell_size, cells_x, table_size, bucket_sta
                 dx = sorted_x[k] - xj
                 dy = sorted_y[k] - yj
                 if dx * dx + dy * dy < r2max:
+                    if member_of[j] < 0:
+                        member_of[j] = n_members
+                        members[n_members] = j
+                        n_members += 1
+                    if member_of[other] < 0:
+                        member_of[other] = n_members
+                        members[n_members] = other
+                        n_members += 1
                     if listed < capacity:
-                        pairs[0, listed] = j
-                        pairs[1, listed] = other
+                        pairs[0, listed] = member_of[j]
+                        pairs[1, listed] = member_of[other]
                     listed += 1
     if listed <= capacity:
         count[0] = listed
+        count[1] = n_members
         for j in range(n):
             ref_x[j] = x[j]
             ref_y[j] = y[j]

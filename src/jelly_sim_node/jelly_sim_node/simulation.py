@@ -98,7 +98,7 @@ class Simulation:
         self._drift1 = np.zeros_like(self.state)
         self._pulse = np.zeros(n)
         self._pulse_next = np.zeros(n)
-        self._work = np.zeros((3, n))
+        self._work = np.zeros((model.REPULSION_ROWS, n))
         self._block = np.zeros(model.BLOCK_SIZE)
         self._source = np.zeros_like(self.tracer)
         self._kernel_x = np.zeros(g.nx)
@@ -176,7 +176,7 @@ class Simulation:
                 b.grad_abs_vorticity_x, b.grad_abs_vorticity_y,
                 nl.radius, nl.half_skin, c.cell_size, c.cells_x, c.table_size, c.bucket_start,
                 c.cursor, c.order, c.sorted_x, c.sorted_y, c.bucket_of, nl.pairs, nl.count,
-                nl.ref_x, nl.ref_y, self._predicted, self._drift0, self._drift1, self._pulse,
+                nl.members, nl.member_of, nl.ref_x, nl.ref_y, self._predicted, self._drift0, self._drift1, self._pulse,
                 self._pulse_next, self._work, self._block, self._source, self._kernel_x,
                 self._kernel_y, self._u_mix, self._v_mix,
                 self._absc_mix, self._gcx_mix, self._gcy_mix, self._flux_x, self._flux_y,

@@ -31,8 +31,8 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
             d_phi, gamma,
             has_flow, t_a, t_b, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
             nbr_radius, half_skin, cell_size, cells_x, table_size, bucket_start, cursor, order,
-            sorted_x, sorted_y, bucket_of, nbr_pairs, nbr_count, ref_x, ref_y,
-            predicted, drift0, drift1, pulse, pulse_next, work, block, source, kernel_x,
+            sorted_x, sorted_y, bucket_of, nbr_pairs, nbr_count, nbr_members, member_of,
+            ref_x, ref_y, predicted, drift0, drift1, pulse, pulse_next, work, block, source, kernel_x,
             kernel_y, u_mix, v_mix, absc_mix, gcx_mix, gcy_mix, flux_x, flux_y, counters):
     """Advance ``state`` (5, N) and ``tracer`` (ny, nx) in place by ``n_steps`` steps from t0.
 
@@ -68,7 +68,8 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
         if stale:
             needed = build_neighbor_list(state[X], state[Y], nbr_radius, cell_size, cells_x,
                                          table_size, bucket_start, cursor, order, sorted_x,
-                                         sorted_y, bucket_of, nbr_pairs, nbr_count, ref_x, ref_y)
+                                         sorted_y, bucket_of, nbr_pairs, nbr_count, nbr_members,
+                                         member_of, ref_x, ref_y)
             counters[2] += 1
             if needed > nbr_pairs.shape[1]:
                 return step, needed
@@ -77,7 +78,7 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
                         u_mix, v_mix, absc_mix, gcx_mix, gcy_mix)
         drift(state, pulse, work, block, drift0, p, dx, corner_masks, tracer, tracer_gx,
               tracer_gy, has_flow, u_mix, v_mix, absc_mix, gcx_mix, gcy_mix, nbr_pairs,
-              nbr_count)
+              nbr_count, nbr_members)
         predict(state, drift0, dt, noise_rows, increments, predicted)
         stale = False
         for j in range(n):  # the predictor's wall reset and list check
@@ -91,7 +92,7 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
             needed = build_neighbor_list(predicted[X], predicted[Y], nbr_radius, cell_size,
                                          cells_x, table_size, bucket_start, cursor, order,
                                          sorted_x, sorted_y, bucket_of, nbr_pairs, nbr_count,
-                                         ref_x, ref_y)
+                                         nbr_members, member_of, ref_x, ref_y)
             counters[2] += 1
             if needed > nbr_pairs.shape[1]:
                 return step, needed
@@ -101,7 +102,7 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
                         u_mix, v_mix, absc_mix, gcx_mix, gcy_mix)
         drift(predicted, pulse_next, work, block, drift1, p, dx, corner_masks, tracer,
               tracer_gx, tracer_gy, has_flow, u_mix, v_mix, absc_mix, gcx_mix, gcy_mix,
-              nbr_pairs, nbr_count)
+              nbr_pairs, nbr_count, nbr_members)
         # The corrector into ``predicted`` (no longer needed), then onto the state with the
         # wall reset (which needs the old position), wrapped angles and the bell closures.
         correct(state, drift0, drift1, dt, noise_rows, increments, predicted)
