@@ -3,7 +3,7 @@
 A Verlet list holds every pair of agents within ``R_i + skin`` at the time it was built (the
 reference positions), once, as (lower index, other index): a half list, each pair's force
 computed once and given to both, and a flat list of pairs rather than one list per agent, so
-that sparse swarms cost nothing per agent. While no agent has moved more than skin / 2 from
+that sparse swarms cost next to nothing per agent. While no agent has moved more than skin / 2 from
 its reference, every pair closer than R_i is in the list, so the list is exact; it is rebuilt
 as soon as one agent moves further (checked before every drift evaluation, predictor
 included). Agents move ~1.5 mm per step, so a list serves ~15-30 steps.
