@@ -1,12 +1,13 @@
 """Neighbour search for the short-range repulsion, O(N): Verlet lists built from cell lists.
 
 A Verlet list holds every pair of agents within ``R_i + skin`` at the time it was built (the
-reference positions), once, as (lower index, other index): a half list, each pair's force
-computed once and given to both, and a flat list of pairs rather than one list per agent, so
-that sparse swarms cost next to nothing per agent. While no agent has moved more than skin / 2 from
-its reference, every pair closer than R_i is in the list, so the list is exact; it is rebuilt
-as soon as one agent moves further (checked before every drift evaluation, predictor
-included). Agents move ~1.5 mm per step, so a list serves ~15-30 steps.
+reference positions), once (found from the lower agent index): a half list, each pair's force
+computed once and given to both. It is one flat list of pairs over its members, the agents
+with a listed neighbour, rather than one list per agent, so that sparse swarms cost next to
+nothing per agent. While no agent has moved more than skin / 2 from its reference, every
+pair closer than R_i is in the list, so the list is exact; it is rebuilt as soon as one
+agent moves further (checked before every drift evaluation, predictor included). Agents
+move ~1.5 mm per step, so a list serves ~15-30 steps.
 
 The lists are built with a cell list: cells of edge ``2 (R_i + skin)``, so the disc around an
 agent overlaps at most the 2 x 2 block of cells nearest to it. Cells are hashed into a table
