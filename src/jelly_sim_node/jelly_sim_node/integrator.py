@@ -32,6 +32,15 @@ def draw_increments(rng, amplitude, out):
             out[r, j] = rng.standard_normal() * amplitude[r]
 
 
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _add_increments(rows, increments, out):
+    """out[rows[r]] += increments[r]: the g dW of the noisy state rows."""
+    for r in range(rows.shape[0]):
+        o, dw = out[rows[r]], increments[r]
+        for j in range(o.shape[0]):
+            o[j] += dw[j]
+
+
 @nb.njit(cache=True, error_model="numpy")
 def predict(state, drift0, dt, rows, increments, out):
     """X~ = X + f(X) dt + g dW into ``out``; ``increments`` (k, N) drive the state ``rows``."""
@@ -39,10 +48,7 @@ def predict(state, drift0, dt, rows, increments, out):
         x, f, o = state[v], drift0[v], out[v]
         for j in range(x.shape[0]):
             o[j] = x[j] + f[j] * dt
-    for r in range(rows.shape[0]):
-        o, dw = out[rows[r]], increments[r]
-        for j in range(o.shape[0]):
-            o[j] += dw[j]
+    _add_increments(rows, increments, out)
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -53,7 +59,4 @@ def correct(state, drift0, drift1, dt, rows, increments, out):
         x, f0, f1, o = state[v], drift0[v], drift1[v], out[v]
         for j in range(x.shape[0]):
             o[j] = x[j] + (f0[j] + f1[j]) * half_dt
-    for r in range(rows.shape[0]):
-        o, dw = out[rows[r]], increments[r]
-        for j in range(o.shape[0]):
-            o[j] += dw[j]
+    _add_increments(rows, increments, out)

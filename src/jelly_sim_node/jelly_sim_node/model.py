@@ -148,8 +148,8 @@ def repulsion(x, y, radius, pairs, count, members, work):
     The Verlet list (neighbors.py: ``pairs`` of members, ``count``, ``members``) holds each
     pair once: its term is added to one agent and subtracted from the other (I is odd in d),
     half the work of a per-agent sum. The sums run over compact copies of the members'
-    positions in cell order (cached, where the agents' own order is random in space) and in
-    list order, so runs stay bit-reproducible."""
+    positions, so counts and divisions visit the members only, not all N agents (in a sparse
+    swarm a few dozen of 1024), and in list order, so runs stay bit-reproducible."""
     r2max = radius * radius
     core = CORE_FRACTION * radius
     rep_x, rep_y = work[0], work[1]
@@ -209,10 +209,10 @@ def drift(state, pulse, work, block, out, p, dx, corner_masks, tracer, tracer_gx
 
     ``pulse`` (N,) holds beta(varphi) of the state's bell phases (`bell_pulses`): the stepper
     evaluates it once per stage and reuses the corrector's value in the next predictor.
-    ``work`` (REPULSION_ROWS, N) is scratch for the repulsion (`repulsion`), ``block`` (BLOCK_SIZE,) for
-    the rest. Fields: tracer and its gradient at cell centres (ny, nx); the flow at the stage's
-    time (face velocities u (ny, nx+1), v (ny+1, nx), |C| and grad |C| at centres). The Verlet
-    list must be valid for ``state``'s positions.
+    ``work`` (REPULSION_ROWS, N) is scratch for the repulsion (`repulsion`), ``block``
+    (BLOCK_SIZE,) for the rest. Fields: tracer and its gradient at cell centres (ny, nx); the
+    flow at the stage's time (face velocities u (ny, nx+1), v (ny+1, nx), |C| and grad |C| at
+    centres). The Verlet list must be valid for ``state``'s positions.
 
     Per block of agents, one scalar loop gathers what each senses (field values at scattered
     cells), one branch-free loop turns that into the turning rate and speed, which LLVM

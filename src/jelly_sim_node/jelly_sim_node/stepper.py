@@ -32,8 +32,9 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
             has_flow, t_a, t_b, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
             nbr_radius, half_skin, cell_size, cells_x, table_size, bucket_start, cursor, order,
             sorted_x, sorted_y, bucket_of, nbr_pairs, nbr_count, nbr_members, member_of,
-            ref_x, ref_y, predicted, drift0, drift1, pulse, pulse_next, work, block, source, kernel_x,
-            kernel_y, u_mix, v_mix, absc_mix, gcx_mix, gcy_mix, flux_x, flux_y, counters):
+            ref_x, ref_y, predicted, drift0, drift1, pulse, pulse_next, work, block, source,
+            kernel_x, kernel_y, u_mix, v_mix, absc_mix, gcx_mix, gcy_mix, flux_x, flux_y,
+            counters):
     """Advance ``state`` (5, N) and ``tracer`` (ny, nx) in place by ``n_steps`` steps from t0.
 
     Each step draws its Wiener increments g dW of the ``noise_rows`` (k,) from the numpy
