@@ -48,9 +48,14 @@ def compiled_drift(sim, snapshot, has_flow):
     return out
 
 
-@pytest.mark.parametrize("velocity", [None, (0.04, -0.02)])
-def test_compiled_drift_equals_numpy_drift(velocity):
-    sim = crowded_sim({})
+# The narrow tracer window has both edges' responses off their plateaus at once (the
+# compiled drift evaluates the farther edge only then: `model.tracer_edges_apart`).
+@pytest.mark.parametrize("velocity, window", [
+    (None, {}), ((0.04, -0.02), {}),
+    (None, {"signaling.s_phi1": 12.0, "signaling.s_phi2": 0.3})])
+def test_compiled_drift_equals_numpy_drift(velocity, window):
+    sim = crowded_sim(window)
+    assert model.tracer_edges_apart(sim.params) == (not window)
     snap = uniform_snapshot(sim.grid, velocity or (0.0, 0.0))
     flow = None
     if velocity:

@@ -70,17 +70,24 @@ def diffusion(cfg: Config) -> np.ndarray:
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
 def response(p1, p2, s):
-    """T(p1, p2, s) = (1 + tanh(p1 (s - p2))) / 2: a smooth on-off switch at s = p2.
+    """T(p1, p2, s) = (1 + tanh(p1 (s - p2))) / 2: a smooth on-off switch at s = p2."""
+    return _logistic(p1 * (s - p2))
 
-    Evaluated as the equal logistic 1 / (1 + exp(-2 p1 (s - p2))): half the cost of tanh and
-    accurate where T is tiny (1 + tanh loses all digits there). Below 4e-18 it is 0 (such a
-    torque changes no bit of a heading of order 1 in a step) and above 1 - 4e-18 it is 1 (what
-    the division rounds to). Branch-free, so that the loop over agents vectorises."""
-    a = p1 * (s - p2)
-    t = 1.0 / (1.0 + elementary.exp(-2.0 * min(max(a, -20.0), 20.0)))
-    if a < -20.0:
+
+# Beyond |a| = RESPONSE_EDGE the response is exactly 0 or 1 (`_logistic`).
+RESPONSE_EDGE = 20.0
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _logistic(a):
+    """(1 + tanh a) / 2, evaluated as the equal logistic 1 / (1 + exp(-2 a)): half the cost of
+    tanh and accurate where it is tiny (1 + tanh loses all digits there). Below 4e-18 it is 0
+    (such a torque changes no bit of a heading of order 1 in a step) and above 1 - 4e-18 it
+    is 1 (what the division rounds to). Branch-free, so that the loop over agents vectorises."""
+    t = 1.0 / (1.0 + elementary.exp(-2.0 * min(max(a, -RESPONSE_EDGE), RESPONSE_EDGE)))
+    if a < -RESPONSE_EDGE:
         t = 0.0
-    if a > 20.0:
+    if a > RESPONSE_EDGE:
         t = 1.0
     return t
 
@@ -112,10 +119,30 @@ def turn_toward(sin_theta, cos_theta, gx, gy):
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
-def tracer_response(phi, p):
-    """eps_phi = eps_phi0 T(S1, S2, phi) T(S1, S2 - 1, -phi): on for S2 < phi < 1 - S2."""
+def tracer_edges(phi, p):
+    """The arguments of the window's two responses: T(S1, S2, phi) rises at S2 and
+    T(S1, S2 - 1, -phi) falls at 1 - S2; returned (nearer edge, farther edge)."""
     s1, s2 = p[P_S_PHI1], p[P_S_PHI2]
-    return p[P_EPS_PHI0] * response(s1, s2, phi) * response(s1, s2 - 1.0, -phi)
+    rising = s1 * (phi - s2)
+    falling = s1 * (-phi - (s2 - 1.0))
+    return min(rising, falling), max(rising, falling)
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def tracer_edges_apart(p):
+    """True if the tracer window is wider than its edges (S1 (1 - 2 S2) > 2 RESPONSE_EDGE + 1,
+    as for every value the paper uses): then at most one edge is off its plateau at any phi,
+    and the farther edge's response is exactly 1."""
+    return p[P_S_PHI1] * (1.0 - 2.0 * p[P_S_PHI2]) > 2.0 * RESPONSE_EDGE + 1.0
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def tracer_response(phi, far_edge, p):
+    """eps_phi = eps_phi0 T(S1, S2, phi) T(S1, S2 - 1, -phi): on for S2 < phi < 1 - S2.
+
+    ``far_edge`` is the response of the farther edge (`tracer_edges`): 1 where the edges are
+    apart (`tracer_edges_apart`), so that one exponential and one division serve most runs."""
+    return p[P_EPS_PHI0] * _logistic(tracer_edges(phi, p)[0]) * far_edge
 
 
 def _wall_directions() -> np.ndarray:
@@ -197,8 +224,8 @@ REPULSION_ROWS = 7
 # constant distances (no runtime alias checks, which stop it vectorising). The block stays in L1.
 SENSE_BLOCK = 128
 (B_PHI, B_PHI_GX, B_PHI_GY, B_UX, B_UY, B_ABSC, B_GCX, B_GCY, B_WALL_COS, B_WALL_SIN, B_TURN,
- B_DRIFT_X, B_DRIFT_Y) = (row * SENSE_BLOCK for row in range(13))
-BLOCK_SIZE = 13 * SENSE_BLOCK
+ B_DRIFT_X, B_DRIFT_Y, B_FAR_EDGE) = (row * SENSE_BLOCK for row in range(14))
+BLOCK_SIZE = 14 * SENSE_BLOCK
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=elementary.FMA)
@@ -232,6 +259,9 @@ def drift(state, pulse, work, block, out, p, dx, corner_masks, tracer, tracer_gx
     if not has_flow:  # read below but not gathered
         block[B_UX:B_UX + SENSE_BLOCK] = 0.0
         block[B_UY:B_UY + SENSE_BLOCK] = 0.0
+    far_edge_on = use_tracer and not tracer_edges_apart(p)
+    if not far_edge_on:
+        block[B_FAR_EDGE:B_FAR_EDGE + SENSE_BLOCK] = 1.0
     n = state.shape[1]
     for start in range(0, n, SENSE_BLOCK):
         m = min(SENSE_BLOCK, n - start)
@@ -256,6 +286,9 @@ def drift(state, pulse, work, block, out, p, dx, corner_masks, tracer, tracer_gx
                     block[B_PHI + b] = weighted(tracer, i0, j0, w00, w10, w01, w11)
                     block[B_PHI_GX + b] = weighted(tracer_gx, i0, j0, w00, w10, w01, w11)
                     block[B_PHI_GY + b] = weighted(tracer_gy, i0, j0, w00, w10, w01, w11)
+        if far_edge_on:  # its own loop, so that the usual case pays nothing for it
+            for b in range(m):
+                block[B_FAR_EDGE + b] = _logistic(tracer_edges(block[B_PHI + b], p)[1])
         theta, noise, beta = state[THETA, start:], state[NOISE, start:], pulse[start:]
         for b in range(m):  # turning rate and speed (SIMD)
             sin_t, cos_t = elementary.sincos(theta[b])
@@ -275,7 +308,7 @@ def drift(state, pulse, work, block, out, p, dx, corner_masks, tracer, tracer_gx
                          * turn_toward(sin_t, cos_t, block[B_GCX + b], block[B_GCY + b]))
             if use_tracer:
                 # - sign: up the tracer gradient.
-                turn -= (tracer_response(block[B_PHI + b], p)
+                turn -= (tracer_response(block[B_PHI + b], block[B_FAR_EDGE + b], p)
                          * turn_toward(sin_t, cos_t, block[B_PHI_GX + b], block[B_PHI_GY + b]))
             speed = swimming_speed(beta[b], speed_u, p)
             block[B_TURN + b] = turn
