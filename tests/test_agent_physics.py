@@ -200,6 +200,19 @@ def test_wall_normal_matches_appendix_a_directions():
     assert (model.WALL_COS[mask], model.WALL_SIN[mask]) == (0.0, 0.0)
 
 
+def test_corner_weights_clamp_to_the_grid_and_survive_nan():
+    from jelly_sim_node.grid import corner_weights
+
+    # 5 x 4 centres 2 m apart (x = 1, 3, ..., 9 m): inside, on a centre, beyond the low and
+    # the high edges; a coordinate that is not finite gives the first square (never an
+    # index outside the grid).
+    cases = {(4.0, 3.0): (1.0, 1.0, 0.5, 0.0), (3.0, 1.0): (1.0, 0.0, 0.0, 0.0),
+             (-5.0, 0.5): (0.0, 0.0, 0.0, 0.0), (9.5, 7.9): (3.0, 2.0, 1.0, 1.0),
+             (math.nan, 3.0): (0.0, 1.0, 0.0, 0.0), (3.0, math.inf): (1.0, 0.0, 0.0, 0.0)}
+    for (x, y), expected in cases.items():
+        assert corner_weights(x, y, 0.5, 5, 4) == expected, (x, y)
+
+
 def test_vectorisable_sin_cos_exp_match_libm():
     from jelly_sim_node import elementary
 

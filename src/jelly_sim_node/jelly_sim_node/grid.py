@@ -122,15 +122,14 @@ _ONE = np.uintp(1)
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
 def _lower_index(f, n):
-    """The cell index floor(f) clamped to [0, n - 2] and the weight f - floor(f) (0 or 1
-    where clamped; a NaN gives index 0)."""
-    i = math.floor(f)
-    w = f - i
-    if not i >= 0.0:
-        i, w = 0.0, 0.0
-    elif i > n - 2.0:
-        i, w = n - 2.0, 1.0
-    return np.uintp(i), w
+    """The cell index floor(f) clamped to [0, n - 2], as a float, and the weight
+    f - floor(f) (0 or 1 where clamped; a NaN or inf gives index 0 and weight 0). Branch-free,
+    so that a loop of it compiles to SIMD."""
+    i = math.floor(f)  # an int64: the most negative one for a NaN or inf
+    inside = i >= 0.0
+    i = min(i, n - 2.0) if inside else 0.0
+    w = min(max(f - i, 0.0), 1.0) if inside else 0.0
+    return i, w
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
@@ -138,11 +137,18 @@ def corner_weights(x, y, inv_dx, nx, ny):
     """The square of four cell centres around (x, y) and the bilinear weights
     (``inv_dx`` = 1 / dx: a product is a quarter of the cost of a division).
 
-    Returns (i0, j0, wx, wy): the south-west centre is (j0, i0); corners are clamped to the
-    grid so the (unsigned) indices are always valid."""
+    Returns (i0, j0, wx, wy): the south-west centre is (j0, i0), as floats (`cell_index`
+    makes them indices), so that a loop of it over agents compiles to SIMD; corners are
+    clamped to the grid so the indices are always valid."""
     i0, wx = _lower_index(x * inv_dx - 0.5, nx)
     j0, wy = _lower_index(y * inv_dx - 0.5, ny)
     return i0, j0, wx, wy
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def cell_index(i):
+    """A float cell index as the unsigned integer the sampling kernels index with."""
+    return np.uintp(i)
 
 
 def corner_masks(solid: np.ndarray) -> np.ndarray:
@@ -193,8 +199,8 @@ def face_bilinear(face, x, y, inv_dx, offset_x, offset_y):
     ny, nx = face.shape
     i0, wx = _lower_index(x * inv_dx - offset_x, nx)
     j0, wy = _lower_index(y * inv_dx - offset_y, ny)
-    return weighted(face, i0, j0, (1.0 - wx) * (1.0 - wy), wx * (1.0 - wy), (1.0 - wx) * wy,
-                    wx * wy)
+    return weighted(face, cell_index(i0), cell_index(j0), (1.0 - wx) * (1.0 - wy),
+                    wx * (1.0 - wy), (1.0 - wx) * wy, wx * wy)
 
 
 def gradient_stencil(solid: np.ndarray, dx: float) -> np.ndarray:

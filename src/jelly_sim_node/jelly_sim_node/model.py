@@ -21,7 +21,7 @@ import numba as nb
 import numpy as np
 
 from . import elementary
-from .grid import corner_weights, face_bilinear, fluid_weights, weighted
+from .grid import cell_index, corner_weights, face_bilinear, fluid_weights, weighted
 from .params import Config
 
 X, Y, THETA, NOISE, BELL = 0, 1, 2, 3, 4
@@ -224,8 +224,9 @@ REPULSION_ROWS = 7
 # constant distances (no runtime alias checks, which stop it vectorising). The block stays in L1.
 SENSE_BLOCK = 128
 (B_PHI, B_PHI_GX, B_PHI_GY, B_UX, B_UY, B_ABSC, B_GCX, B_GCY, B_WALL_COS, B_WALL_SIN, B_TURN,
- B_DRIFT_X, B_DRIFT_Y, B_FAR_EDGE) = (row * SENSE_BLOCK for row in range(14))
-BLOCK_SIZE = 14 * SENSE_BLOCK
+ B_DRIFT_X, B_DRIFT_Y, B_FAR_EDGE, B_I0, B_J0, B_WX, B_WY) = (row * SENSE_BLOCK
+                                                             for row in range(18))
+BLOCK_SIZE = 18 * SENSE_BLOCK
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=elementary.FMA)
@@ -241,10 +242,11 @@ def drift(state, pulse, work, block, out, p, dx, corner_masks, tracer, tracer_gx
     flow at the stage's time (face velocities u (ny, nx+1), v (ny+1, nx), |C| and grad |C| at
     centres). The Verlet list must be valid for ``state``'s positions.
 
-    Per block of agents, one scalar loop gathers what each senses (field values at scattered
-    cells), one branch-free loop turns that into the turning rate and speed, which LLVM
-    compiles to SIMD (the headings' sin and cos, the responses' exponentials, the square roots
-    and divisions), and one loop per row writes the drift."""
+    Per block of agents, a SIMD loop finds the square of cell centres around each; a scalar
+    loop gathers what each senses (field values at scattered cells: half the time it took
+    with the squares found inside it); a branch-free loop turns that into the turning rate
+    and speed, which LLVM compiles to SIMD (the headings' sin and cos, the responses'
+    exponentials, the square roots and divisions); and one loop per row writes the drift."""
     ny, nx = tracer.shape
     inv_dx = 1.0 / dx
     lam = p[P_LAMBDA]
@@ -265,11 +267,20 @@ def drift(state, pulse, work, block, out, p, dx, corner_masks, tracer, tracer_gx
     n = state.shape[1]
     for start in range(0, n, SENSE_BLOCK):
         m = min(SENSE_BLOCK, n - start)
+        for b in range(m):  # the squares of cell centres around the agents (SIMD)
+            i0, j0, wx, wy = corner_weights(xs[start + b], ys[start + b], inv_dx, nx, ny)
+            block[B_I0 + b] = i0
+            block[B_J0 + b] = j0
+            block[B_WX + b] = wx
+            block[B_WY + b] = wy
         for b in range(m):  # gather
             j = start + b
             x = xs[j]
             y = ys[j]
-            i0, j0, wx, wy = corner_weights(x, y, inv_dx, nx, ny)
+            i0 = cell_index(block[B_I0 + b])
+            j0 = cell_index(block[B_J0 + b])
+            wx = block[B_WX + b]
+            wy = block[B_WY + b]
             mask = corner_masks[j0, i0]
             block[B_WALL_COS + b] = WALL_COS[mask]
             block[B_WALL_SIN + b] = WALL_SIN[mask]
