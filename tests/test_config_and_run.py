@@ -14,7 +14,7 @@ import pytest
 import xarray as xr
 from jelly_sim_node.cli import main
 
-from jelly_sim_node import params
+from jelly_sim_node import params, stepper
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = sorted((ROOT / "config").glob("grid*.yaml"))
@@ -136,6 +136,23 @@ def test_output_is_bit_identical_whatever_the_number_of_threads(tmp_path):
         files.append(xr.load_dataset(out))
     for name in ("x", "y", "theta", "tracer"):
         assert np.array_equal(files[0][name].values, files[1][name].values), name
+
+
+def test_a_run_cut_into_calls_of_any_length_is_bit_identical():
+    from jelly_sim_node.simulation import Simulation
+
+    # Crowded, so that lists are rebuilt and the agents' storage is re-sorted on the way.
+    cfg = params.Config().updated({"agents.n": 400, "agents.init_box": 5.0,
+                                   "tracer.c_phi": 0.02})
+    whole, pieces = Simulation(cfg), Simulation(cfg)
+    whole.advance(700)
+    for steps in (1, 7, 50, 13, 129, 500):
+        pieces.advance(steps)
+    assert whole.counters[2] > 3 * stepper.SORT_EVERY  # sorted a few times on the way
+    assert not np.array_equal(whole._slot_agent, np.arange(400))
+    assert np.array_equal(whole.state, pieces.state)
+    assert np.array_equal(whole.tracer, pieces.tracer)
+    assert np.array_equal(whole.counters, pieces.counters)
 
 
 def test_numerics_never_import_rclpy():

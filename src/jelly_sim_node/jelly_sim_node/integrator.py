@@ -23,13 +23,16 @@ def noise_rows(diffusion: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray
 
 
 @nb.njit(cache=True)
-def draw_increments(rng, amplitude, out):
+def draw_increments(rng, amplitude, out, column):
     """g dW of one step into ``out`` (k, N): ``amplitude`` (k,) times standard normals of the
-    numpy Generator ``rng``, row by row, agent by agent. numba's Generator gives the numbers
-    numpy's would, in this order, at a third of the cost: the stream depends only on the seed."""
+    numpy Generator ``rng``, row by row, agent by agent, agent a's into column
+    ``column[a]``. numba's Generator gives the numbers numpy's would, in this order, at a
+    third of the cost: the stream depends only on the seed, and each agent's noise does not
+    depend on where it is stored."""
     for r in range(out.shape[0]):
-        for j in range(out.shape[1]):
-            out[r, j] = rng.standard_normal() * amplitude[r]
+        o = out[r]
+        for a in range(o.shape[0]):
+            o[column[a]] = rng.standard_normal() * amplitude[r]
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")

@@ -84,6 +84,56 @@ def build_cell_list(x, y, cell_size, cells_x, table_size, bucket_start, cursor, 
         sorted_y[k] = y[j]
 
 
+@nb.njit(cache=True, error_model="numpy")
+def sort_slots(order, state, pulse, increments, slot_agent, agent_slot, scratch,
+               int_scratch):
+    """Put the agents' storage slots in the order ``order`` of a fresh cell list: slot s of
+    ``state`` (5, N), ``pulse`` (N,), ``increments`` (k, N) and ``slot_agent`` takes slot
+    order[s]'s contents; ``agent_slot`` is updated to match. ``scratch`` (>= 5, N) and
+    ``int_scratch`` (N,) are scratch. Agents move a few mm per step and cells are tens of
+    cm wide, so after the first sort ``order`` is nearly the identity and this is nearly a
+    copy."""
+    n = order.shape[0]
+    _permute_rows(state, order, scratch)
+    _permute_rows(pulse.reshape(1, n), order, scratch)
+    _permute_rows(increments, order, scratch)
+    for s in range(n):
+        int_scratch[s] = slot_agent[order[s]]
+    for s in range(n):
+        slot_agent[s] = int_scratch[s]
+        agent_slot[int_scratch[s]] = s
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _permute_rows(a, order, scratch):
+    for r in range(a.shape[0]):
+        row, tmp = a[r], scratch[r]
+        for s in range(order.shape[0]):
+            tmp[s] = row[order[s]]
+        row[:] = tmp[:order.shape[0]]
+
+
+@nb.njit(cache=True, error_model="numpy")
+def take_slots(agents, slot_agent, state, agent_slot):
+    """state[:, s] = agents[:, slot_agent[s]] (agents in agent order into their slots); also
+    fills the inverse map ``agent_slot``."""
+    for s in range(slot_agent.shape[0]):
+        agent_slot[slot_agent[s]] = s
+    for v in range(state.shape[0]):
+        row, src = state[v], agents[v]
+        for s in range(slot_agent.shape[0]):
+            row[s] = src[slot_agent[s]]
+
+
+@nb.njit(cache=True, error_model="numpy")
+def put_slots(state, slot_agent, agents):
+    """agents[:, slot_agent[s]] = state[:, s]: back into agent order."""
+    for v in range(state.shape[0]):
+        row, dst = state[v], agents[v]
+        for s in range(slot_agent.shape[0]):
+            dst[slot_agent[s]] = row[s]
+
+
 # The skin as a fraction of R_i: a longer list against fewer rebuilds.
 SKIN_FRACTION = 0.3
 

@@ -93,6 +93,9 @@ class Simulation:
         self.neighbors = NeighborList.allocate(n, g.size, self.cfg.repulsion.interaction_radius)
         self._noise_rows, self._noise_amplitude = noise_rows(self.diffusion, self.dt)
         self._increments = np.zeros((self._noise_rows.size, n))
+        self._slots = np.zeros_like(self.state)  # the agents as stepped (stepper.advance)
+        self._slot_agent = np.arange(n, dtype=np.int64)
+        self._agent_slot = np.zeros(n, np.int64)
         self._predicted = np.zeros_like(self.state)
         self._drift0 = np.zeros_like(self.state)
         self._drift1 = np.zeros_like(self.state)
@@ -166,7 +169,8 @@ class Simulation:
         while done < n_steps:
             steps, needed = stepper.advance(
                 n_steps - done, self.dt, self.time, self.rng, redraw, self._noise_rows,
-                self._noise_amplitude, self._increments, self.state,
+                self._noise_amplitude, self._increments, self.state, self._slots,
+                self._slot_agent, self._agent_slot,
                 self.params, g.dx, g.size, g.solid, g.corner_masks, g.stencil, self.tracer,
                 self.tracer_gx,
                 self.tracer_gy, tr.r_s, tr.c_phi, tr.d_phi, tr.gamma,

@@ -1,6 +1,7 @@
 """One compiled loop that advances agents and tracer by many steps of dt.
 
-Per step (MODEL.md "Integration"): draw the step's g dW; refresh the Verlet list if needed;
+Per step (MODEL.md "Integration"): draw the step's g dW; refresh the Verlet list if needed
+(now and then sorting the agents' storage in cell order first);
 drift at the current state; the Heun predictor (integrator.py, row by row), then one pass for
 its wall reset and the list check; drift at the predicted state (with the flow at t + dt); the
 Heun corrector, then one pass that puts it onto the state with its wall reset, the wrapped
@@ -19,23 +20,41 @@ import numba as nb
 from .grid import blend, gradient, reset_into_fluid
 from .integrator import correct, draw_increments, predict
 from .model import BELL, NOISE, P_JV, THETA, X, Y, bell_pulses, drift
-from .neighbors import build_neighbor_list, outside_skin
+from .neighbors import (
+    build_cell_list,
+    build_neighbor_list,
+    outside_skin,
+    put_slots,
+    sort_slots,
+    take_slots,
+)
 from .tracer import apply_source, deposit, transport
 
 TWO_PI = 2.0 * math.pi
+# The slots are sorted at every SORT_EVERY-th list build (if it starts a step): agents cross
+# a cell of the cell list in hundreds of steps, a list lasts 10-30.
+SORT_EVERY = 8
 
 
 @nb.njit(cache=True, error_model="numpy")
-def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increments, state, p,
-            dx, size, solid, corner_masks, stencil, tracer, tracer_gx, tracer_gy, r_s, c_phi,
-            d_phi, gamma,
+def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increments, agents,
+            state, slot_agent, agent_slot, p, dx, size, solid, corner_masks, stencil, tracer,
+            tracer_gx, tracer_gy, r_s, c_phi, d_phi, gamma,
             has_flow, t_a, t_b, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
             nbr_radius, half_skin, cell_size, cells_x, table_size, bucket_start, cursor, order,
             sorted_x, sorted_y, bucket_of, nbr_pairs, nbr_count, nbr_members, member_of,
             ref_x, ref_y, predicted, drift0, drift1, pulse, pulse_next, work, block, source,
             kernel_x, kernel_y, u_mix, v_mix, absc_mix, gcx_mix, gcy_mix, flux_x, flux_y,
             counters):
-    """Advance ``state`` (5, N) and ``tracer`` (ny, nx) in place by ``n_steps`` steps from t0.
+    """Advance ``agents`` (5, N) and ``tracer`` (ny, nx) in place by ``n_steps`` steps from t0.
+
+    The agents are stepped in ``state`` (5, N), their storage: slot s holds agent
+    ``slot_agent[s]`` (``agent_slot`` is scratch for the inverse). Now and then, at a list
+    build that starts a step, the slots are put in cell order (HOOMD's spatial sorting), so
+    that the neighbour search, the repulsion and the field lookups walk memory in order
+    (N = 131072 on grid 2: 12 % faster). The order persists from call to call (the caller
+    keeps ``slot_agent``), so results do not depend on how a run is cut into calls, and each
+    agent draws the same noise wherever it is stored.
 
     Each step draws its Wiener increments g dW of the ``noise_rows`` (k,) from the numpy
     Generator ``rng`` into ``increments`` (k, N), with g sqrt(dt) = ``noise_amplitude`` (k,).
@@ -49,6 +68,7 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
     calls again with ``redraw`` False (nothing of the unfinished step has been applied, and
     it reuses the increments it drew, so the stream stays that of the seed)."""
     n = state.shape[1]
+    take_slots(agents, slot_agent, state, agent_slot)
     decay = math.exp(-gamma * dt)
     span = t_b - t_a
     skin2 = half_skin * half_skin
@@ -64,15 +84,22 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
             w0 = min(max((t - t_a) / span, 0.0), 1.0)
             w1 = min(max((t + dt - t_a) / span, 0.0), 1.0)
         if redraw or step > 0:
-            draw_increments(rng, noise_amplitude, increments)
+            draw_increments(rng, noise_amplitude, increments, agent_slot)
 
         if stale:
+            if counters[2] % SORT_EVERY == 0:
+                build_cell_list(state[X], state[Y], cell_size, cells_x, table_size,
+                                bucket_start, cursor, order, sorted_x, sorted_y, bucket_of)
+                # ``predicted`` and ``member_of`` are free here: scratch for the sort.
+                sort_slots(order, state, pulse, increments, slot_agent, agent_slot, predicted,
+                           member_of)
             needed = build_neighbor_list(state[X], state[Y], nbr_radius, cell_size, cells_x,
                                          table_size, bucket_start, cursor, order, sorted_x,
                                          sorted_y, bucket_of, nbr_pairs, nbr_count, nbr_members,
                                          member_of, ref_x, ref_y)
             counters[2] += 1
             if needed > nbr_pairs.shape[1]:
+                put_slots(state, slot_agent, agents)
                 return step, needed
         if has_flow:  # the flow at t, blended once per stage rather than per agent
             _blend_flow(w0, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
@@ -96,6 +123,7 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
                                          nbr_members, member_of, ref_x, ref_y)
             counters[2] += 1
             if needed > nbr_pairs.shape[1]:
+                put_slots(state, slot_agent, agents)
                 return step, needed
         bell_pulses(predicted[BELL], p[P_JV], pulse_next)
         if has_flow:  # ... and at t + dt
@@ -143,6 +171,7 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
             blend(v_a, v_b, wm, v_mix)
         transport(tracer, solid, u_mix, v_mix, has_flow, d_phi, decay, dx, dt, flux_x, flux_y)
         gradient(tracer, stencil, tracer_gx, tracer_gy)
+    put_slots(state, slot_agent, agents)
     return n_steps, 0
 
 
