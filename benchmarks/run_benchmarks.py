@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import math
 import os
 import platform
 import subprocess
@@ -75,15 +76,30 @@ def numpy_ns_per_agent_step(n: int, steps: int) -> float:
     return (time.perf_counter() - t0) / steps / n * 1e9
 
 
-def step_costs(quick: bool) -> dict:
-    out = {}
-    for n in (256, 1024, 16384, 131072):
-        sim = Simulation(grid2_config(n))
+def step_costs(quick: bool, configs) -> tuple[dict, dict]:
+    """ns per agent-step of each (N, config), and what the neighbour search sees there:
+    listed pairs per agent and list builds per step."""
+    out, search = {}, {}
+    for n, cfg in configs:
+        sim = Simulation(cfg)
         prime_tracer(sim)
         steps = max(5, int((200 if quick else 1000) * 1024 / n))
         out[str(n)] = round(ns_per_agent_step(sim, steps), 1)
-        print(f"  N = {n:6d}: {out[str(n)]:7.1f} ns per agent-step")
-    return out
+        # Less the build that every run starts with.
+        search[str(n)] = {"pairs_per_agent": round(sim.neighbors.count[0] / n, 3),
+                          "builds_per_step": round((sim.counters[2] - 1) / sim.step_count, 3)}
+        print(f"  N = {n:6d}: {out[str(n)]:7.1f} ns per agent-step "
+              f"({search[str(n)]['pairs_per_agent']:.3f} listed pairs per agent)")
+    return out, search
+
+
+def fixed_density_config(n: int) -> params.Config:
+    """Grid 2's N = 1024 swarm density and cells per agent, the tank and its grid scaled with
+    sqrt(N): what N alone costs, without the neighbours that crowding one tank adds."""
+    cells = round(41 * math.sqrt(n / 1024)) | 1
+    size = 90.0 * cells / 41
+    return params.load(GRID2, {"agents.n": n, "agents.init_box": 72.0 * cells / 41,
+                               "tank.size": size, "tank.cells": cells})
 
 
 def sink_run_wall_time(quick: bool) -> dict:
@@ -126,7 +142,10 @@ def warm_start() -> dict:
 
 def core(quick: bool) -> dict:
     print("simulation core (grid 2, all terms, tracer included, one core):")
-    costs = step_costs(quick)
+    sizes = (256, 1024, 16384, 131072)
+    costs, search = step_costs(quick, [(n, grid2_config(n)) for n in sizes])
+    print("  the same density as N = 1024 (tank and grid scaled with sqrt(N)):")
+    fixed, _ = step_costs(quick, [(n, fixed_density_config(n)) for n in sizes[1:]])
     base = {}
     for n in (1024, 16384):
         base[str(n)] = round(numpy_ns_per_agent_step(n, 20 if n == 1024 else 5), 1)
@@ -146,6 +165,9 @@ def core(quick: bool) -> dict:
         "numpy_ns_per_agent_step": base,
         "speedup_vs_numpy": {k: round(base[k] / costs[k], 1) for k in base},
         "linearity_131072_over_1024": round(costs["131072"] / costs["1024"], 2),
+        "neighbour_search": search,
+        "fixed_density_ns_per_agent_step": fixed,
+        "fixed_density_131072_over_1024": round(fixed["131072"] / fixed["1024"], 2),
         "grid2_sink_run": sink,
         "flow_scenario": flow,
         "warm_start": warm,
