@@ -7,7 +7,8 @@ Simulation core (issue 2): cost per agent-step of the full Heun step (all terms,
 included) on grid 2 at N = 256 ... 131072, the same step in plain NumPy side by side, the wall
 time of the paper's grid-2 sink run (N = 1024, 7200 s), and the warm start of `jelly-sim run`.
 Other areas add their figures through their own modules (bench_*.py with ``run() -> dict``).
-Times are wall-clock on one core (NUMBA_NUM_THREADS=1), best of a few repeats.
+Times are wall-clock on one core (NUMBA_NUM_THREADS=1), best of a few repeats, after
+WARMUP_STEPS steps (1 s simulated) that leave the transient of the random start.
 """
 
 from __future__ import annotations
@@ -53,8 +54,13 @@ def prime_tracer(sim: Simulation) -> None:
     sim.set_tracer(0.1 + 0.05 * np.sin(xx / 7.0) * np.cos(yy / 5.0))
 
 
+# Steps run before timing: the uniform random start overlaps agents, and at N = 131072 the
+# first steps' repulsion kicks rebuild the Verlet list three times as often as later on.
+WARMUP_STEPS = 100
+
+
 def ns_per_agent_step(sim: Simulation, steps: int, repeats: int = 3) -> float:
-    sim.advance(2)  # compile / warm caches
+    sim.advance(WARMUP_STEPS)  # compiles, warms caches, leaves the start's transient
     best = np.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -83,11 +89,12 @@ def step_costs(quick: bool, configs) -> tuple[dict, dict]:
     for n, cfg in configs:
         sim = Simulation(cfg)
         prime_tracer(sim)
-        steps = max(5, int((200 if quick else 1000) * 1024 / n))
+        steps = max(10 if quick else 20, int((200 if quick else 1000) * 1024 / n))
         out[str(n)] = round(ns_per_agent_step(sim, steps), 1)
-        # Less the build that every run starts with.
+        builds = sim.counters[2]
+        sim.advance(steps)
         search[str(n)] = {"pairs_per_agent": round(sim.neighbors.count[0] / n, 3),
-                          "builds_per_step": round((sim.counters[2] - 1) / sim.step_count, 3)}
+                          "builds_per_step": round((sim.counters[2] - builds) / steps, 3)}
         print(f"  N = {n:6d}: {out[str(n)]:7.1f} ns per agent-step "
               f"({search[str(n)]['pairs_per_agent']:.3f} listed pairs per agent)")
     return out, search
