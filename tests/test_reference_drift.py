@@ -35,8 +35,8 @@ def compiled_drift(sim, snapshot, has_flow):
     out = np.zeros_like(sim.state)
     nl, g, a = sim.neighbors, sim.grid, snapshot
     c = nl.cells
-    needed = build_neighbor_list(sim.state[model.X], sim.state[model.Y], nl.radius, c.cell_size,
-                                 c.cells_x, c.table_size, c.bucket_start, c.cursor, c.order,
+    needed = build_neighbor_list(sim.state[model.X], sim.state[model.Y], nl.radius, nl.cell_size,
+                                 nl.cells_x, c.table_size, c.bucket_start, c.cursor, c.order,
                                  c.sorted_x, c.sorted_y, c.bucket_of, nl.pairs, nl.count,
                                  nl.members, nl.member_of, nl.ref_x, nl.ref_y)
     assert needed <= nl.capacity
@@ -83,3 +83,23 @@ def test_compiled_step_equals_numpy_step():
     np.testing.assert_allclose(a.state, b.state, rtol=0, atol=1e-8)
     np.testing.assert_allclose(a.tracer, b.tracer, rtol=1e-8, atol=1e-13)
     assert a.counters[0] > 0  # bell closures deposited tracer
+
+
+def test_the_list_skin_weighs_listed_pairs_against_list_builds():
+    from jelly_sim_node import neighbors
+
+    r_i, size, n = 0.15, 90.0, 1000
+
+    def chosen(listed, served):
+        search = np.zeros(5)
+        neighbors.set_skin(search, r_i, 0.3 * r_i, size)
+        search[neighbors.SERVED] = served
+        neighbors.retune(search, listed, n, r_i, size)
+        assert search[neighbors.CELL_SIZE] == 2 * search[neighbors.RADIUS]
+        assert search[neighbors.SERVED] == 0
+        return round((search[neighbors.RADIUS] - r_i) / r_i, 2)
+
+    assert chosen(10, 15) == 0.8  # sparse: pairs cost nothing, builds do
+    assert chosen(5000, 15) == 0.3  # clustered: five pairs per agent
+    assert chosen(1200, 10) == 0.5  # crowded and short-lived, as 131072 agents on grid 2
+    assert chosen(10, 0) == 0.3  # no list yet: the default

@@ -7,7 +7,8 @@ with a listed neighbour, rather than one list per agent, so that sparse swarms c
 nothing per agent. While no agent has moved more than skin / 2 from its reference, every
 pair closer than R_i is in the list, so the list is exact; it is rebuilt as soon as one
 agent moves further (checked before every drift evaluation, predictor included). Agents
-move ~1.5 mm per step, so a list serves ~15-30 steps.
+move ~1.5 mm per step, so a list serves ~10-80 steps; the skin is chosen at each build
+(`retune`).
 
 The lists are built with a cell list: cells of edge ``2 (R_i + skin)``, so the disc around an
 agent overlaps at most the 2 x 2 block of cells nearest to it. Cells are hashed into a table
@@ -18,6 +19,7 @@ sums over them run in a fixed order (bit-reproducible runs).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numba as nb
@@ -26,10 +28,8 @@ import numpy as np
 
 @dataclass
 class CellList:
-    """Preallocated buffers of a cell list for N agents in a tank of edge ``size``."""
+    """Preallocated buffers of a cell list for N agents (the cell edge is the search's)."""
 
-    cell_size: float
-    cells_x: int
     table_size: int
     bucket_start: np.ndarray  # (table_size + 1,) int64: bucket b is [start[b], start[b+1])
     cursor: np.ndarray  # (table_size,) scratch
@@ -39,20 +39,13 @@ class CellList:
     bucket_of: np.ndarray  # (N,) scratch
 
     @classmethod
-    def allocate(cls, n_agents: int, size: float, search_radius: float) -> CellList:
-        cell_size = 2.0 * search_radius
-        cells_x = int(np.ceil(size / cell_size)) + 1
+    def allocate(cls, n_agents: int) -> CellList:
         # A power of two, so the hash is a bit mask. Cells of a 2 x 2 block that share a
         # bucket are visited once (see `build_neighbor_list`).
-        wanted = min(cells_x * cells_x, 2 * n_agents)
-        table = 1 << int(np.ceil(np.log2(wanted)))
-        return cls(cell_size, cells_x, table, np.zeros(table + 1, np.int64),
-                   np.zeros(table, np.int64), np.zeros(n_agents, np.int64), np.zeros(n_agents), np.zeros(n_agents),
+        table = 1 << int(np.ceil(np.log2(2 * n_agents)))
+        return cls(table, np.zeros(table + 1, np.int64), np.zeros(table, np.int64),
+                   np.zeros(n_agents, np.int64), np.zeros(n_agents), np.zeros(n_agents),
                    np.zeros(n_agents, np.int64))
-
-    def build(self, x: np.ndarray, y: np.ndarray) -> None:
-        build_cell_list(x, y, self.cell_size, self.cells_x, self.table_size, self.bucket_start,
-                        self.cursor, self.order, self.sorted_x, self.sorted_y, self.bucket_of)
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
@@ -134,8 +127,51 @@ def put_slots(state, slot_agent, agents):
             dst[slot_agent[s]] = row[s]
 
 
-# The skin as a fraction of R_i: a longer list against fewer rebuilds.
-SKIN_FRACTION = 0.3
+# The skins a list may have, as fractions of R_i: a longer list against fewer rebuilds.
+SKIN_FRACTIONS = (0.3, 0.4, 0.5, 0.6, 0.8)
+# `retune`'s relative costs: a listed pair for one step (two visits in the repulsion) against
+# one agent of a list build (cell sort and search); on our CPUs ~5 ns against 20-100 ns.
+PAIR_STEP_COST = 1.0
+AGENT_BUILD_COST = 20.0
+# The search parameters of the current list, `NeighborList.search`.
+RADIUS, HALF_SKIN, CELL_SIZE, CELLS_X, SERVED = range(5)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def set_skin(search, interaction_radius, skin, size):
+    """``search`` for lists of the given skin: radius R_i + skin, cells of twice that edge
+    (the disc around an agent then lies in the 2 x 2 cells nearest to it)."""
+    radius = interaction_radius + skin
+    search[RADIUS] = radius
+    search[HALF_SKIN] = 0.5 * skin
+    search[CELL_SIZE] = 2.0 * radius
+    search[CELLS_X] = math.ceil(size / (2.0 * radius)) + 1.0
+
+
+@nb.njit(cache=True, error_model="numpy")
+def retune(search, listed, n_agents, interaction_radius, size):
+    """Choose the skin of the list about to be built, from the one it replaces: ``listed``
+    pairs that served ``search[SERVED]`` steps. The listed pairs are taken to grow as the
+    area of the search disc and the lifetime as the skin; the skin of SKIN_FRACTIONS with
+    the least cost per step wins. A sparse swarm gets long lists (pairs cost next to
+    nothing), a crowded or clustered one short ones. HOOMD tunes its buffer by timing runs;
+    a model of the cost instead keeps runs bit-reproducible."""
+    served = search[SERVED]
+    search[SERVED] = 0.0
+    if served <= 0.0:  # the first list, or two builds in one step
+        return
+    skin_now = search[RADIUS] - interaction_radius
+    best = np.inf
+    choice = skin_now
+    for fraction in SKIN_FRACTIONS:
+        skin = fraction * interaction_radius
+        pairs = listed * ((interaction_radius + skin) / search[RADIUS]) ** 2
+        lifetime = served * skin / skin_now
+        cost = PAIR_STEP_COST * pairs + AGENT_BUILD_COST * n_agents / lifetime
+        if cost < best:
+            best = cost
+            choice = skin
+    set_skin(search, interaction_radius, choice, size)
 
 
 @dataclass
@@ -143,28 +179,40 @@ class NeighborList:
     """Verlet list as pairs of members: pair k < ``count[0]`` joins members ``pairs[0, k]``
     and ``pairs[1, k]``; member m < ``count[1]`` is agent ``members[m]``. The members are the
     agents with a listed neighbour, numbered in cell order, so the repulsion works on
-    compact, spatially ordered copies of their positions (see `model.repulsion`)."""
+    compact, spatially ordered copies of their positions (see `model.repulsion`).
+    ``search`` holds the current list's radius, half skin, cell edge, cells per row and the
+    steps it has served (`retune` picks the skin at each build)."""
 
-    radius: float  # R_i + skin
-    half_skin: float
     cells: CellList
+    search: np.ndarray  # (5,) float64, indexed by RADIUS ... SERVED
     pairs: np.ndarray  # (2, capacity) int64
     count: np.ndarray  # (2,) int64: pairs, members
     members: np.ndarray  # (N,) int64
     member_of: np.ndarray  # (N,) int64 scratch of the build
     ref_x: np.ndarray  # (N,) positions at the last build
     ref_y: np.ndarray
-    builds: int = 0
 
     @classmethod
     def allocate(cls, n_agents: int, size: float, interaction_radius: float) -> NeighborList:
-        skin = SKIN_FRACTION * interaction_radius
-        radius = interaction_radius + skin
+        search = np.zeros(5)
+        set_skin(search, interaction_radius, SKIN_FRACTIONS[0] * interaction_radius, size)
         ref = np.full(n_agents, np.inf)  # forces a build at the first check
         capacity = 4 * n_agents + 64
-        return cls(radius, 0.5 * skin, CellList.allocate(n_agents, size, radius),
-                   np.zeros((2, capacity), np.int64), np.zeros(2, np.int64),
-                   np.zeros(n_agents, np.int64), np.zeros(n_agents, np.int64), ref, ref.copy())
+        return cls(CellList.allocate(n_agents), search, np.zeros((2, capacity), np.int64),
+                   np.zeros(2, np.int64), np.zeros(n_agents, np.int64),
+                   np.zeros(n_agents, np.int64), ref, ref.copy())
+
+    @property
+    def radius(self) -> float:
+        return float(self.search[RADIUS])
+
+    @property
+    def cell_size(self) -> float:
+        return float(self.search[CELL_SIZE])
+
+    @property
+    def cells_x(self) -> int:
+        return int(self.search[CELLS_X])
 
     @property
     def capacity(self) -> int:

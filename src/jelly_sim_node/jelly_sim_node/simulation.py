@@ -178,7 +178,7 @@ class Simulation:
                 a.abs_vorticity, b.abs_vorticity,
                 a.grad_abs_vorticity_x, a.grad_abs_vorticity_y,
                 b.grad_abs_vorticity_x, b.grad_abs_vorticity_y,
-                nl.radius, nl.half_skin, c.cell_size, c.cells_x, c.table_size, c.bucket_start,
+                nl.search, c.table_size, c.bucket_start,
                 c.cursor, c.order, c.sorted_x, c.sorted_y, c.bucket_of, nl.pairs, nl.count,
                 nl.members, nl.member_of, nl.ref_x, nl.ref_y, self._predicted, self._drift0, self._drift1, self._pulse,
                 self._pulse_next, self._work, self._block, self._source, self._kernel_x,

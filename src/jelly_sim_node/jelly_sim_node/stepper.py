@@ -19,12 +19,18 @@ import numba as nb
 
 from .grid import blend, gradient, reset_into_fluid
 from .integrator import correct, draw_increments, predict
-from .model import BELL, NOISE, P_JV, THETA, X, Y, bell_pulses, drift
+from .model import BELL, NOISE, P_JV, P_RI, THETA, X, Y, bell_pulses, drift
 from .neighbors import (
+    CELL_SIZE,
+    CELLS_X,
+    HALF_SKIN,
+    RADIUS,
+    SERVED,
     build_cell_list,
     build_neighbor_list,
     outside_skin,
     put_slots,
+    retune,
     sort_slots,
     take_slots,
 )
@@ -41,7 +47,7 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
             state, slot_agent, agent_slot, p, dx, size, solid, corner_masks, stencil, tracer,
             tracer_gx, tracer_gy, r_s, c_phi, d_phi, gamma,
             has_flow, t_a, t_b, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
-            nbr_radius, half_skin, cell_size, cells_x, table_size, bucket_start, cursor, order,
+            search, table_size, bucket_start, cursor, order,
             sorted_x, sorted_y, bucket_of, nbr_pairs, nbr_count, nbr_members, member_of,
             ref_x, ref_y, predicted, drift0, drift1, pulse, pulse_next, work, block, source,
             kernel_x, kernel_y, u_mix, v_mix, absc_mix, gcx_mix, gcy_mix, flux_x, flux_y,
@@ -71,7 +77,7 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
     take_slots(agents, slot_agent, state, agent_slot)
     decay = math.exp(-gamma * dt)
     span = t_b - t_a
-    skin2 = half_skin * half_skin
+    skin2 = search[HALF_SKIN] * search[HALF_SKIN]
     bell_pulses(state[BELL], p[P_JV], pulse)
     stale = False
     for j in range(n):
@@ -87,20 +93,24 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
             draw_increments(rng, noise_amplitude, increments, agent_slot)
 
         if stale:
+            retune(search, nbr_count[0], n, p[P_RI], size)
             if counters[2] % SORT_EVERY == 0:
-                build_cell_list(state[X], state[Y], cell_size, cells_x, table_size,
-                                bucket_start, cursor, order, sorted_x, sorted_y, bucket_of)
+                build_cell_list(state[X], state[Y], search[CELL_SIZE], int(search[CELLS_X]),
+                                table_size, bucket_start, cursor, order, sorted_x, sorted_y,
+                                bucket_of)
                 # ``predicted`` and ``member_of`` are free here: scratch for the sort.
                 sort_slots(order, state, pulse, increments, slot_agent, agent_slot, predicted,
                            member_of)
-            needed = build_neighbor_list(state[X], state[Y], nbr_radius, cell_size, cells_x,
-                                         table_size, bucket_start, cursor, order, sorted_x,
-                                         sorted_y, bucket_of, nbr_pairs, nbr_count, nbr_members,
-                                         member_of, ref_x, ref_y)
+            needed = build_neighbor_list(state[X], state[Y], search[RADIUS], search[CELL_SIZE],
+                                         int(search[CELLS_X]), table_size, bucket_start,
+                                         cursor, order, sorted_x, sorted_y, bucket_of,
+                                         nbr_pairs, nbr_count, nbr_members, member_of, ref_x,
+                                         ref_y)
             counters[2] += 1
             if needed > nbr_pairs.shape[1]:
                 put_slots(state, slot_agent, agents)
                 return step, needed
+            skin2 = search[HALF_SKIN] * search[HALF_SKIN]
         if has_flow:  # the flow at t, blended once per stage rather than per agent
             _blend_flow(w0, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
                         u_mix, v_mix, absc_mix, gcx_mix, gcy_mix)
@@ -117,14 +127,17 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
             stale = stale or outside_skin(xp, yp, ref_x[j], ref_y[j], skin2)
 
         if stale:
-            needed = build_neighbor_list(predicted[X], predicted[Y], nbr_radius, cell_size,
-                                         cells_x, table_size, bucket_start, cursor, order,
-                                         sorted_x, sorted_y, bucket_of, nbr_pairs, nbr_count,
-                                         nbr_members, member_of, ref_x, ref_y)
+            retune(search, nbr_count[0], n, p[P_RI], size)
+            needed = build_neighbor_list(predicted[X], predicted[Y], search[RADIUS],
+                                         search[CELL_SIZE], int(search[CELLS_X]), table_size,
+                                         bucket_start, cursor, order, sorted_x, sorted_y,
+                                         bucket_of, nbr_pairs, nbr_count, nbr_members,
+                                         member_of, ref_x, ref_y)
             counters[2] += 1
             if needed > nbr_pairs.shape[1]:
                 put_slots(state, slot_agent, agents)
                 return step, needed
+            skin2 = search[HALF_SKIN] * search[HALF_SKIN]
         bell_pulses(predicted[BELL], p[P_JV], pulse_next)
         if has_flow:  # ... and at t + dt
             _blend_flow(w1, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
@@ -171,6 +184,7 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
             blend(v_a, v_b, wm, v_mix)
         transport(tracer, solid, u_mix, v_mix, has_flow, d_phi, decay, dx, dt, flux_x, flux_y)
         gradient(tracer, stencil, tracer_gx, tracer_gy)
+        search[SERVED] += 1.0
     put_slots(state, slot_agent, agents)
     return n_steps, 0
 
