@@ -100,6 +100,11 @@ def step_costs(quick: bool, configs) -> tuple[dict, dict]:
     return out, search
 
 
+def cost_exponent(costs: dict) -> float:
+    """alpha of a step's cost ~ N^alpha between N = 1024 and 131072 (1: linear, 2: all pairs)."""
+    return round(1.0 + math.log(costs["131072"] / costs["1024"]) / math.log(128.0), 3)
+
+
 def fixed_density_config(n: int) -> params.Config:
     """Grid 2's N = 1024 swarm density and cells per agent, the tank and its grid scaled with
     sqrt(N): what N alone costs, without the neighbours that crowding one tank adds."""
@@ -151,8 +156,10 @@ def core(quick: bool) -> dict:
     print("simulation core (grid 2, all terms, tracer included, one core):")
     sizes = (256, 1024, 16384, 131072)
     costs, search = step_costs(quick, [(n, grid2_config(n)) for n in sizes])
+    print(f"  cost of a step ~ N^{cost_exponent(costs)} from N = 1024 to 131072")
     print("  the same density as N = 1024 (tank and grid scaled with sqrt(N)):")
     fixed, _ = step_costs(quick, [(n, fixed_density_config(n)) for n in sizes[1:]])
+    print(f"  cost of a step ~ N^{cost_exponent(fixed)} from N = 1024 to 131072")
     base = {}
     for n in (1024, 16384):
         base[str(n)] = round(numpy_ns_per_agent_step(n, 20 if n == 1024 else 5), 1)
@@ -172,9 +179,11 @@ def core(quick: bool) -> dict:
         "numpy_ns_per_agent_step": base,
         "speedup_vs_numpy": {k: round(base[k] / costs[k], 1) for k in base},
         "linearity_131072_over_1024": round(costs["131072"] / costs["1024"], 2),
+        "cost_exponent_1024_to_131072": cost_exponent(costs),
         "neighbour_search": search,
         "fixed_density_ns_per_agent_step": fixed,
         "fixed_density_131072_over_1024": round(fixed["131072"] / fixed["1024"], 2),
+        "fixed_density_cost_exponent_1024_to_131072": cost_exponent(fixed),
         "grid2_sink_run": sink,
         "flow_scenario": flow,
         "warm_start": warm,
