@@ -49,13 +49,16 @@ def compiled_drift(sim, snapshot, has_flow):
 
 
 # The narrow tracer window has both edges' responses off their plateaus at once (the
-# compiled drift evaluates the farther edge only then: `model.tracer_edges_apart`).
+# compiled drift evaluates the farther edge only then: `model.tracer_edges_apart`). In the
+# 6 m box every agent is a member of the Verlet list; in the 25 m box few are, and the
+# repulsion works on copies of their positions (`model.repulsion`).
 @pytest.mark.parametrize("velocity, window", [
     (None, {}), ((0.04, -0.02), {}),
-    (None, {"signaling.s_phi1": 12.0, "signaling.s_phi2": 0.3})])
+    (None, {"signaling.s_phi1": 12.0, "signaling.s_phi2": 0.3}),
+    (None, {"agents.init_box": 25.0})])
 def test_compiled_drift_equals_numpy_drift(velocity, window):
     sim = crowded_sim(window)
-    assert model.tracer_edges_apart(sim.params) == (not window)
+    assert model.tracer_edges_apart(sim.params) == ("signaling.s_phi1" not in window)
     snap = uniform_snapshot(sim.grid, velocity or (0.0, 0.0))
     flow = None
     if velocity:
@@ -65,6 +68,9 @@ def test_compiled_drift_equals_numpy_drift(velocity, window):
         flow = (snap.u, snap.v, snap.abs_vorticity, snap.grad_abs_vorticity_x,
                 snap.grad_abs_vorticity_y)
     got = compiled_drift(sim, snap, velocity is not None)
+    crowded = "agents.init_box" not in window
+    assert (sim.neighbors.count[1] == sim.n_agents) == crowded
+    assert sim.neighbors.count[0] > 10
     want = numpy_step.drift(sim.state, sim.params, sim.grid.solid, sim.grid.dx, sim.tracer,
                             sim.tracer_gx, sim.tracer_gy, flow)
     assert np.abs(got[model.X:model.Y + 1]).max() > 0.1  # repulsion and swimming are on

@@ -174,15 +174,24 @@ def repulsion(x, y, radius, pairs, count, members, work):
 
     The Verlet list (neighbors.py: ``pairs`` of members, ``count``, ``members``) holds each
     pair once: its term is added to one agent and subtracted from the other (I is odd in d),
-    half the work of a per-agent sum. The sums run over compact copies of the members'
-    positions, so counts and divisions visit the members only, not all N agents (in a sparse
-    swarm a few dozen of 1024), and in list order, so runs stay bit-reproducible."""
-    r2max = radius * radius
-    core = CORE_FRACTION * radius
-    rep_x, rep_y = work[0], work[1]
-    mx, my, sum_x, sum_y, n_close = work[2], work[3], work[4], work[5], work[6]
+    half the work of a per-agent sum. In a sparse swarm (a few dozen members of 1024) the
+    sums run over compact copies of the members' positions, so counts and divisions visit
+    the members only; in a crowded one every agent is a member, numbered as stored, and the
+    sums run on the agents' own arrays, without copies. Either way in list order, so runs
+    stay bit-reproducible."""
+    rep_x, rep_y, n_close = work[0], work[1], work[6]
     rep_x[:] = 0.0
     rep_y[:] = 0.0
+    n = x.shape[0]
+    if count[1] == n:
+        n_close[:] = 0.0
+        _pair_sums(x, y, radius, pairs, count[0], rep_x, rep_y, n_close)
+        for j in range(n):
+            if n_close[j] > 0.0:
+                rep_x[j] = rep_x[j] / n_close[j]
+                rep_y[j] = rep_y[j] / n_close[j]
+        return
+    mx, my, sum_x, sum_y = work[2], work[3], work[4], work[5]
     n_members = count[1]
     for m in range(n_members):
         mx[m] = x[members[m]]
@@ -190,11 +199,23 @@ def repulsion(x, y, radius, pairs, count, members, work):
         sum_x[m] = 0.0
         sum_y[m] = 0.0
         n_close[m] = 0.0
-    for k in range(count[0]):
+    _pair_sums(mx, my, radius, pairs, count[0], sum_x, sum_y, n_close)
+    for m in range(n_members):
+        if n_close[m] > 0.0:
+            rep_x[members[m]] = sum_x[m] / n_close[m]
+            rep_y[members[m]] = sum_y[m] / n_close[m]
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _pair_sums(x, y, radius, pairs, n_pairs, sum_x, sum_y, n_close):
+    """The sums of I and the counts N^a of `repulsion` over the first ``n_pairs`` pairs."""
+    r2max = radius * radius
+    core = CORE_FRACTION * radius
+    for k in range(n_pairs):
         j = pairs[0, k]
         other = pairs[1, k]
-        dx = mx[other] - mx[j]
-        dy = my[other] - my[j]
+        dx = x[other] - x[j]
+        dy = y[other] - y[j]
         r2 = dx * dx + dy * dy
         if r2 < r2max:
             n_close[j] += 1.0
@@ -207,10 +228,6 @@ def repulsion(x, y, radius, pairs, count, members, work):
                 sum_y[j] += f * dy
                 sum_x[other] -= f * dx
                 sum_y[other] -= f * dy
-    for m in range(n_members):
-        if n_close[m] > 0.0:
-            rep_x[members[m]] = sum_x[m] / n_close[m]
-            rep_y[members[m]] = sum_y[m] / n_close[m]
 
 
 # Rows of the repulsion's scratch (`repulsion`): the result (x, y) and five member rows.

@@ -179,7 +179,9 @@ class NeighborList:
     """Verlet list as pairs of members: pair k < ``count[0]`` joins members ``pairs[0, k]``
     and ``pairs[1, k]``; member m < ``count[1]`` is agent ``members[m]``. The members are the
     agents with a listed neighbour, numbered in cell order, so the repulsion works on
-    compact, spatially ordered copies of their positions (see `model.repulsion`).
+    compact, spatially ordered copies of their positions (see `model.repulsion`); when more
+    than half the agents have one, every agent is a member, numbered as stored
+    (``count[1]`` = N), and the repulsion needs no copies.
     ``search`` holds the current list's radius, half skin, cell edge, cells per row and the
     steps it has served (`retune` picks the skin at each build)."""
 
@@ -301,6 +303,13 @@ def build_neighbor_list(x, y, radius, cell_size, cells_x, table_size, bucket_sta
                         pairs[1, listed] = member_of[other]
                     listed += 1
     if listed <= capacity:
+        if 2 * n_members > n:  # crowded: every agent a member, numbered as stored
+            for k in range(listed):
+                pairs[0, k] = members[pairs[0, k]]
+                pairs[1, k] = members[pairs[1, k]]
+            for j in range(n):
+                members[j] = j
+            n_members = n
         count[0] = listed
         count[1] = n_members
         for j in range(n):
