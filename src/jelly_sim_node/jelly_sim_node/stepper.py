@@ -38,7 +38,7 @@ from .tracer import apply_source, deposit, transport
 
 TWO_PI = 2.0 * math.pi
 # The slots are sorted at every SORT_EVERY-th list build (if it starts a step): agents cross
-# a cell of the cell list in hundreds of steps, a list lasts 10-30.
+# a cell of the cell list in hundreds of steps, a list lasts 10-80.
 SORT_EVERY = 8
 
 
@@ -93,7 +93,6 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
             draw_increments(rng, noise_amplitude, increments, agent_slot)
 
         if stale:
-            retune(search, nbr_count[0], n, p[P_RI], size)
             if counters[2] % SORT_EVERY == 0:
                 build_cell_list(state[X], state[Y], search[CELL_SIZE], int(search[CELLS_X]),
                                 table_size, bucket_start, cursor, order, sorted_x, sorted_y,
@@ -101,12 +100,10 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
                 # ``predicted`` and ``member_of`` are free here: scratch for the sort.
                 sort_slots(order, state, pulse, increments, slot_agent, agent_slot, predicted,
                            member_of)
-            needed = build_neighbor_list(state[X], state[Y], search[RADIUS], search[CELL_SIZE],
-                                         int(search[CELLS_X]), table_size, bucket_start,
-                                         cursor, order, sorted_x, sorted_y, bucket_of,
-                                         nbr_pairs, nbr_count, nbr_members, member_of, ref_x,
-                                         ref_y)
-            counters[2] += 1
+            needed = _rebuild(state[X], state[Y], search, p[P_RI], size, table_size,
+                              bucket_start, cursor, order, sorted_x, sorted_y, bucket_of,
+                              nbr_pairs, nbr_count, nbr_members, member_of, ref_x, ref_y,
+                              counters)
             if needed > nbr_pairs.shape[1]:
                 put_slots(state, slot_agent, agents)
                 return step, needed
@@ -127,13 +124,10 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
             stale = stale or outside_skin(xp, yp, ref_x[j], ref_y[j], skin2)
 
         if stale:
-            retune(search, nbr_count[0], n, p[P_RI], size)
-            needed = build_neighbor_list(predicted[X], predicted[Y], search[RADIUS],
-                                         search[CELL_SIZE], int(search[CELLS_X]), table_size,
-                                         bucket_start, cursor, order, sorted_x, sorted_y,
-                                         bucket_of, nbr_pairs, nbr_count, nbr_members,
-                                         member_of, ref_x, ref_y)
-            counters[2] += 1
+            needed = _rebuild(predicted[X], predicted[Y], search, p[P_RI], size, table_size,
+                              bucket_start, cursor, order, sorted_x, sorted_y, bucket_of,
+                              nbr_pairs, nbr_count, nbr_members, member_of, ref_x, ref_y,
+                              counters)
             if needed > nbr_pairs.shape[1]:
                 put_slots(state, slot_agent, agents)
                 return step, needed
@@ -187,6 +181,20 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
         search[SERVED] += 1.0
     put_slots(state, slot_agent, agents)
     return n_steps, 0
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _rebuild(x, y, search, interaction_radius, size, table_size, bucket_start, cursor, order,
+             sorted_x, sorted_y, bucket_of, pairs, count, members, member_of, ref_x, ref_y,
+             counters):
+    """A new Verlet list for positions (x, y), its skin chosen first (`retune`), counted in
+    ``counters[2]``. Returns the pairs it needs: more than the capacity, nothing valid was
+    written."""
+    retune(search, count[0], x.shape[0], interaction_radius, size)
+    counters[2] += 1
+    return build_neighbor_list(x, y, search[RADIUS], search[CELL_SIZE], int(search[CELLS_X]),
+                               table_size, bucket_start, cursor, order, sorted_x, sorted_y,
+                               bucket_of, pairs, count, members, member_of, ref_x, ref_y)
 
 
 @nb.njit(cache=True, error_model="numpy")
