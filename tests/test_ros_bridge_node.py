@@ -222,9 +222,11 @@ def test_live_tracker_points_and_poses_are_calibrated_counted_and_relayed(tmp_pa
         pa.poses = [Pose() for _ in range(2)]
         pa.poses[0].position.x, pa.poses[0].position.y = 50.0, 60.0
         pa.poses[1].position.x, pa.poses[1].position.y = 250.0, 260.0
+        # Until both relays have come back: the two output topics are matched and
+        # delivered independently (best effort), so one may lag the other.
         assert probe.publish_until([(points, cloud), (points, bad), (poses, pa)],
                                    lambda: len({cv.stamp_to_sec(m.header.stamp)
-                                                for _, m in out}) >= 2)
+                                                for _, m in out}) >= 2 and bool(poses_out))
         by_stamp = {cv.stamp_to_sec(m.header.stamp): m for _, m in out}
         a = cv.cloud_to_agents(by_stamp[7.5])
         with np.errstate(invalid="ignore"):  # inf * 0 in the matrix product
