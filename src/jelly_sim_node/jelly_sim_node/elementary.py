@@ -58,15 +58,22 @@ def sincos(x):
     return sin_x, cos_x
 
 
+# 2^52 + 1023: an integer-valued k in [-1022, 1023] plus this is exact, and its low 52 bits
+# are the biased exponent k + 1023.
+_EXPONENT_SHIFTER = 4503599627371519.0
+
+
 @intrinsic
 def _pow2(typingctx, k):
-    """2.0 ** k for an int64 k in [-1022, 1023], built from its exponent bits: a table lookup
-    here would be a gather instruction in SIMD loops, slow on our CPUs."""
+    """2.0 ** k for an integer-valued float64 k in [-1022, 1023], built from its exponent
+    bits without a float-to-int conversion: AVX2 has none for 64-bit integers, so one
+    (like a table lookup, a gather) would make SIMD loops of `exp` scalar."""
     def codegen(context, builder, signature, args):
-        biased = builder.add(args[0], ir.Constant(ir.IntType(64), 1023))
-        return builder.bitcast(builder.shl(biased, ir.Constant(ir.IntType(64), 52)),
+        shifted = builder.fadd(args[0], ir.Constant(ir.DoubleType(), _EXPONENT_SHIFTER))
+        bits = builder.bitcast(shifted, ir.IntType(64))
+        return builder.bitcast(builder.shl(bits, ir.Constant(ir.IntType(64), 52)),
                                ir.DoubleType())
-    return types.float64(types.int64), codegen
+    return types.float64(types.float64), codegen
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
@@ -79,7 +86,7 @@ def exp(x):
         1.0 / 720 + r * (1.0 / 5040 + r * (1.0 / 40320 + r * (1.0 / 362880 + r * (
             1.0 / 3628800 + r * (1.0 / 39916800 + r * (1.0 / 479001600
                                                        + r * _INV_FACT13))))))))))))
-    e = p * _pow2(int(k))
+    e = p * _pow2(k)
     if x < _EXP_MIN:
         e = 0.0
     if x > _EXP_MAX:
