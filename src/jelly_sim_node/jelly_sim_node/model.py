@@ -241,9 +241,9 @@ REPULSION_ROWS = 7
 # constant distances (no runtime alias checks, which stop it vectorising). The block stays in L1.
 SENSE_BLOCK = 128
 (B_PHI, B_PHI_GX, B_PHI_GY, B_UX, B_UY, B_ABSC, B_GCX, B_GCY, B_WALL_COS, B_WALL_SIN, B_TURN,
- B_DRIFT_X, B_DRIFT_Y, B_FAR_EDGE, B_I0, B_J0, B_WX, B_WY) = (row * SENSE_BLOCK
-                                                             for row in range(18))
-BLOCK_SIZE = 18 * SENSE_BLOCK
+ B_DRIFT_X, B_DRIFT_Y, B_FAR_EDGE, B_I0, B_J0, B_WX, B_WY, B_SIN, B_COS) = (
+    row * SENSE_BLOCK for row in range(20))
+BLOCK_SIZE = 20 * SENSE_BLOCK
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=elementary.FMA)
@@ -261,9 +261,10 @@ def drift(state, pulse, work, block, out, p, dx, corner_masks, tracer, tracer_gx
 
     Per block of agents, a SIMD loop finds the square of cell centres around each; a scalar
     loop gathers what each senses (field values at scattered cells: half the time it took
-    with the squares found inside it); a branch-free loop turns that into the turning rate
-    and speed, which LLVM compiles to SIMD (the headings' sin and cos, the responses'
-    exponentials, the square roots and divisions); and one loop per row writes the drift."""
+    with the squares found inside it); branch-free loops, one per term in use, turn that into
+    the turning rate and speed, which LLVM compiles to SIMD (the headings' sin and cos, the
+    responses' exponentials, the square roots and divisions); and one loop per row writes
+    the drift."""
     ny, nx = tracer.shape
     inv_dx = 1.0 / dx
     lam = p[P_LAMBDA]
@@ -318,30 +319,39 @@ def drift(state, pulse, work, block, out, p, dx, corner_masks, tracer, tracer_gx
             for b in range(m):
                 block[B_FAR_EDGE + b] = _logistic(tracer_edges(block[B_PHI + b], p)[1])
         theta, noise, beta = state[THETA, start:], state[NOISE, start:], pulse[start:]
-        for b in range(m):  # turning rate and speed (SIMD)
+        for b in range(m):  # heading, wall turning, noise and speed (SIMD)
             sin_t, cos_t = elementary.sincos(theta[b])
             ux = block[B_UX + b]
             uy = block[B_UY + b]
-            speed_u = math.sqrt(ux * ux + uy * uy)
             # Turn to delta_n + pi, away from the wall, at pi rad/s (0 away from walls).
-            turn = (noise[b] + sin_t * block[B_WALL_COS + b]
-                    - cos_t * block[B_WALL_SIN + b])
-            if use_current:
-                # + sign: stable heading is arg(U) + pi, against the current.
-                turn += (p[P_EPS_U0] * response(p[P_S_U1], p[P_S_U2], speed_u)
-                         * turn_toward(sin_t, cos_t, ux, uy))
-            if use_vorticity:
-                # + sign: away from rising vorticity.
-                turn += (p[P_EPS_C0] * response(p[P_S_C1], p[P_S_C2], block[B_ABSC + b])
-                         * turn_toward(sin_t, cos_t, block[B_GCX + b], block[B_GCY + b]))
-            if use_tracer:
-                # - sign: up the tracer gradient.
-                turn -= (tracer_response(block[B_PHI + b], block[B_FAR_EDGE + b], p)
-                         * turn_toward(sin_t, cos_t, block[B_PHI_GX + b], block[B_PHI_GY + b]))
-            speed = swimming_speed(beta[b], speed_u, p)
-            block[B_TURN + b] = turn
+            block[B_TURN + b] = (noise[b] + sin_t * block[B_WALL_COS + b]
+                                 - cos_t * block[B_WALL_SIN + b])
+            speed = swimming_speed(beta[b], math.sqrt(ux * ux + uy * uy), p)
             block[B_DRIFT_X + b] = ux + speed * cos_t
             block[B_DRIFT_Y + b] = uy + speed * sin_t
+            block[B_SIN + b] = sin_t
+            block[B_COS + b] = cos_t
+        # Each response in its own loop: a switch inside one loop would make LLVM evaluate
+        # every response under masks, which it judges (on AVX2) slower than scalar code.
+        if use_current:
+            for b in range(m):  # + sign: stable heading is arg(U) + pi, against the current
+                ux = block[B_UX + b]
+                uy = block[B_UY + b]
+                block[B_TURN + b] += (
+                    p[P_EPS_U0] * response(p[P_S_U1], p[P_S_U2], math.sqrt(ux * ux + uy * uy))
+                    * turn_toward(block[B_SIN + b], block[B_COS + b], ux, uy))
+        if use_vorticity:
+            for b in range(m):  # + sign: away from rising vorticity
+                block[B_TURN + b] += (
+                    p[P_EPS_C0] * response(p[P_S_C1], p[P_S_C2], block[B_ABSC + b])
+                    * turn_toward(block[B_SIN + b], block[B_COS + b], block[B_GCX + b],
+                                  block[B_GCY + b]))
+        if use_tracer:
+            for b in range(m):  # - sign: up the tracer gradient
+                block[B_TURN + b] -= (
+                    tracer_response(block[B_PHI + b], block[B_FAR_EDGE + b], p)
+                    * turn_toward(block[B_SIN + b], block[B_COS + b], block[B_PHI_GX + b],
+                                  block[B_PHI_GY + b]))
         # One output row per loop: few enough arrays for LLVM to vectorise with alias checks.
         out_x, out_y, out_theta = out[X, start:], out[Y, start:], out[THETA, start:]
         out_noise, out_bell = out[NOISE, start:], out[BELL, start:]
