@@ -206,18 +206,37 @@ def repulsion(x, y, radius, pairs, count, members, work):
             rep_y[members[m]] = sum_y[m] / n_close[m]
 
 
+# Pairs `_pair_sums` sifts at a time: its buffer of close pairs stays in L1.
+PAIR_CHUNK = 1024
+
+
 @nb.njit(cache=True, error_model="numpy", inline="always")
 def _pair_sums(x, y, radius, pairs, n_pairs, sum_x, sum_y, n_close):
-    """The sums of I and the counts N^a of `repulsion` over the first ``n_pairs`` pairs."""
+    """The sums of I and the counts N^a of `repulsion` over the first ``n_pairs`` pairs.
+
+    In two passes per chunk of pairs: a branch-free one notes the pairs inside R_i, then the
+    force runs on those alone. With a skin about a third of the listed pairs are inside, a
+    branch the CPU cannot predict; sifting first costs less than its mispredictions. Both
+    passes keep list order, so the sums are those of a single loop, bit for bit."""
     r2max = radius * radius
     core = CORE_FRACTION * radius
-    for k in range(n_pairs):
-        j = pairs[0, k]
-        other = pairs[1, k]
-        dx = x[other] - x[j]
-        dy = y[other] - y[j]
-        r2 = dx * dx + dy * dy
-        if r2 < r2max:
+    close = np.empty(PAIR_CHUNK, np.int64)
+    for start in range(0, n_pairs, PAIR_CHUNK):
+        n_chunk = min(PAIR_CHUNK, n_pairs - start)
+        n_in = 0
+        for c in range(n_chunk):
+            k = start + c
+            dx = x[pairs[1, k]] - x[pairs[0, k]]
+            dy = y[pairs[1, k]] - y[pairs[0, k]]
+            close[n_in] = k
+            n_in += dx * dx + dy * dy < r2max
+        for c in range(n_in):
+            k = close[c]
+            j = pairs[0, k]
+            other = pairs[1, k]
+            dx = x[other] - x[j]
+            dy = y[other] - y[j]
+            r2 = dx * dx + dy * dy
             n_close[j] += 1.0
             n_close[other] += 1.0
             r = math.sqrt(r2)
