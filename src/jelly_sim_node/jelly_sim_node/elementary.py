@@ -5,7 +5,9 @@ ships no vector math library, so a loop that calls them never uses SIMD. These a
 classic fdlibm reductions and polynomials (Cody-Waite argument reduction; the kernel_sin /
 kernel_cos minimax coefficients; a degree-13 Taylor polynomial on |r| <= ln 2 / 2 for exp),
 branch-free so that a loop of them compiles to AVX code: about 1 ulp from libm, checked over
-wide ranges in tests/test_agent_physics.py.
+wide ranges in tests/test_agent_physics.py. They round with np.floor, which stays a float:
+numba's math.floor returns an int64, and AVX2 has no vector conversion between float64 and
+int64, so each one made LLVM unpack the vector into scalars and back.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from __future__ import annotations
 import math
 
 import numba as nb
+import numpy as np
 from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
@@ -43,14 +46,14 @@ _EXP_MAX = 709.0
 @nb.njit(cache=True, error_model="numpy", inline="always")
 def sincos(x):
     """(sin x, cos x) for |x| < 1.6e6."""
-    k = math.floor(x * _TWO_OVER_PI + 0.5)
+    k = np.floor(x * _TWO_OVER_PI + 0.5)
     r = ((x - k * _PIO2_1) - k * _PIO2_2) - k * _PIO2_3
     z = r * r
     s = r + r * z * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
     c = 1.0 - 0.5 * z + z * z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6)))))
     # Quadrant k mod 4 from floats (an integer & 3 stops the vectoriser).
-    odd = k * 0.5 != math.floor(k * 0.5)
-    upper = k * 0.25 - math.floor(k * 0.25) >= 0.5  # quadrant 2 or 3
+    odd = k * 0.5 != np.floor(k * 0.5)
+    upper = k * 0.25 - np.floor(k * 0.25) >= 0.5  # quadrant 2 or 3
     a = c if odd else s
     b = s if odd else c
     sin_x = -a if upper else a
@@ -80,7 +83,7 @@ def _pow2(typingctx, k):
 def exp(x):
     """e^x; 0 below -708, inf above 709."""
     xc = min(max(x, _EXP_MIN), _EXP_MAX)
-    k = math.floor(xc * _INV_LN2 + 0.5)
+    k = np.floor(xc * _INV_LN2 + 0.5)
     r = (xc - k * _LN2_HI) - k * _LN2_LO
     p = 1.0 + r * (1.0 + r * (1.0 / 2 + r * (1.0 / 6 + r * (1.0 / 24 + r * (1.0 / 120 + r * (
         1.0 / 720 + r * (1.0 / 5040 + r * (1.0 / 40320 + r * (1.0 / 362880 + r * (

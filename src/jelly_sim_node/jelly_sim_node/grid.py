@@ -124,9 +124,10 @@ _ONE = np.uintp(1)
 def _lower_index(f, n):
     """The cell index floor(f) clamped to [0, n - 2], as a float, and the weight
     f - floor(f) (0 or 1 where clamped; a NaN or inf gives index 0 and weight 0). Branch-free,
-    so that a loop of it compiles to SIMD."""
-    i = math.floor(f)  # an int64: the most negative one for a NaN or inf
-    inside = i >= 0.0
+    so that a loop of it compiles to SIMD (np.floor: numba's math.floor is an int64, which
+    AVX2 cannot convert in vectors)."""
+    i = np.floor(f)
+    inside = (i >= 0.0) & (i < math.inf)
     i = min(i, n - 2.0) if inside else 0.0
     w = min(max(f - i, 0.0), 1.0) if inside else 0.0
     return i, w
