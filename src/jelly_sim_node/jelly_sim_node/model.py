@@ -338,18 +338,25 @@ def drift(state, pulse, work, block, out, p, dx, corner_masks, tracer, tracer_gx
             for b in range(m):
                 block[B_FAR_EDGE + b] = _logistic(tracer_edges(block[B_PHI + b], p)[1])
         theta, noise, beta = state[THETA, start:], state[NOISE, start:], pulse[start:]
-        for b in range(m):  # heading, wall turning, noise and speed (SIMD)
+        for b in range(m):  # heading, wall turning and noise (SIMD)
             sin_t, cos_t = elementary.sincos(theta[b])
-            ux = block[B_UX + b]
-            uy = block[B_UY + b]
             # Turn to delta_n + pi, away from the wall, at pi rad/s (0 away from walls).
             block[B_TURN + b] = (noise[b] + sin_t * block[B_WALL_COS + b]
                                  - cos_t * block[B_WALL_SIN + b])
-            speed = swimming_speed(beta[b], math.sqrt(ux * ux + uy * uy), p)
-            block[B_DRIFT_X + b] = ux + speed * cos_t
-            block[B_DRIFT_Y + b] = uy + speed * sin_t
             block[B_SIN + b] = sin_t
             block[B_COS + b] = cos_t
+        if has_flow:
+            for b in range(m):  # swimming plus the flow's velocity (SIMD)
+                ux = block[B_UX + b]
+                uy = block[B_UY + b]
+                speed = swimming_speed(beta[b], math.sqrt(ux * ux + uy * uy), p)
+                block[B_DRIFT_X + b] = ux + speed * block[B_COS + b]
+                block[B_DRIFT_Y + b] = uy + speed * block[B_SIN + b]
+        else:  # still water: the same sums with U = 0, without a square root and a division
+            for b in range(m):
+                speed = swimming_speed(beta[b], 0.0, p)
+                block[B_DRIFT_X + b] = speed * block[B_COS + b]
+                block[B_DRIFT_Y + b] = speed * block[B_SIN + b]
         # Each response in its own loop: a switch inside one loop would make LLVM evaluate
         # every response under masks, which it judges (on AVX2) slower than scalar code.
         if use_current:
