@@ -112,51 +112,67 @@ def transport(tracer, solid, u, v, has_flow, d_phi, decay, dx, dt, flux_x, flux_
     sink (``decay`` = exp(-Gamma dt), applied exactly). No diffusive flux through a face with a
     solid cell; advective flux through such a face only where the face velocity is non-zero
     (inlets carry phi = 0 in, outlets carry the interior phi out). flux_x (ny, nx+1) and
-    flux_y (ny+1, nx) are scratch."""
+    flux_y (ny+1, nx) are scratch.
+
+    The diffusive fluxes and the update are branch-free loops along rows (SIMD); the
+    advective fluxes, with their upwind choices, are added in loops of their own."""
     ny, nx = tracer.shape
     k = d_phi / dx
     flux_x[:, :] = 0.0
     flux_y[:, :] = 0.0
+    for j in range(ny):  # face i + 1 joins cells i and i + 1
+        phi, wall, face = tracer[j], solid[j], flux_x[j]
+        for i in range(nx - 1):
+            f = -k * (phi[i + 1] - phi[i])
+            face[i + 1] = 0.0 if wall[i] | wall[i + 1] else f
+    for j in range(ny - 1):  # face row j + 1 joins cell rows j and j + 1
+        south, north = tracer[j], tracer[j + 1]
+        wall_s, wall_n, face = solid[j], solid[j + 1], flux_y[j + 1]
+        for i in range(nx):
+            f = -k * (north[i] - south[i])
+            face[i] = 0.0 if wall_s[i] | wall_n[i] else f
+    if has_flow:
+        _add_advection(tracer, solid, u, v, flux_x, flux_y)
+    c = dt / dx
+    for j in range(ny):
+        phi, wall = tracer[j], solid[j]
+        west_east, south, north = flux_x[j], flux_y[j], flux_y[j + 1]
+        for i in range(nx):
+            change = c * (west_east[i] - west_east[i + 1] + south[i] - north[i])
+            phi[i] = phi[i] if wall[i] else (phi[i] + change) * decay
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _add_advection(tracer, solid, u, v, flux_x, flux_y):
+    """The upwind advective fluxes of `transport`, added to ``flux_x``, ``flux_y``."""
+    ny, nx = tracer.shape
     for j in range(ny):
         for i in range(1, nx):
             west_fluid = not solid[j, i - 1]
             east_fluid = not solid[j, i]
-            f = 0.0
-            if west_fluid and east_fluid:
-                f = -k * (tracer[j, i] - tracer[j, i - 1])
-            if has_flow:
-                vel = u[j, i]
-                if vel > 0.0 and west_fluid:
-                    ok2 = i - 2 >= 0 and not solid[j, i - 2]
-                    f += vel * _limited_face_value(tracer[j, i - 2] if ok2 else 0.0,
-                                                   tracer[j, i - 1], tracer[j, i], ok2, east_fluid)
-                elif vel < 0.0 and east_fluid:
-                    ok2 = i + 1 < nx and not solid[j, i + 1]
-                    f += vel * _limited_face_value(tracer[j, i + 1] if ok2 else 0.0,
-                                                   tracer[j, i], tracer[j, i - 1], ok2, west_fluid)
-            flux_x[j, i] = f
+            vel = u[j, i]
+            if vel > 0.0 and west_fluid:
+                ok2 = i - 2 >= 0 and not solid[j, i - 2]
+                flux_x[j, i] += vel * _limited_face_value(tracer[j, i - 2] if ok2 else 0.0,
+                                                          tracer[j, i - 1], tracer[j, i], ok2,
+                                                          east_fluid)
+            elif vel < 0.0 and east_fluid:
+                ok2 = i + 1 < nx and not solid[j, i + 1]
+                flux_x[j, i] += vel * _limited_face_value(tracer[j, i + 1] if ok2 else 0.0,
+                                                          tracer[j, i], tracer[j, i - 1], ok2,
+                                                          west_fluid)
     for j in range(1, ny):
         for i in range(nx):
             south_fluid = not solid[j - 1, i]
             north_fluid = not solid[j, i]
-            f = 0.0
-            if south_fluid and north_fluid:
-                f = -k * (tracer[j, i] - tracer[j - 1, i])
-            if has_flow:
-                vel = v[j, i]
-                if vel > 0.0 and south_fluid:
-                    ok2 = j - 2 >= 0 and not solid[j - 2, i]
-                    f += vel * _limited_face_value(tracer[j - 2, i] if ok2 else 0.0,
-                                                   tracer[j - 1, i], tracer[j, i], ok2, north_fluid)
-                elif vel < 0.0 and north_fluid:
-                    ok2 = j + 1 < ny and not solid[j + 1, i]
-                    f += vel * _limited_face_value(tracer[j + 1, i] if ok2 else 0.0,
-                                                   tracer[j, i], tracer[j - 1, i], ok2, south_fluid)
-            flux_y[j, i] = f
-    c = dt / dx
-    for j in range(ny):
-        for i in range(nx):
-            if solid[j, i]:
-                continue
-            change = c * (flux_x[j, i] - flux_x[j, i + 1] + flux_y[j, i] - flux_y[j + 1, i])
-            tracer[j, i] = (tracer[j, i] + change) * decay
+            vel = v[j, i]
+            if vel > 0.0 and south_fluid:
+                ok2 = j - 2 >= 0 and not solid[j - 2, i]
+                flux_y[j, i] += vel * _limited_face_value(tracer[j - 2, i] if ok2 else 0.0,
+                                                          tracer[j - 1, i], tracer[j, i], ok2,
+                                                          north_fluid)
+            elif vel < 0.0 and north_fluid:
+                ok2 = j + 1 < ny and not solid[j + 1, i]
+                flux_y[j, i] += vel * _limited_face_value(tracer[j + 1, i] if ok2 else 0.0,
+                                                          tracer[j, i], tracer[j - 1, i], ok2,
+                                                          south_fluid)
