@@ -15,6 +15,8 @@ agents:
 tank:
   size: 1.03125   # 66 cells of 1/64 m: 64 fluid cells across
   cells: 66
+tracer:
+  d_phi: 0.001  # explicit diffusion needs d_phi dt / dx^2 <= 1/4 (also at cells = 130)
 flow:
   kind: navier_stokes
   rho: 1.0

@@ -89,6 +89,29 @@ def test_walls_are_impermeable_to_diffusing_tracer():
     assert phi.min() >= 0.0
 
 
+@pytest.mark.parametrize("number", [0.24, 0.26])
+def test_diffusion_is_stable_exactly_up_to_the_limit_the_config_enforces(number):
+    """The explicit scheme multiplies a checkerboard by 1 - 8 r per step, r = D_phi dt / dx^2:
+    it decays below r = 1/4 and grows above, where the config is rejected, naming the keys."""
+    cfg = params.Config()
+    grid = Grid.from_config(cfg)
+    dt = cfg.run.dt
+    d_phi = number * grid.dx**2 / dt
+    jj, ii = np.indices(grid.solid.shape)
+    phi = np.where(grid.solid, 0.0, 0.5 + 0.1 * (-1.0) ** (ii + jj))
+    centre = grid.ny // 2, grid.nx // 2
+    steps = 10  # the walls' influence moves a cell per step: the centre is 20 cells away
+    zero = uniform_snapshot(grid, (0.0, 0.0))
+    _step_tracer(phi, grid, zero.u, zero.v, d_phi, steps, dt)
+    amplitude = abs(phi[centre] - 0.5) / 0.1
+    assert amplitude == pytest.approx(abs(1.0 - 8.0 * number) ** steps, rel=1e-9)
+    if number > params.MAX_DIFFUSION_NUMBER:
+        with pytest.raises(params.ConfigError, match=r"tracer\.d_phi \* run\.dt / dx\^2 = 0\.26"):
+            cfg.updated({"tracer.d_phi": d_phi})
+    else:
+        assert cfg.updated({"tracer.d_phi": d_phi}).tracer.d_phi == d_phi
+
+
 def test_a_blob_moves_with_a_uniform_flow_at_the_flow_speed():
     cfg = params.Config().updated({"tank.cells": 81})
     grid = Grid.from_config(cfg)

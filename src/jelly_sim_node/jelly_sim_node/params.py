@@ -19,6 +19,11 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 
+# D_phi dt / dx^2 above this makes the explicit five-point tracer diffusion (tracer.transport)
+# amplify its checkerboard mode: the tracer grows without bound and turns NaN within seconds.
+MAX_DIFFUSION_NUMBER = 0.25
+
+
 class ConfigError(ValueError):
     """A config that cannot run: names the key, the value and what is allowed."""
 
@@ -157,6 +162,13 @@ class Config(_Section):
             raise ValueError(
                 f"agents.init_box = {self.agents.init_box} m does not fit inside the walls "
                 f"(at most tank.size - 2 dx = {self.tank.size - 2 * dx:.4g} m)")
+        diffusion_number = self.tracer.d_phi * self.run.dt / dx**2
+        if diffusion_number > MAX_DIFFUSION_NUMBER:
+            raise ValueError(
+                f"tracer.d_phi * run.dt / dx^2 = {diffusion_number:.3g} exceeds "
+                f"{MAX_DIFFUSION_NUMBER}, the stability limit of the explicit tracer diffusion "
+                f"(dx = tank.size / tank.cells = {dx:.4g} m): lower tracer.d_phi or run.dt, "
+                "or use fewer tank.cells")
         if self.output.interval < self.run.dt:
             raise ValueError(f"output.interval = {self.output.interval} s is shorter than "
                              f"run.dt = {self.run.dt} s")
