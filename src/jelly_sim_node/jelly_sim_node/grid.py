@@ -148,8 +148,10 @@ def corner_weights(x, y, inv_dx, nx, ny):
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
 def cell_index(i):
-    """A float cell index as the unsigned integer the sampling kernels index with."""
-    return np.uintp(i)
+    """A float cell index as the unsigned integer the sampling kernels index with (through
+    a signed one: x86 converts doubles to signed integers in one instruction, to unsigned
+    ones, before AVX-512, in several)."""
+    return np.uintp(np.intp(i))
 
 
 def corner_masks(solid: np.ndarray) -> np.ndarray:
