@@ -208,6 +208,9 @@ def repulsion(x, y, radius, pairs, count, members, work):
 
 # Pairs `_pair_sums` sifts at a time: its buffer of close pairs stays in L1.
 PAIR_CHUNK = 1024
+# Indices from the list are made unsigned: numba then skips its negative-index wrap-around,
+# which took a third of the time of the pair loops.
+_ZERO = np.uintp(0)
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
@@ -220,20 +223,20 @@ def _pair_sums(x, y, radius, pairs, n_pairs, sum_x, sum_y, n_close):
     passes keep list order, so the sums are those of a single loop, bit for bit."""
     r2max = radius * radius
     core = CORE_FRACTION * radius
-    close = np.empty(PAIR_CHUNK, np.int64)
+    close = np.empty(PAIR_CHUNK, np.uintp)
     for start in range(0, n_pairs, PAIR_CHUNK):
         n_chunk = min(PAIR_CHUNK, n_pairs - start)
-        n_in = 0
+        n_in = _ZERO
         for c in range(n_chunk):
             k = start + c
-            dx = x[pairs[1, k]] - x[pairs[0, k]]
-            dy = y[pairs[1, k]] - y[pairs[0, k]]
+            dx = x[np.uintp(pairs[1, k])] - x[np.uintp(pairs[0, k])]
+            dy = y[np.uintp(pairs[1, k])] - y[np.uintp(pairs[0, k])]
             close[n_in] = k
-            n_in += dx * dx + dy * dy < r2max
+            n_in += np.uintp(dx * dx + dy * dy < r2max)
         for c in range(n_in):
             k = close[c]
-            j = pairs[0, k]
-            other = pairs[1, k]
+            j = np.uintp(pairs[0, k])
+            other = np.uintp(pairs[1, k])
             dx = x[other] - x[j]
             dy = y[other] - y[j]
             r2 = dx * dx + dy * dy
