@@ -106,6 +106,39 @@ def test_coincident_agents_give_finite_state():
     assert np.ptp(sim.state[model.X]) > 0.1  # they spread out
 
 
+@pytest.mark.parametrize("n, spread, size", [(60, 0.3, 30.0), (1500, 1.5, 90.0)])
+def test_verlet_list_holds_every_pair_within_its_radius_once(n, spread, size):
+    """Against all pairs by brute force, in clumps (many neighbours) in a tank of far more
+    cells than hash buckets (cells of the 2 x 2 block share buckets)."""
+    from jelly_sim_node.neighbors import NeighborList, build_neighbor_list
+
+    rng = np.random.default_rng(n)
+    centres = rng.uniform(5.0, size - 5.0, (5, 2))
+    pos = centres[rng.integers(0, 5, n)] + rng.normal(0.0, spread / 3, (n, 2))
+    pos = np.clip(pos, 1.0, size - 1.0)
+    nl = NeighborList.allocate(n, size, 0.15)
+    c = nl.cells
+    assert (size / nl.cell_size) ** 2 > 4 * c.table_size  # hash collisions are common
+    needed = build_neighbor_list(pos[:, 0], pos[:, 1], nl.radius, nl.cell_size, nl.cells_x,
+                                 c.table_size, c.bucket_start, c.cursor, c.order, c.sorted_x,
+                                 c.sorted_y, c.bucket_of, nl.pairs, nl.count, nl.members,
+                                 nl.member_of, nl.ref_x, nl.ref_y)
+    while needed > nl.capacity:
+        nl.grow(needed)
+        needed = build_neighbor_list(pos[:, 0], pos[:, 1], nl.radius, nl.cell_size,
+                                     nl.cells_x, c.table_size, c.bucket_start, c.cursor, c.order,
+                                     c.sorted_x, c.sorted_y, c.bucket_of, nl.pairs, nl.count,
+                                     nl.members, nl.member_of, nl.ref_x, nl.ref_y)
+    listed, n_members = nl.count
+    agents = nl.members[nl.pairs[:, :listed]]
+    found = sorted(map(tuple, np.sort(agents, axis=0).T.tolist()))
+    d2 = ((pos[:, None, :] - pos[None, :, :]) ** 2).sum(-1)
+    i, j = np.nonzero(np.triu(d2 < nl.radius**2, 1))
+    assert len(i) > n // 2  # the clumps make plenty of pairs
+    assert found == sorted(zip(i.tolist(), j.tolist()))  # all of them, none twice
+    assert n_members == len(set(i.tolist()) | set(j.tolist())) or n_members == n
+
+
 @pytest.mark.parametrize("name, position, heading", [
     ("west", (1.1, 15.0), math.pi), ("east", (28.9, 15.0), 0.0),
     ("south", (15.0, 1.1), -math.pi / 2), ("north", (15.0, 28.9), math.pi / 2),

@@ -283,10 +283,12 @@ def build_neighbor_list(x, y, radius, cell_size, cells_x, table_size, bucket_sta
                 bk = b11
                 if bk == b00 or bk == b10 or bk == b01:
                     continue
-            for k in range(bucket_start[bk], bucket_start[bk + 1]):
+            # Each pair once, from whichever of its agents comes first in cell order: a
+            # bucket is a run of that order, wholly before or after s unless it is s's own,
+            # so no candidate is looked at twice.
+            for k in range(max(bucket_start[bk], s + 1), bucket_start[bk + 1]):
+                k = np.uintp(k)  # unsigned: no negative-index wrap-around in the loop
                 other = order[k]
-                if other <= j:
-                    continue
                 dx = sorted_x[k] - xj
                 dy = sorted_y[k] - yj
                 if dx * dx + dy * dy < r2max:
