@@ -130,7 +130,8 @@ def put_slots(state, slot_agent, agents):
 # The skins a list may have, as fractions of R_i: a longer list against fewer rebuilds.
 SKIN_FRACTIONS = (0.3, 0.4, 0.5, 0.6, 0.8)
 # `retune`'s relative costs: a listed pair for one step (two visits in the repulsion) against
-# one agent of a list build (cell sort and search); on our CPUs ~5 ns against 20-100 ns.
+# one agent of a list build (cell sort and search); measured 5-20 ns against 50-110 ns, but
+# the optimum is flat: build costs of 5, 10 and 20 pairs give the same step time within 3 %.
 PAIR_STEP_COST = 1.0
 AGENT_BUILD_COST = 20.0
 # The search parameters of the current list, `NeighborList.search`.
