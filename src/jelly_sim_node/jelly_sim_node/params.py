@@ -18,7 +18,6 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-
 # D_phi dt / dx^2 above this makes the explicit five-point tracer diffusion (tracer.transport)
 # amplify its checkerboard mode: the tracer grows without bound and turns NaN within seconds.
 MAX_DIFFUSION_NUMBER = 0.25
