@@ -185,7 +185,8 @@ def repulsion(x, y, radius, pairs, count, members, work):
     n = x.shape[0]
     if count[1] == n:
         n_close[:] = 0.0
-        _pair_sums(x, y, radius, pairs, count[0], rep_x, rep_y, n_close)
+        _pair_sums(x, y, radius, pairs, count[0], rep_x, rep_y, n_close,
+                   n > SIFT_ABOVE_MEMBERS)
         for j in range(n):
             if n_close[j] > 0.0:
                 rep_x[j] = rep_x[j] / n_close[j]
@@ -199,7 +200,8 @@ def repulsion(x, y, radius, pairs, count, members, work):
         sum_x[m] = 0.0
         sum_y[m] = 0.0
         n_close[m] = 0.0
-    _pair_sums(mx, my, radius, pairs, count[0], sum_x, sum_y, n_close)
+    _pair_sums(mx, my, radius, pairs, count[0], sum_x, sum_y, n_close,
+               n_members > SIFT_ABOVE_MEMBERS)
     for m in range(n_members):
         if n_close[m] > 0.0:
             rep_x[members[m]] = sum_x[m] / n_close[m]
@@ -208,21 +210,35 @@ def repulsion(x, y, radius, pairs, count, members, work):
 
 # Pairs `_pair_sums` sifts at a time: its buffer of close pairs stays in L1.
 PAIR_CHUNK = 1024
+# Members beyond which `_pair_sums` sifts: their positions (16 bytes each) then outgrow a
+# 512 KB L2 cache, and a branch on a position still being loaded costs more than a second
+# pass (ns per agent, one loop against sifting: N = 65536 6.1 against 4.0, 131072 13.7
+# against 7.3; but 32768 1.3 against 2.5 and a clustered swarm of 1024 14 against 25).
+SIFT_ABOVE_MEMBERS = 1 << 15
 # Indices from the list are made unsigned: numba then skips its negative-index wrap-around,
 # which took a third of the time of the pair loops.
 _ZERO = np.uintp(0)
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
-def _pair_sums(x, y, radius, pairs, n_pairs, sum_x, sum_y, n_close):
-    """The sums of I and the counts N^a of `repulsion` over the first ``n_pairs`` pairs.
+def _pair_sums(x, y, radius, pairs, n_pairs, sum_x, sum_y, n_close, sift):
+    """The sums of I and the counts N^a of `repulsion` over the first ``n_pairs`` pairs, in
+    list order either way, so that runs stay bit-reproducible.
 
-    In two passes per chunk of pairs: a branch-free one notes the pairs inside R_i, then the
-    force runs on those alone. With a skin about a third of the listed pairs are inside, a
-    branch the CPU cannot predict; sifting first costs less than its mispredictions. Both
-    passes keep list order, so the sums are those of a single loop, bit for bit."""
+    With ``sift``, in two passes per chunk of pairs: a branch-free one notes the pairs inside
+    R_i (a third to two thirds of those listed: a branch the CPU cannot predict), then the
+    terms of those alone; the sums are those of the single loop, bit for bit."""
     r2max = radius * radius
-    core = CORE_FRACTION * radius
+    if not sift:
+        for k in range(n_pairs):
+            j = np.uintp(pairs[0, k])
+            other = np.uintp(pairs[1, k])
+            dx = x[other] - x[j]
+            dy = y[other] - y[j]
+            r2 = dx * dx + dy * dy
+            if r2 < r2max:
+                _add_pair(j, other, dx, dy, r2, radius, sum_x, sum_y, n_close)
+        return
     close = np.empty(PAIR_CHUNK, np.uintp)
     for start in range(0, n_pairs, PAIR_CHUNK):
         n_chunk = min(PAIR_CHUNK, n_pairs - start)
@@ -239,17 +255,23 @@ def _pair_sums(x, y, radius, pairs, n_pairs, sum_x, sum_y, n_close):
             other = np.uintp(pairs[1, k])
             dx = x[other] - x[j]
             dy = y[other] - y[j]
-            r2 = dx * dx + dy * dy
-            n_close[j] += 1.0
-            n_close[other] += 1.0
-            r = math.sqrt(r2)
-            if r > COINCIDENT_DISTANCE:
-                # (1 - R_i / |d|) / |d|, capped in the core
-                f = (r - radius) / r2 if r > core else (1.0 - radius / core) / r
-                sum_x[j] += f * dx
-                sum_y[j] += f * dy
-                sum_x[other] -= f * dx
-                sum_y[other] -= f * dy
+            _add_pair(j, other, dx, dy, dx * dx + dy * dy, radius, sum_x, sum_y, n_close)
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _add_pair(j, other, dx, dy, r2, radius, sum_x, sum_y, n_close):
+    """One pair inside R_i, d = (dx, dy) from j to other, into the sums of `_pair_sums`."""
+    n_close[j] += 1.0
+    n_close[other] += 1.0
+    r = math.sqrt(r2)
+    if r > COINCIDENT_DISTANCE:
+        core = CORE_FRACTION * radius
+        # (1 - R_i / |d|) / |d|, capped in the core
+        f = (r - radius) / r2 if r > core else (1.0 - radius / core) / r
+        sum_x[j] += f * dx
+        sum_y[j] += f * dy
+        sum_x[other] -= f * dx
+        sum_y[other] -= f * dy
 
 
 # Rows of the repulsion's scratch (`repulsion`): the result (x, y) and five member rows.
