@@ -144,35 +144,39 @@ def transport(tracer, solid, u, v, has_flow, d_phi, decay, dx, dt, flux_x, flux_
 
 @nb.njit(cache=True, error_model="numpy")
 def _add_advection(tracer, solid, u, v, flux_x, flux_y):
-    """The upwind advective fluxes of `transport`, added to ``flux_x``, ``flux_y``."""
+    """The upwind advective fluxes of `transport`, added to ``flux_x``, ``flux_y``, one row
+    of faces at a time (SIMD: `_add_upwind`)."""
     ny, nx = tracer.shape
-    for j in range(ny):
+    for j in range(ny):  # face i joins cells i - 1 and i
+        phi, wall, vel, face = tracer[j], solid[j], u[j], flux_x[j]
         for i in range(1, nx):
-            west_fluid = not solid[j, i - 1]
-            east_fluid = not solid[j, i]
-            vel = u[j, i]
-            if vel > 0.0 and west_fluid:
-                ok2 = i - 2 >= 0 and not solid[j, i - 2]
-                flux_x[j, i] += vel * _limited_face_value(tracer[j, i - 2] if ok2 else 0.0,
-                                                          tracer[j, i - 1], tracer[j, i], ok2,
-                                                          east_fluid)
-            elif vel < 0.0 and east_fluid:
-                ok2 = i + 1 < nx and not solid[j, i + 1]
-                flux_x[j, i] += vel * _limited_face_value(tracer[j, i + 1] if ok2 else 0.0,
-                                                          tracer[j, i], tracer[j, i - 1], ok2,
-                                                          west_fluid)
-    for j in range(1, ny):
+            back, ahead = max(i - 2, 0), min(i + 1, nx - 1)  # clamped: read, never used
+            face[i] = _add_upwind(face[i], vel[i], phi[back], phi[i - 1], phi[i], phi[ahead],
+                                  (i >= 2) & ~wall[back], ~wall[i - 1], ~wall[i],
+                                  (i + 1 < nx) & ~wall[ahead])
+    for j in range(1, ny):  # face row j joins cell rows j - 1 and j
+        back, ahead = max(j - 2, 0), min(j + 1, ny - 1)
+        has_back, has_ahead = j >= 2, j + 1 < ny
+        phi_b, phi_s, phi_n, phi_a = tracer[back], tracer[j - 1], tracer[j], tracer[ahead]
+        wall_b, wall_s, wall_n, wall_a = solid[back], solid[j - 1], solid[j], solid[ahead]
+        vel, face = v[j], flux_y[j]
         for i in range(nx):
-            south_fluid = not solid[j - 1, i]
-            north_fluid = not solid[j, i]
-            vel = v[j, i]
-            if vel > 0.0 and south_fluid:
-                ok2 = j - 2 >= 0 and not solid[j - 2, i]
-                flux_y[j, i] += vel * _limited_face_value(tracer[j - 2, i] if ok2 else 0.0,
-                                                          tracer[j - 1, i], tracer[j, i], ok2,
-                                                          north_fluid)
-            elif vel < 0.0 and north_fluid:
-                ok2 = j + 1 < ny and not solid[j + 1, i]
-                flux_y[j, i] += vel * _limited_face_value(tracer[j + 1, i] if ok2 else 0.0,
-                                                          tracer[j, i], tracer[j - 1, i], ok2,
-                                                          south_fluid)
+            face[i] = _add_upwind(face[i], vel[i], phi_b[i], phi_s[i], phi_n[i], phi_a[i],
+                                  has_back & ~wall_b[i], ~wall_s[i], ~wall_n[i],
+                                  has_ahead & ~wall_a[i])
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _add_upwind(flux, vel, phi_back, phi_minus, phi_plus, phi_ahead, fluid_back, fluid_minus,
+                fluid_plus, fluid_ahead):
+    """``flux`` plus the advective flux through a face between cells minus and plus (back
+    and ahead the cells beyond them), by velocity ``vel`` (positive from minus to plus);
+    nothing added where the upwind cell is solid or ``vel`` is 0. Both directions are
+    evaluated and one chosen, without a branch."""
+    forward = _limited_face_value(phi_back, phi_minus, phi_plus, fluid_back, fluid_plus)
+    backward = _limited_face_value(phi_ahead, phi_plus, phi_minus, fluid_ahead, fluid_minus)
+    if vel > 0.0 and fluid_minus:
+        return flux + vel * forward
+    if vel < 0.0 and fluid_plus:
+        return flux + vel * backward
+    return flux
