@@ -145,7 +145,7 @@ def transport(tracer, solid, u, v, has_flow, d_phi, decay, dx, dt, flux_x, flux_
 @nb.njit(cache=True, error_model="numpy")
 def _add_advection(tracer, solid, u, v, flux_x, flux_y):
     """The upwind advective fluxes of `transport`, added to ``flux_x``, ``flux_y``, one row
-    of faces at a time (SIMD: `_add_upwind`)."""
+    of faces at a time, each face without a branch on the flow's direction (`_add_upwind`)."""
     ny, nx = tracer.shape
     for j in range(ny):  # face i joins cells i - 1 and i
         phi, wall, vel, face = tracer[j], solid[j], u[j], flux_x[j]
