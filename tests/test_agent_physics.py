@@ -246,6 +246,28 @@ def test_corner_weights_clamp_to_the_grid_and_survive_nan():
         assert corner_weights(x, y, 0.5, 5, 4) == expected, (x, y)
 
 
+@pytest.mark.parametrize("cells, size", [(41, 90.0), (64, 1.0), (100, 3.0), (37, 0.7)])
+def test_open_interior_is_exactly_the_fluid_cells_of_an_open_tank(cells, size):
+    from jelly_sim_node.grid import Grid, open_interior
+
+    # The stepper settles a move with comparisons against [lo, hi) instead of the cell
+    # lookup; they must agree to the last bit on both sides of each edge.
+    solid = np.zeros((cells, cells), dtype=bool)
+    solid[0, :] = solid[-1, :] = solid[:, 0] = solid[:, -1] = True
+    grid = Grid(size, cells, solid)
+    lo, hi = grid.interior
+    edges = np.array([lo, hi])
+    near = np.concatenate([np.nextafter(edges, -np.inf), edges, np.nextafter(edges, np.inf),
+                           edges + np.array([1e-9, -1e-9])])
+    x, y = np.meshgrid(near, np.full(near.size, 0.5 * size))
+    for a, b in ((x, y), (y, x)):
+        fast = (lo <= a) & (a < hi) & (lo <= b) & (b < hi)
+        assert np.array_equal(fast, ~grid.in_solid(a, b))
+    blocked = grid.solid.copy()
+    blocked[cells // 2, cells // 2] = True  # an obstacle: no interval is open
+    assert open_interior(blocked, grid.dx)[1] <= open_interior(blocked, grid.dx)[0]
+
+
 def test_vectorisable_sin_cos_exp_match_libm():
     from jelly_sim_node import elementary
 

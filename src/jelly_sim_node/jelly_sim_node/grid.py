@@ -74,6 +74,11 @@ class Grid:
         return gradient_stencil(self.solid, self.dx)
 
     @cached_property
+    def interior(self) -> np.ndarray:
+        """`open_interior` of this geometry (computed once)."""
+        return open_interior(self.solid, self.dx)
+
+    @cached_property
     def corner_masks(self) -> np.ndarray:
         """`corner_masks` of this geometry (computed once)."""
         return corner_masks(self.solid)
@@ -236,6 +241,27 @@ def gradient(field_, stencil, gx, gy):
                         + stencil[2, j, i] * field_[j, i - 1])
             gy[j, i] = (stencil[3, j, i] * field_[j + 1, i] + stencil[4, j, i] * field_[j, i]
                         + stencil[5, j, i] * field_[j - 1, i])
+
+
+def open_interior(solid: np.ndarray, dx: float) -> np.ndarray:
+    """[lo, hi): the coordinates whose cell, as `cell_is_solid` finds it (int(x / dx)), is one
+    of 1 ... n - 2, to the last bit; an empty interval unless every cell inside the outer ring
+    is fluid. A point with both coordinates in it is then in a fluid cell, which comparisons
+    tell, without the divisions and the lookup of `cell_is_solid`."""
+    n = solid.shape[0]
+    if solid.shape[0] != solid.shape[1] or solid[1:-1, 1:-1].any():
+        return np.zeros(2)
+    return np.array([_first_at_least(1, dx), _first_at_least(n - 1, dx)])
+
+
+def _first_at_least(k: int, dx: float) -> float:
+    """The least double x >= 0 with x / dx >= k (division is monotonic in x)."""
+    x = k * dx
+    while x > 0.0 and np.nextafter(x, 0.0) / dx >= k:
+        x = float(np.nextafter(x, 0.0))
+    while x / dx < k:
+        x = float(np.nextafter(x, np.inf))
+    return x
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")

@@ -171,7 +171,7 @@ class Simulation:
                 n_steps - done, self.dt, self.time, self.rng, redraw, self._noise_rows,
                 self._noise_amplitude, self._increments, self.state, self._slots,
                 self._slot_agent, self._agent_slot,
-                self.params, g.dx, g.size, g.solid, g.corner_masks, g.stencil, self.tracer,
+                self.params, g.dx, g.size, g.solid, g.interior, g.corner_masks, g.stencil, self.tracer,
                 self.tracer_gx,
                 self.tracer_gy, tr.r_s, tr.c_phi, tr.d_phi, tr.gamma,
                 self.flow.moving, a.time, b.time, a.u, a.v, b.u, b.v,

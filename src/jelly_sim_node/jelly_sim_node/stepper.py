@@ -2,11 +2,11 @@
 
 Per step (MODEL.md "Integration"): draw the step's g dW; refresh the Verlet list if needed
 (now and then sorting the agents' storage in cell order first);
-drift at the current state; the Heun predictor (integrator.py, row by row), then one pass for
-its wall reset and the list check; drift at the predicted state (with the flow at t + dt); the
-Heun corrector, then one pass that puts it onto the state with its wall reset, the wrapped
-angles, the bell closures' deposits and the list check for the next step; the tracer is
-transported over dt and its gradient refreshed.
+drift at the current state; the Heun predictor (integrator.py, row by row), its wall reset
+and the list check; drift at the predicted state (with the flow at t + dt); the Heun
+corrector, its wall reset and the list check for the next step, then onto the state with
+wrapped angles, and the bell closures' deposits; the tracer is transported over dt and its
+gradient refreshed.
 Only this module knows the order of the stages; the physics is in model.py and tracer.py, the
 scheme in integrator.py and the walls in grid.py.
 """
@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 
 import numba as nb
+import numpy as np
 
 from .grid import blend, gradient, reset_into_fluid
 from .integrator import correct, draw_increments, predict
@@ -44,8 +45,8 @@ SORT_EVERY = 8
 
 @nb.njit(cache=True, error_model="numpy")
 def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increments, agents,
-            state, slot_agent, agent_slot, p, dx, size, solid, corner_masks, stencil, tracer,
-            tracer_gx, tracer_gy, r_s, c_phi, d_phi, gamma,
+            state, slot_agent, agent_slot, p, dx, size, solid, interior, corner_masks, stencil,
+            tracer, tracer_gx, tracer_gy, r_s, c_phi, d_phi, gamma,
             has_flow, t_a, t_b, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
             search, table_size, bucket_start, cursor, order,
             sorted_x, sorted_y, bucket_of, nbr_pairs, nbr_count, nbr_members, member_of,
@@ -65,8 +66,9 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
     Each step draws its Wiener increments g dW of the ``noise_rows`` (k,) from the numpy
     Generator ``rng`` into ``increments`` (k, N), with g sqrt(dt) = ``noise_amplitude`` (k,).
 
-    The flow is linear in time between snapshots a (t_a) and b (t_b); outside [t_a, t_b] it is
-    held at the nearer one. ``counters`` (3,) int64 accumulates [bell closures, wall resets,
+    ``interior`` is the grid's `open_interior` (the walls' fast test). The flow is linear in
+    time between snapshots a (t_a) and b (t_b); outside [t_a, t_b] it is held at the nearer
+    one. ``counters`` (3,) int64 accumulates [bell closures, wall resets,
     neighbour-list builds]. All other arrays are preallocated scratch.
 
     Returns (steps done, pairs needed): when the Verlet list outgrows ``nbr_pairs`` the
@@ -115,14 +117,8 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
               tracer_gy, has_flow, u_mix, v_mix, absc_mix, gcx_mix, gcy_mix, nbr_pairs,
               nbr_count, nbr_members)
         predict(state, drift0, dt, noise_rows, increments, predicted)
-        stale = False
-        for j in range(n):  # the predictor's wall reset and list check
-            xp, yp, _ = reset_into_fluid(state[X, j], state[Y, j], predicted[X, j],
-                                         predicted[Y, j], dx, size, solid)
-            predicted[X, j] = xp
-            predicted[Y, j] = yp
-            stale = stale or outside_skin(xp, yp, ref_x[j], ref_y[j], skin2)
-
+        stale = _reset_moves(state, predicted, dx, size, solid, interior, ref_x, ref_y,
+                             skin2, counters, False)
         if stale:
             needed = _rebuild(predicted[X], predicted[Y], search, p[P_RI], size, table_size,
                               bucket_start, cursor, order, sorted_x, sorted_y, bucket_of,
@@ -142,29 +138,15 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
         # The corrector into ``predicted`` (no longer needed), then onto the state with the
         # wall reset (which needs the old position), wrapped angles and the bell closures.
         correct(state, drift0, drift1, dt, noise_rows, increments, predicted)
-        stale = False
-        closures = 0
-        for j in range(n):
-            x_new, y_new, was_reset = reset_into_fluid(state[X, j], state[Y, j],
-                                                       predicted[X, j], predicted[Y, j],
-                                                       dx, size, solid)
-            state[X, j] = x_new
-            state[Y, j] = y_new
-            state[NOISE, j] = predicted[NOISE, j]
-            counters[1] += was_reset
-            stale = stale or outside_skin(x_new, y_new, ref_x[j], ref_y[j], skin2)
-            # A bell closure is each crossing of varphi = 0 mod 2 pi.
-            bell = predicted[BELL, j]
-            if bell >= TWO_PI:
-                bell -= TWO_PI * math.floor(bell / TWO_PI)
-                if c_phi > 0.0:
-                    deposit(x_new, y_new, dx, r_s, c_phi, solid, source, kernel_x, kernel_y)
-                closures += 1
-            state[BELL, j] = bell
-            theta = predicted[THETA, j]
-            if theta > math.pi or theta < -math.pi:
-                theta -= TWO_PI * math.floor((theta + math.pi) / TWO_PI)
-            state[THETA, j] = theta
+        stale = _reset_moves(state, predicted, dx, size, solid, interior, ref_x, ref_y,
+                             skin2, counters, True)
+        closures = _take_corrected(predicted, state)
+        if closures > 0 and c_phi > 0.0:  # in slot order, as the closures' count is
+            bell_new = predicted[BELL]
+            for j in range(n):
+                if bell_new[j] >= TWO_PI:
+                    deposit(state[X, j], state[Y, j], dx, r_s, c_phi, solid, source,
+                            kernel_x, kernel_y)
         # The corrector's bell phase is the predictor's (varphi + Omega dt), up to the last bit
         # and 2 pi: its pulse serves the next predictor.
         pulse, pulse_next = pulse_next, pulse
@@ -181,6 +163,62 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
         search[SERVED] += 1.0
     put_slots(state, slot_agent, agents)
     return n_steps, 0
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _reset_moves(state, moved, dx, size, solid, interior, ref_x, ref_y, skin2, counters,
+                 count):
+    """The wall reset (`reset_into_fluid`) of the moves from ``state`` to ``moved``, applied to
+    ``moved``; resets are counted in ``counters[1]`` if ``count``. Returns whether a position
+    left its Verlet skin (`outside_skin`).
+
+    A SIMD loop settles the moves that end inside the grid's open interior (all of them, away
+    from the walls) with two comparisons per axis; a second loop, only if some did not,
+    gives those the full test."""
+    lo, hi = interior[0], interior[1]
+    xs, ys = moved[X], moved[Y]
+    stale = False
+    near = 0
+    for j in range(xs.shape[0]):
+        x, y = xs[j], ys[j]
+        inside = (lo <= x) & (x < hi) & (lo <= y) & (y < hi)
+        near += not inside
+        stale |= inside & outside_skin(x, y, ref_x[j], ref_y[j], skin2)
+    if near == 0:
+        return stale
+    for j in range(xs.shape[0]):
+        x, y = xs[j], ys[j]
+        if not ((lo <= x) & (x < hi) & (lo <= y) & (y < hi)):
+            x, y, was_reset = reset_into_fluid(state[X, j], state[Y, j], x, y, dx, size,
+                                               solid)
+            xs[j] = x
+            ys[j] = y
+            if count:
+                counters[1] += was_reset
+            stale |= outside_skin(x, y, ref_x[j], ref_y[j], skin2)
+    return stale
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _take_corrected(corrected, state):
+    """The corrected agents onto ``state``, headings wrapped into [-pi, pi] and bell phases
+    into [0, 2 pi); returns the bell closures, the crossings of varphi = 0 mod 2 pi (the
+    phases still >= 2 pi in ``corrected``). Branch-free row loops (SIMD)."""
+    for v in (X, Y, NOISE):
+        state[v, :] = corrected[v]
+    theta_in, theta_out = corrected[THETA], state[THETA]
+    for j in range(theta_in.shape[0]):
+        theta = theta_in[j]
+        wrapped = theta - TWO_PI * np.floor((theta + math.pi) / TWO_PI)
+        theta_out[j] = wrapped if (theta > math.pi) | (theta < -math.pi) else theta
+    bell_in, bell_out = corrected[BELL], state[BELL]
+    closures = 0
+    for j in range(bell_in.shape[0]):
+        bell = bell_in[j]
+        closed = bell >= TWO_PI
+        bell_out[j] = bell - TWO_PI * np.floor(bell / TWO_PI) if closed else bell
+        closures += closed
+    return closures
 
 
 @nb.njit(cache=True, error_model="numpy")
