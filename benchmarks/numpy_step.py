@@ -173,6 +173,34 @@ def _deposit(x, y, solid, dx, r_s, c_phi, reach=4.0):
     return source
 
 
+_WORD = np.uint64(0xFFFFFFFF)
+
+
+def heading_noise(key, step, n):
+    """The standard normals of the agents 0 ... n - 1 at step ``step``, as MODEL.md's run
+    draws them (jelly_sim_node.philox, written again here from Random123's Philox4x32-10
+    and Box-Muller): block (agent, row 0, step // 2) of the seed's key; cosine at even steps,
+    sine at odd ones."""
+    pair = np.uint64(step // 2)
+    c0 = np.arange(n, dtype=np.uint64)
+    c1 = np.zeros(n, np.uint64)
+    c2 = np.full(n, pair & _WORD)
+    c3 = np.full(n, pair >> np.uint64(32))
+    k0, k1 = np.uint64(key[0]), np.uint64(key[1])
+    for _ in range(10):
+        p0 = np.uint64(0xD2511F53) * c0
+        p1 = np.uint64(0xCD9E8D57) * c2
+        c0, c1, c2, c3 = ((p1 >> np.uint64(32)) ^ c1 ^ k0, p1 & _WORD,
+                          (p0 >> np.uint64(32)) ^ c3 ^ k1, p0 & _WORD)
+        k0 = (k0 + np.uint64(0x9E3779B9)) & _WORD
+        k1 = (k1 + np.uint64(0xBB67AE85)) & _WORD
+    top52 = np.float64(2.0**-52)
+    u1 = 1.0 - (((c0 << np.uint64(32)) | c1) >> np.uint64(12)).astype(np.float64) * top52
+    u2 = (((c2 << np.uint64(32)) | c3) >> np.uint64(12)).astype(np.float64) * top52
+    angle = 2.0 * np.pi * u2
+    return np.sqrt(-2.0 * np.log(u1)) * (np.cos(angle) if step % 2 == 0 else np.sin(angle))
+
+
 def _transport(phi, solid, d_phi, decay, dx, dt):
     fluid = ~solid
     fx = np.zeros((phi.shape[0], phi.shape[1] + 1))
@@ -195,7 +223,8 @@ class NumpyStepper:
         s, g, cfg = self.sim, self.sim.grid, self.sim.cfg
         dt, p, tr = s.dt, s.params, cfg.tracer
         state = s.state
-        dw = s.rng.standard_normal(state.shape[1]) * np.sqrt(2 * cfg.noise.d_theta * dt)
+        dw = (heading_noise(s._noise_key, s.step_count, state.shape[1])
+              * np.sqrt(2 * cfg.noise.d_theta * dt))
         f0 = drift(state, p, g.solid, g.dx, s.tracer, s.tracer_gx, s.tracer_gy)
         pred = state + f0 * dt
         pred[3] += dw

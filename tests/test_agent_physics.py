@@ -268,7 +268,7 @@ def test_open_interior_is_exactly_the_fluid_cells_of_an_open_tank(cells, size):
     assert open_interior(blocked, grid.dx)[1] <= open_interior(blocked, grid.dx)[0]
 
 
-def test_vectorisable_sin_cos_exp_match_libm():
+def test_vectorisable_sin_cos_exp_log_match_libm():
     from jelly_sim_node import elementary
 
     rng = np.random.default_rng(11)
@@ -285,3 +285,10 @@ def test_vectorisable_sin_cos_exp_match_libm():
     assert elementary.exp(-750.0) == 0.0
     assert elementary.exp(750.0) == math.inf
     assert elementary.exp(0.0) == 1.0
+    # log over the whole positive normal range, the Box-Muller uniforms in (0, 1] and the
+    # edges of its reduction to [sqrt(2)/2, sqrt(2))
+    halving = np.array([math.sqrt(2.0), math.sqrt(0.5)])
+    for x in np.concatenate([np.exp(rng.uniform(-708.0, 709.0, 3000)), rng.random(2000),
+                             [2.0**-52, 2.0**-1022, 1.0, 2.0, 0.5, 1.7976931348623157e308],
+                             halving, np.nextafter(halving, 0.0), np.nextafter(halving, 2.0)]):
+        assert elementary.log(x) == pytest.approx(math.log(x), rel=4e-16, abs=1e-300)

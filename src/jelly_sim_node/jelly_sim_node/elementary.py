@@ -1,9 +1,10 @@
-"""sin, cos and exp for the hot loops, written so that LLVM vectorises loops over agents.
+"""sin, cos, exp and log for the hot loops, written so that LLVM vectorises loops over agents.
 
 numba calls libm for `math.sin`/`math.exp` one value at a time (~5 ns each on our CPUs) and
 ships no vector math library, so a loop that calls them never uses SIMD. These are the
 classic fdlibm reductions and polynomials (Cody-Waite argument reduction; the kernel_sin /
-kernel_cos minimax coefficients; a degree-13 Taylor polynomial on |r| <= ln 2 / 2 for exp),
+kernel_cos minimax coefficients; a degree-13 Taylor polynomial on |r| <= ln 2 / 2 for exp;
+e_log's reduction to [sqrt(2)/2, sqrt(2)) and its Lg1-Lg7 polynomial),
 branch-free so that a loop of them compiles to AVX code: about 1 ulp from libm, checked over
 wide ranges in tests/test_agent_physics.py. They round with np.floor, which stays a float:
 numba's math.floor returns an int64, and AVX2 has no vector conversion between float64 and
@@ -95,3 +96,51 @@ def exp(x):
     if x > _EXP_MAX:
         e = math.inf
     return e
+
+
+@intrinsic
+def as_bits(typingctx, x):
+    """The IEEE bits of a float64, as a uint64 (a reinterpretation, no conversion)."""
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(64))
+    return types.uint64(types.float64), codegen
+
+
+@intrinsic
+def from_bits(typingctx, bits):
+    """The float64 whose IEEE bits are the uint64 ``bits``."""
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+    return types.float64(types.uint64), codegen
+
+
+_LG1, _LG2, _LG3 = 6.666666666666735130e-01, 3.999999999940941908e-01, 2.857142874366239149e-01
+_LG4, _LG5, _LG6 = 2.222219843214978396e-01, 1.818357216161805012e-01, 1.531383769920937332e-01
+_LG7 = 1.479819860511658591e-01
+_MANTISSA = np.uint64(0x000FFFFFFFFFFFFF)
+_ONE_BITS = np.uint64(0x3FF0000000000000)
+_BIT_52 = np.uint64(1 << 52)
+# Added to the mantissa bits, carries into bit 52 exactly when the mantissa is >= sqrt(2).
+_SQRT2_CARRY = np.uint64(0x00095F6400000000)
+_SHIFT_52 = np.uint64(52)
+_TWO_52_BITS = np.uint64(0x4330000000000000)  # 2^52: an integer e < 2^52 or'ed in is 2^52 + e
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def log(x):
+    """ln x for a positive normal float64 x (no checks: subnormals, zero, negatives, inf and NaN
+    give garbage). Integer work on the bits only, so that it stays SIMD on AVX2."""
+    bits = as_bits(x)
+    mantissa = bits & _MANTISSA
+    upper = (mantissa + _SQRT2_CARRY) & _BIT_52  # bit 52 set: m >= sqrt(2), halve it
+    m = from_bits(mantissa | (upper ^ _ONE_BITS))  # in [sqrt(2)/2, sqrt(2))
+    # the unbiased exponent, plus one if halved, as a float without an int-to-float conversion
+    k = (from_bits((bits >> _SHIFT_52) + (upper >> _SHIFT_52) | _TWO_52_BITS)
+         - (4503599627370496.0 + 1023.0))
+    f = m - 1.0
+    s = f / (2.0 + f)
+    z = s * s
+    w = z * z
+    r = z * (_LG1 + w * (_LG3 + w * (_LG5 + w * _LG7))) + w * (_LG2 + w * (_LG4 + w * _LG6))
+    half_f2 = 0.5 * f * f
+    return k * _LN2_HI - ((half_f2 - (s * (half_f2 + r) + k * _LN2_LO)) - f)

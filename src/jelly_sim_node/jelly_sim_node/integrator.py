@@ -15,6 +15,12 @@ import math
 import numba as nb
 import numpy as np
 
+from .elementary import FMA
+from .philox import normal_pair
+
+_WORD = np.uint64(0xFFFFFFFF)
+_32 = np.uint64(32)
+
 
 def noise_rows(diffusion: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """The state rows with a non-zero amplitude g, and their g sqrt(dt)."""
@@ -22,17 +28,31 @@ def noise_rows(diffusion: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray
     return rows, diffusion[rows] * math.sqrt(dt)
 
 
-@nb.njit(cache=True)
-def draw_increments(rng, amplitude, out, column):
-    """g dW of one step into ``out`` (k, N): ``amplitude`` (k,) times standard normals of the
-    numpy Generator ``rng``, row by row, agent by agent, agent a's into column
-    ``column[a]``. numba's Generator gives the numbers numpy's would, in this order, at a
-    third of the cost: the stream depends only on the seed, and each agent's noise does not
-    depend on where it is stored."""
+@nb.njit(cache=True, error_model="numpy", fastmath=FMA)
+def draw_increments(key, step, amplitude, out, slot_agent, ahead):
+    """g dW of step number ``step`` into ``out`` (k, N): ``amplitude`` (k,) times standard
+    normal numbers, that of agent a, row r stored in its slot s (``slot_agent[s]`` = a).
+
+    The numbers are counter-based (philox.py): a function of the key (2,) and (a, r, step)
+    alone, so each agent's noise does not depend on where it is stored, how a run is cut
+    into calls, or the order of the draws. One Philox block gives two normals: the block of
+    (a, r, m) serves steps 2m (its cosine) and 2m + 1 (its sine). An even ``step`` also writes
+    the next step's into ``ahead`` (k, N); an odd one draws its own."""
+    k0, k1 = key[0], key[1]
+    pair = np.uint64(step >> 1)
+    low, high = pair & _WORD, pair >> _32
+    even = step % 2 == 0
     for r in range(out.shape[0]):
-        o = out[r]
-        for a in range(o.shape[0]):
-            o[column[a]] = rng.standard_normal() * amplitude[r]
+        o, a, g = out[r], ahead[r], amplitude[r]
+        row = np.uint64(r)
+        if even:
+            for s in range(o.shape[0]):
+                z_now, z_next = normal_pair(np.uint64(slot_agent[s]), row, low, high, k0, k1)
+                o[s] = g * z_now
+                a[s] = g * z_next
+        else:
+            for s in range(o.shape[0]):
+                o[s] = g * normal_pair(np.uint64(slot_agent[s]), row, low, high, k0, k1)[1]
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import model, stepper
+from . import model, philox, stepper
 from .flow import flow_source
 from .grid import Grid, gradient
 from .integrator import noise_rows
@@ -53,9 +53,10 @@ Callback = Callable[["Simulation"], None]
 class Simulation:
     """ABP-jellyfish swarm and tracer in a tank, built from a validated `Config`.
 
-    ``seed`` defaults to ``cfg.run.seed``. The random stream is numpy's SFC64 generator (its
-    fastest normals on our CPUs; period at least 2^64) drawn in a fixed order, so a config and
-    a seed give bit-identical output whatever the number of threads (all kernels are serial)."""
+    ``seed`` defaults to ``cfg.run.seed``. The initial state is drawn from numpy's SFC64
+    generator of the seed; the heading noise is counter-based (Philox4x32-10 keyed by the
+    seed: philox.py), a function of the seed, the agent and the step alone. A config and a
+    seed give bit-identical output whatever the number of threads (all kernels are serial)."""
 
     def __init__(self, cfg: Config, seed: int | None = None, flow=None):
         self.cfg = cfg
@@ -92,7 +93,8 @@ class Simulation:
         self.counters = np.zeros(3, np.int64)
         self.neighbors = NeighborList.allocate(n, g.size, self.cfg.repulsion.interaction_radius)
         self._noise_rows, self._noise_amplitude = noise_rows(self.diffusion, self.dt)
-        self._increments = np.zeros((self._noise_rows.size, n))
+        self._noise_key = philox.key(self.seed)
+        self._increments = np.zeros((2 * self._noise_rows.size, n))  # and the next step's
         self._slots = np.zeros_like(self.state)  # the agents as stepped (stepper.advance)
         self._slot_agent = np.arange(n, dtype=np.int64)
         self._agent_slot = np.zeros(n, np.int64)
@@ -130,7 +132,7 @@ class Simulation:
         self.params = model.pack(cfg)
         self.diffusion = model.diffusion(cfg)
         self._noise_rows, self._noise_amplitude = noise_rows(self.diffusion, self.dt)
-        self._increments = np.zeros((self._noise_rows.size, self.n_agents))
+        self._increments = np.zeros((2 * self._noise_rows.size, self.n_agents))
         if radius != old["repulsion.interaction_radius"]:  # the Verlet list is sized by R_i
             self.neighbors = NeighborList.allocate(self.n_agents, self.grid.size, radius)
 
@@ -165,10 +167,10 @@ class Simulation:
         c = nl.cells
         tr = self.cfg.tracer
         done = 0
-        redraw = True
         while done < n_steps:
             steps, needed = stepper.advance(
-                n_steps - done, self.dt, self.time, self.rng, redraw, self._noise_rows,
+                n_steps - done, self.dt, self.time, self.step_count, self._noise_key,
+                self._noise_rows,
                 self._noise_amplitude, self._increments, self.state, self._slots,
                 self._slot_agent, self._agent_slot,
                 self.params, g.dx, g.size, g.solid, g.interior, g.corner_masks, g.stencil, self.tracer,
@@ -187,7 +189,6 @@ class Simulation:
                 self.counters)
             done += steps
             self.step_count += steps
-            redraw = not needed  # a step cut short by the list's growth keeps its increments
             if needed:
                 nl.grow(needed)
 

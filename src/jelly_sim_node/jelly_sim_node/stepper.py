@@ -44,7 +44,7 @@ SORT_EVERY = 8
 
 
 @nb.njit(cache=True, error_model="numpy")
-def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increments, agents,
+def advance(n_steps, dt, t0, step0, key, noise_rows, noise_amplitude, increments, agents,
             state, slot_agent, agent_slot, p, dx, size, solid, interior, corner_masks, stencil,
             tracer, tracer_gx, tracer_gy, r_s, c_phi, d_phi, gamma,
             has_flow, t_a, t_b, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
@@ -63,8 +63,10 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
     keeps ``slot_agent``), so results do not depend on how a run is cut into calls, and each
     agent draws the same noise wherever it is stored.
 
-    Each step draws its Wiener increments g dW of the ``noise_rows`` (k,) from the numpy
-    Generator ``rng`` into ``increments`` (k, N), with g sqrt(dt) = ``noise_amplitude`` (k,).
+    Each step draws its Wiener increments g dW of the ``noise_rows`` (k,) into the first k
+    rows of ``increments`` (2k, N), with g sqrt(dt) = ``noise_amplitude`` (k,), counter-based
+    under the noise ``key`` (2,) by the step's number (``step0`` is that of the first step;
+    `draw_increments`, which at even steps leaves the next step's in the last k rows).
 
     ``interior`` is the grid's `open_interior` (the walls' fast test). The flow is linear in
     time between snapshots a (t_a) and b (t_b); outside [t_a, t_b] it is held at the nearer
@@ -73,8 +75,7 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
 
     Returns (steps done, pairs needed): when the Verlet list outgrows ``nbr_pairs`` the
     loop stops before the step and reports the size needed; the caller grows the buffer and
-    calls again with ``redraw`` False (nothing of the unfinished step has been applied, and
-    it reuses the increments it drew, so the stream stays that of the seed)."""
+    calls again (nothing of the unfinished step has been applied)."""
     n = state.shape[1]
     take_slots(agents, slot_agent, state, agent_slot)
     decay = math.exp(-gamma * dt)
@@ -84,6 +85,9 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
     stale = False
     for j in range(n):
         stale = stale or outside_skin(state[X, j], state[Y, j], ref_x[j], ref_y[j], skin2)
+    k = noise_rows.shape[0]
+    current, ahead = increments[:k], increments[k:]
+    drawn_ahead = False  # ``ahead`` holds this step's increments
     for step in range(n_steps):
         t = t0 + step * dt
         w0 = 0.0
@@ -91,8 +95,11 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
         if has_flow and span > 0.0:
             w0 = min(max((t - t_a) / span, 0.0), 1.0)
             w1 = min(max((t + dt - t_a) / span, 0.0), 1.0)
-        if redraw or step > 0:
-            draw_increments(rng, noise_amplitude, increments, agent_slot)
+        if drawn_ahead:
+            current[:, :] = ahead
+        else:
+            draw_increments(key, step0 + step, noise_amplitude, current, slot_agent, ahead)
+        drawn_ahead = (step0 + step) % 2 == 0
 
         if stale:
             if counters[2] % SORT_EVERY == 0:
@@ -116,7 +123,7 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
         drift(state, pulse, work, block, drift0, p, dx, corner_masks, tracer, tracer_gx,
               tracer_gy, has_flow, u_mix, v_mix, absc_mix, gcx_mix, gcy_mix, nbr_pairs,
               nbr_count, nbr_members)
-        predict(state, drift0, dt, noise_rows, increments, predicted)
+        predict(state, drift0, dt, noise_rows, current, predicted)
         stale = _reset_moves(state, predicted, dx, size, solid, interior, ref_x, ref_y,
                              skin2, counters, False)
         if stale:
@@ -137,7 +144,7 @@ def advance(n_steps, dt, t0, rng, redraw, noise_rows, noise_amplitude, increment
               nbr_pairs, nbr_count, nbr_members)
         # The corrector into ``predicted`` (no longer needed), then onto the state with the
         # wall reset (which needs the old position), wrapped angles and the bell closures.
-        correct(state, drift0, drift1, dt, noise_rows, increments, predicted)
+        correct(state, drift0, drift1, dt, noise_rows, current, predicted)
         stale = _reset_moves(state, predicted, dx, size, solid, interior, ref_x, ref_y,
                              skin2, counters, True)
         closures = _take_corrected(predicted, state)
