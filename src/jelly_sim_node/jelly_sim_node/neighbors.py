@@ -78,9 +78,34 @@ def build_cell_list(x, y, cell_size, cells_x, table_size, bucket_start, cursor, 
 
 
 @nb.njit(cache=True, error_model="numpy")
+def field_cell_order(x, y, dx, nx, ny, count, cell_order, order):
+    """``order`` (N,): the agents' storage slots sorted by the cell of the field grid (edge
+    ``dx``, ny x nx, row by row) their position is in, and within one in ``cell_order`` (the
+    order of a fresh cell list: `build_cell_list`); a stable counting sort, ``count``
+    (nx ny + 1,) is scratch. Consecutive agents then read the same few rows of the tracer and
+    flow fields, and hold most of their neighbours: the cell list alone would interleave
+    distant parts of a large tank, whose cells share its hashed buckets."""
+    count[:] = 0
+    for j in range(x.shape[0]):
+        count[_field_cell(x[j], y[j], dx, nx, ny) + 1] += 1
+    for c in range(nx * ny):
+        count[c + 1] += count[c]
+    for k in range(cell_order.shape[0]):
+        j = cell_order[k]
+        c = _field_cell(x[j], y[j], dx, nx, ny)
+        order[count[c]] = j
+        count[c] += 1
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _field_cell(x, y, dx, nx, ny):
+    return min(int(y / dx), ny - 1) * nx + min(int(x / dx), nx - 1)
+
+
+@nb.njit(cache=True, error_model="numpy")
 def sort_slots(order, state, pulse, increments, slot_agent, agent_slot, scratch,
                int_scratch):
-    """Put the agents' storage slots in the order ``order`` of a fresh cell list: slot s of
+    """Put the agents' storage slots in the order ``order`` (`field_cell_order`): slot s of
     ``state`` (5, N), ``pulse`` (N,), ``increments`` (k, N) and ``slot_agent`` takes slot
     order[s]'s contents; ``agent_slot`` is updated to match. ``scratch`` (>= 5, N) and
     ``int_scratch`` (N,) are scratch. Agents move a few mm per step and cells are tens of

@@ -115,6 +115,7 @@ class Simulation:
         self._gcy_mix = np.zeros((g.ny, g.nx))
         self._flux_x = np.zeros((g.ny, g.nx + 1))
         self._flux_y = np.zeros((g.ny + 1, g.nx))
+        self._sort_count = np.zeros(g.nx * g.ny + 1, np.int64)
 
     def update_config(self, cfg: Config) -> None:
         """Take over new model coefficients (the sections in `LIVE_SECTIONS`) from the next
@@ -181,8 +182,9 @@ class Simulation:
                 a.grad_abs_vorticity_x, a.grad_abs_vorticity_y,
                 b.grad_abs_vorticity_x, b.grad_abs_vorticity_y,
                 nl.search, c.table_size, c.bucket_start,
-                c.cursor, c.order, c.sorted_x, c.sorted_y, c.bucket_of, nl.pairs, nl.count,
-                nl.members, nl.member_of, nl.ref_x, nl.ref_y, self._predicted, self._drift0, self._drift1, self._pulse,
+                c.cursor, c.order, self._sort_count, c.sorted_x, c.sorted_y, c.bucket_of,
+                nl.pairs, nl.count, nl.members, nl.member_of, nl.ref_x, nl.ref_y,
+                self._predicted, self._drift0, self._drift1, self._pulse,
                 self._pulse_next, self._work, self._block, self._source, self._kernel_x,
                 self._kernel_y, self._u_mix, self._v_mix,
                 self._absc_mix, self._gcx_mix, self._gcy_mix, self._flux_x, self._flux_y,

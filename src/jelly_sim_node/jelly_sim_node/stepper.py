@@ -1,7 +1,7 @@
 """One compiled loop that advances agents and tracer by many steps of dt.
 
 Per step (MODEL.md "Integration"): draw the step's g dW; refresh the Verlet list if needed
-(now and then sorting the agents' storage in cell order first);
+(now and then sorting the agents' storage in spatial order first);
 drift at the current state; the Heun predictor (integrator.py, row by row), its wall reset
 and the list check; drift at the predicted state (with the flow at t + dt); the Heun
 corrector, its wall reset and the list check for the next step, then onto the state with
@@ -29,6 +29,7 @@ from .neighbors import (
     SERVED,
     build_cell_list,
     build_neighbor_list,
+    field_cell_order,
     outside_skin,
     put_slots,
     retune,
@@ -48,7 +49,7 @@ def advance(n_steps, dt, t0, step0, key, noise_rows, noise_amplitude, increments
             state, slot_agent, agent_slot, p, dx, size, solid, interior, corner_masks, stencil,
             tracer, tracer_gx, tracer_gy, r_s, c_phi, d_phi, gamma,
             has_flow, t_a, t_b, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
-            search, table_size, bucket_start, cursor, order,
+            search, table_size, bucket_start, cursor, order, sort_count,
             sorted_x, sorted_y, bucket_of, nbr_pairs, nbr_count, nbr_members, member_of,
             ref_x, ref_y, predicted, drift0, drift1, pulse, pulse_next, work, block, source,
             kernel_x, kernel_y, u_mix, v_mix, absc_mix, gcx_mix, gcy_mix, flux_x, flux_y,
@@ -57,11 +58,13 @@ def advance(n_steps, dt, t0, step0, key, noise_rows, noise_amplitude, increments
 
     The agents are stepped in ``state`` (5, N), their storage: slot s holds agent
     ``slot_agent[s]`` (``agent_slot`` is scratch for the inverse). Now and then, at a list
-    build that starts a step, the slots are put in cell order (HOOMD's spatial sorting), so
-    that the neighbour search, the repulsion and the field lookups walk memory in order
-    (N = 131072 on grid 2: 12 % faster). The order persists from call to call (the caller
-    keeps ``slot_agent``), so results do not depend on how a run is cut into calls, and each
-    agent draws the same noise wherever it is stored.
+    build that starts a step, the slots are put in spatial order (HOOMD's spatial sorting:
+    by field-grid cell, then cell-list cell, `field_cell_order`), so that the neighbour
+    search, the repulsion and the field lookups walk memory in order (N = 131072 on grid 2:
+    12 % faster than unsorted; at grid 2's density in a tank scaled to N = 131072, the field
+    cells first: 94-114 -> 81-84 ns per agent-step). The order persists from call to call
+    (the caller keeps ``slot_agent``), so results do not depend on how a run is cut into
+    calls, and each agent draws the same noise wherever it is stored.
 
     Each step draws its Wiener increments g dW of the ``noise_rows`` (k,) into the first k
     rows of ``increments`` (2k, N), with g sqrt(dt) = ``noise_amplitude`` (k,), counter-based
@@ -106,9 +109,11 @@ def advance(n_steps, dt, t0, step0, key, noise_rows, noise_amplitude, increments
                 build_cell_list(state[X], state[Y], search[CELL_SIZE], int(search[CELLS_X]),
                                 table_size, bucket_start, cursor, order, sorted_x, sorted_y,
                                 bucket_of)
+                field_cell_order(state[X], state[Y], dx, solid.shape[1], solid.shape[0],
+                                 sort_count, order, bucket_of)
                 # ``predicted`` and ``member_of`` are free here: scratch for the sort.
-                sort_slots(order, state, pulse, increments, slot_agent, agent_slot, predicted,
-                           member_of)
+                sort_slots(bucket_of, state, pulse, increments, slot_agent, agent_slot,
+                           predicted, member_of)
             needed = _rebuild(state[X], state[Y], search, p[P_RI], size, table_size,
                               bucket_start, cursor, order, sorted_x, sorted_y, bucket_of,
                               nbr_pairs, nbr_count, nbr_members, member_of, ref_x, ref_y,
