@@ -213,7 +213,7 @@ class NeighborList:
 
     cells: CellList
     search: np.ndarray  # (5,) float64, indexed by RADIUS ... SERVED
-    pairs: np.ndarray  # (2, capacity) int64
+    pairs: np.ndarray  # (2, capacity) uint32: half the memory traffic of int64
     count: np.ndarray  # (2,) int64: pairs, members
     members: np.ndarray  # (N,) int64
     member_of: np.ndarray  # (N,) int64 scratch of the build
@@ -226,7 +226,7 @@ class NeighborList:
         set_skin(search, interaction_radius, SKIN_FRACTIONS[0] * interaction_radius, size)
         ref = np.full(n_agents, np.inf)  # forces a build at the first check
         capacity = 4 * n_agents + 64
-        return cls(CellList.allocate(n_agents), search, np.zeros((2, capacity), np.int64),
+        return cls(CellList.allocate(n_agents), search, np.zeros((2, capacity), np.uint32),
                    np.zeros(2, np.int64), np.zeros(n_agents, np.int64),
                    np.zeros(n_agents, np.int64), ref, ref.copy())
 
@@ -248,7 +248,7 @@ class NeighborList:
 
     def grow(self, needed: int) -> None:
         capacity = max(2 * needed, 2 * self.capacity)
-        self.pairs = np.zeros((2, capacity), np.int64)
+        self.pairs = np.zeros((2, capacity), np.uint32)
         self.ref_x[:] = np.inf
 
 
