@@ -32,6 +32,7 @@ def crowded_sim(extra: dict) -> Simulation:
 
 
 def compiled_drift(sim, snapshot, has_flow):
+    """The whole d(state)/dt: `model.drift`'s rows, then the affine ones."""
     out = np.zeros_like(sim.state)
     nl, g, a = sim.neighbors, sim.grid, snapshot
     c = nl.cells
@@ -45,6 +46,8 @@ def compiled_drift(sim, snapshot, has_flow):
     model.drift(sim.state, pulse, np.zeros((model.REPULSION_ROWS, sim.n_agents)), np.zeros(model.BLOCK_SIZE), out, sim.params, g.dx,
                 g.corner_masks, sim.tracer, sim.tracer_gx, sim.tracer_gy, has_flow, a.u, a.v, a.abs_vorticity,
                 a.grad_abs_vorticity_x, a.grad_abs_vorticity_y, nl.pairs, nl.count, nl.members)
+    rows = slice(model.N_DRIFT_ROWS, None)
+    out[rows] = sim.affine[0, rows, None] * sim.state[rows] + sim.affine[1, rows, None]
     return out
 
 

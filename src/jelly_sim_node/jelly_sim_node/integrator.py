@@ -1,7 +1,9 @@
 """Stochastic Heun for dX = f(X) dt + g dW with additive noise (g constant per state row).
 
 The integrator knows nothing of jellyfish: it combines drifts the caller evaluates, row by row
-of a state array (SIMD loops). One step:
+of a state array (SIMD loops). The caller evaluates f for the leading rows only; the rest are
+affine, f_v = a_v X_v + b_v with constants (``affine`` (2, n_rows): a, b), which the
+integrator evaluates itself: no drift rows to write and read back for them. One step:
     predictor  X~ = X + f(X) dt + g dW
     corrector  X' = X + (f(X) + f(X~)) dt / 2 + g dW
 with the same Wiener increment dW in both stages (Heun for Stratonovich/additive noise;
@@ -65,21 +67,32 @@ def _add_increments(rows, increments, out):
 
 
 @nb.njit(cache=True, error_model="numpy")
-def predict(state, drift0, dt, rows, increments, out):
-    """X~ = X + f(X) dt + g dW into ``out``; ``increments`` (k, N) drive the state ``rows``."""
-    for v in range(state.shape[0]):
+def predict(state, drift0, affine, dt, rows, increments, out):
+    """X~ = X + f(X) dt + g dW into ``out``: f is ``drift0`` for its rows (the leading ones),
+    affine for the rest; ``increments`` (k, N) drive the state ``rows``."""
+    for v in range(drift0.shape[0]):
         x, f, o = state[v], drift0[v], out[v]
         for j in range(x.shape[0]):
             o[j] = x[j] + f[j] * dt
+    for v in range(drift0.shape[0], state.shape[0]):
+        x, o, a, b = state[v], out[v], affine[0, v], affine[1, v]
+        for j in range(x.shape[0]):
+            o[j] = x[j] + (a * x[j] + b) * dt
     _add_increments(rows, increments, out)
 
 
 @nb.njit(cache=True, error_model="numpy")
-def correct(state, drift0, drift1, dt, rows, increments, out):
-    """X' = X + (f(X) + f(X~)) dt / 2 + g dW into ``out``, with the predictor's increments."""
+def correct(state, drift0, drift1, predicted, affine, dt, rows, increments, out):
+    """X' = X + (f(X) + f(X~)) dt / 2 + g dW into ``out``, with the predictor's increments;
+    f(X~) is ``drift1`` for its rows, affine in the ``predicted`` X~ for the rest. ``out`` may
+    be ``predicted`` or ``state`` (each element is read before it is written)."""
     half_dt = 0.5 * dt
-    for v in range(state.shape[0]):
+    for v in range(drift0.shape[0]):
         x, f0, f1, o = state[v], drift0[v], drift1[v], out[v]
         for j in range(x.shape[0]):
             o[j] = x[j] + (f0[j] + f1[j]) * half_dt
+    for v in range(drift0.shape[0], state.shape[0]):
+        x, xp, o, a, b = state[v], predicted[v], out[v], affine[0, v], affine[1, v]
+        for j in range(x.shape[0]):
+            o[j] = x[j] + ((a * x[j] + b) + (a * xp[j] + b)) * half_dt
     _add_increments(rows, increments, out)

@@ -3,8 +3,10 @@
 Agent state is one array ``state`` of shape (5, N), rows:
     X = 0: x [m], Y = 1: y [m], THETA = 2: heading theta [rad],
     NOISE = 3: angular noise L [rad/s], BELL = 4: bell phase varphi [rad].
-`drift` evaluates d(state)/dt; the noise enters only L, additively, with amplitude
-sqrt(2 D_theta) (`diffusion`). The integrator (integrator.py) knows none of this.
+`drift` evaluates d(state)/dt of x, y and theta; that of L and varphi is affine, -lambda L
+and Omega (`affine`), which the integrator evaluates itself. The noise enters only L,
+additively, with amplitude sqrt(2 D_theta) (`diffusion`). The integrator (integrator.py)
+knows none of this.
 
 Each term is a small kernel: swimming speed, repulsion, flow responses, tracer response and
 wall turning; `drift` sums them. Parameters arrive packed in a float64 vector (`pack`).
@@ -26,6 +28,7 @@ from .params import Config
 
 X, Y, THETA, NOISE, BELL = 0, 1, 2, 3, 4
 N_VARS = 5
+N_DRIFT_ROWS = 3  # rows X, Y, THETA: those `drift` evaluates
 
 # Indices into the packed parameter vector.
 (P_V0, P_V1, P_V2, P_JV, P_OMEGA, P_RI, P_LAMBDA, P_EPS_U0, P_S_U1, P_S_U2, P_EPS_C0,
@@ -64,6 +67,16 @@ def diffusion(cfg: Config) -> np.ndarray:
     g = np.zeros(N_VARS)
     g[NOISE] = math.sqrt(2.0 * cfg.noise.d_theta)
     return g
+
+
+def affine(p: np.ndarray) -> np.ndarray:
+    """The drift of the rows after N_DRIFT_ROWS as a X + b, [a; b] (2, N_VARS), from the
+    packed parameters: the Ornstein-Uhlenbeck relaxation -lambda L of the heading noise and
+    the bell's steady Omega."""
+    a_b = np.zeros((2, N_VARS))
+    a_b[0, NOISE] = -p[P_LAMBDA]
+    a_b[1, BELL] = p[P_OMEGA]
+    return a_b
 
 
 # -- terms -------------------------------------------------------------------------------------
@@ -294,7 +307,7 @@ BLOCK_SIZE = 20 * SENSE_BLOCK
 def drift(state, pulse, work, block, out, p, dx, corner_masks, tracer, tracer_gx, tracer_gy,
           has_flow, u, v, absc_field, gcx_field, gcy_field, nbr_pairs, nbr_count,
           nbr_members):
-    """d(state)/dt for all agents into ``out`` (5, N).
+    """d(state)/dt of rows X, Y, THETA for all agents into ``out`` (N_DRIFT_ROWS, N).
 
     ``pulse`` (N,) holds beta(varphi) of the state's bell phases (`bell_pulses`): the stepper
     evaluates it once per stage and reuses the corrector's value in the next predictor.
@@ -311,8 +324,6 @@ def drift(state, pulse, work, block, out, p, dx, corner_masks, tracer, tracer_gx
     the drift."""
     ny, nx = tracer.shape
     inv_dx = 1.0 / dx
-    lam = p[P_LAMBDA]
-    omega = p[P_OMEGA]
     use_tracer = p[P_EPS_PHI0] > 0.0
     use_current = has_flow and p[P_EPS_U0] > 0.0
     use_vorticity = has_flow and p[P_EPS_C0] > 0.0
@@ -403,19 +414,14 @@ def drift(state, pulse, work, block, out, p, dx, corner_masks, tracer, tracer_gx
                     tracer_response(block[B_PHI + b], block[B_FAR_EDGE + b], p)
                     * turn_toward(block[B_SIN + b], block[B_COS + b], block[B_PHI_GX + b],
                                   block[B_PHI_GY + b]))
-        # One output row per loop: few enough arrays for LLVM to vectorise with alias checks.
+            # One output row per loop: few enough arrays for LLVM to vectorise with alias checks.
         out_x, out_y, out_theta = out[X, start:], out[Y, start:], out[THETA, start:]
-        out_noise, out_bell = out[NOISE, start:], out[BELL, start:]
         for b in range(m):
             out_x[b] = block[B_DRIFT_X + b] + rep_x[start + b]
         for b in range(m):
             out_y[b] = block[B_DRIFT_Y + b] + rep_y[start + b]
         for b in range(m):
             out_theta[b] = block[B_TURN + b]
-        for b in range(m):
-            out_noise[b] = -lam * noise[b]
-        for b in range(m):
-            out_bell[b] = omega
 
 
 def initial_state(cfg: Config, grid, rng: np.random.Generator) -> np.ndarray:

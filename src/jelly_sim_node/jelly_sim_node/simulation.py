@@ -64,6 +64,7 @@ class Simulation:
         self.grid = Grid.from_config(cfg)
         self._given_flow = flow
         self.params = model.pack(cfg)
+        self.affine = model.affine(self.params)
         self.diffusion = model.diffusion(cfg)
         self.dt = cfg.run.dt
         self.steps_per_output = _steps_per(cfg.output.interval, self.dt, "output.interval")
@@ -99,8 +100,8 @@ class Simulation:
         self._slot_agent = np.arange(n, dtype=np.int64)
         self._agent_slot = np.zeros(n, np.int64)
         self._predicted = np.zeros_like(self.state)
-        self._drift0 = np.zeros_like(self.state)
-        self._drift1 = np.zeros_like(self.state)
+        self._drift0 = np.zeros((model.N_DRIFT_ROWS, n))
+        self._drift1 = np.zeros((model.N_DRIFT_ROWS, n))
         self._pulse = np.zeros(n)
         self._pulse_next = np.zeros(n)
         self._work = np.zeros((model.REPULSION_ROWS, n))
@@ -131,6 +132,7 @@ class Simulation:
         radius = cfg.repulsion.interaction_radius
         self.cfg = cfg
         self.params = model.pack(cfg)
+        self.affine = model.affine(self.params)
         self.diffusion = model.diffusion(cfg)
         self._noise_rows, self._noise_amplitude = noise_rows(self.diffusion, self.dt)
         self._increments = np.zeros((2 * self._noise_rows.size, self.n_agents))
@@ -174,7 +176,8 @@ class Simulation:
                 self._noise_rows,
                 self._noise_amplitude, self._increments, self.state, self._slots,
                 self._slot_agent, self._agent_slot,
-                self.params, g.dx, g.size, g.solid, g.interior, g.corner_masks, g.stencil, self.tracer,
+                self.params, self.affine, g.dx, g.size, g.solid, g.interior, g.corner_masks,
+                g.stencil, self.tracer,
                 self.tracer_gx,
                 self.tracer_gy, tr.r_s, tr.c_phi, tr.d_phi, tr.gamma,
                 self.flow.moving, a.time, b.time, a.u, a.v, b.u, b.v,

@@ -46,8 +46,8 @@ SORT_EVERY = 8
 
 @nb.njit(cache=True, error_model="numpy")
 def advance(n_steps, dt, t0, step0, key, noise_rows, noise_amplitude, increments, agents,
-            state, slot_agent, agent_slot, p, dx, size, solid, interior, corner_masks, stencil,
-            tracer, tracer_gx, tracer_gy, r_s, c_phi, d_phi, gamma,
+            state, slot_agent, agent_slot, p, affine, dx, size, solid, interior, corner_masks,
+            stencil, tracer, tracer_gx, tracer_gy, r_s, c_phi, d_phi, gamma,
             has_flow, t_a, t_b, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
             search, table_size, bucket_start, cursor, order, sort_count,
             sorted_x, sorted_y, bucket_of, nbr_pairs, nbr_count, nbr_members, member_of,
@@ -71,7 +71,8 @@ def advance(n_steps, dt, t0, step0, key, noise_rows, noise_amplitude, increments
     under the noise ``key`` (2,) by the step's number (``step0`` is that of the first step;
     `draw_increments`, which at even steps leaves the next step's in the last k rows).
 
-    ``interior`` is the grid's `open_interior` (the walls' fast test). The flow is linear in
+    ``p`` holds the packed parameters and ``affine`` the drift of the affine rows
+    (`model.affine`); ``interior`` is the grid's `open_interior` (the walls' fast test). The flow is linear in
     time between snapshots a (t_a) and b (t_b); outside [t_a, t_b] it is held at the nearer
     one. ``counters`` (3,) int64 accumulates [bell closures, wall resets,
     neighbour-list builds]. All other arrays are preallocated scratch.
@@ -128,7 +129,7 @@ def advance(n_steps, dt, t0, step0, key, noise_rows, noise_amplitude, increments
         drift(state, pulse, work, block, drift0, p, dx, corner_masks, tracer, tracer_gx,
               tracer_gy, has_flow, u_mix, v_mix, absc_mix, gcx_mix, gcy_mix, nbr_pairs,
               nbr_count, nbr_members)
-        predict(state, drift0, dt, noise_rows, current, predicted)
+        predict(state, drift0, affine, dt, noise_rows, current, predicted)
         stale = _reset_moves(state, predicted, dx, size, solid, interior, ref_x, ref_y,
                              skin2, counters, False)
         if stale:
@@ -149,7 +150,7 @@ def advance(n_steps, dt, t0, step0, key, noise_rows, noise_amplitude, increments
               nbr_pairs, nbr_count, nbr_members)
         # The corrector into ``predicted`` (no longer needed), then onto the state with the
         # wall reset (which needs the old position), wrapped angles and the bell closures.
-        correct(state, drift0, drift1, dt, noise_rows, current, predicted)
+        correct(state, drift0, drift1, predicted, affine, dt, noise_rows, current, predicted)
         stale = _reset_moves(state, predicted, dx, size, solid, interior, ref_x, ref_y,
                              skin2, counters, True)
         closures = _take_corrected(predicted, state)
