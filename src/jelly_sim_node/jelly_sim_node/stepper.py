@@ -72,9 +72,9 @@ def advance(n_steps, dt, t0, step0, key, noise_rows, noise_amplitude, increments
     `draw_increments`, which at even steps leaves the next step's in the last k rows).
 
     ``p`` holds the packed parameters and ``affine`` the drift of the affine rows
-    (`model.affine`); ``interior`` is the grid's `open_interior` (the walls' fast test). The flow is linear in
-    time between snapshots a (t_a) and b (t_b); outside [t_a, t_b] it is held at the nearer
-    one. ``counters`` (3,) int64 accumulates [bell closures, wall resets,
+    (`model.affine`); ``interior`` is the grid's `open_interior` (the walls' fast test). The
+    flow is linear in time between snapshots a (t_a) and b (t_b); outside [t_a, t_b] it is
+    held at the nearer one. ``counters`` (3,) int64 accumulates [bell closures, wall resets,
     neighbour-list builds]. All other arrays are preallocated scratch.
 
     Returns (steps done, pairs needed): when the Verlet list outgrows ``nbr_pairs`` the
