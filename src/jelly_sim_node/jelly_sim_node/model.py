@@ -414,7 +414,7 @@ def drift(state, pulse, work, block, out, p, dx, corner_masks, tracer, tracer_gx
                     tracer_response(block[B_PHI + b], block[B_FAR_EDGE + b], p)
                     * turn_toward(block[B_SIN + b], block[B_COS + b], block[B_PHI_GX + b],
                                   block[B_PHI_GY + b]))
-            # One output row per loop: few enough arrays for LLVM to vectorise with alias checks.
+        # One output row per loop: few enough arrays for LLVM to vectorise with alias checks.
         out_x, out_y, out_theta = out[X, start:], out[Y, start:], out[THETA, start:]
         for b in range(m):
             out_x[b] = block[B_DRIFT_X + b] + rep_x[start + b]
