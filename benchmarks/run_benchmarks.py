@@ -89,7 +89,10 @@ def step_costs(quick: bool, configs) -> tuple[dict, dict]:
     for n, cfg in configs:
         sim = Simulation(cfg)
         prime_tracer(sim)
-        steps = max(10 if quick else 20, int((200 if quick else 1000) * 1024 / n))
+        # Fewer steps as N grows, but no more than N = 1024's below it: the primed tracer
+        # gathers agents within a couple of minutes, and a longer run of N = 256 timed a
+        # clustered swarm (1.1 listed pairs per agent against 0.06).
+        steps = max(10 if quick else 20, int((200 if quick else 1000) * 1024 / max(n, 1024)))
         out[str(n)] = round(ns_per_agent_step(sim, steps), 1)
         builds = sim.counters[2]
         sim.advance(steps)
