@@ -268,6 +268,29 @@ def test_open_interior_is_exactly_the_fluid_cells_of_an_open_tank(cells, size):
     assert open_interior(blocked, grid.dx)[1] <= open_interior(blocked, grid.dx)[0]
 
 
+def test_storage_is_sorted_by_field_cell_then_by_the_cell_lists_order():
+    from jelly_sim_node.neighbors import field_cell_order
+
+    rng = np.random.default_rng(8)
+    n, dx, cells = 3000, 2.0, 13
+    x, y = rng.uniform(0.0, dx * cells, (2, n))
+    x[:40] = dx * cells  # on the far edges: clamped into the last cells
+    y[40:80] = dx * cells
+    x[80:85] = np.nan  # a run gone bad: sorted on, into the last column, not out of bounds
+    y[85:90] = -1.0
+    cell_order = rng.permutation(n)  # stands for the cell list's order
+    order = np.zeros(n, np.int64)
+    field_cell_order(x, y, dx, cells, cells, np.zeros(cells * cells + 1, np.int64),
+                     cell_order, order)
+    assert np.array_equal(np.sort(order), np.arange(n))  # a permutation
+    column = np.where(np.isnan(x), cells - 1, np.clip(x // dx, 0, cells - 1))
+    cell = (np.clip(y // dx, 0, cells - 1) * cells + column)[order]
+    assert np.all(np.diff(cell) >= 0)
+    rank = np.argsort(cell_order)  # within a cell, in the given order
+    same = np.diff(cell) == 0
+    assert same.sum() > n // 2 and np.all(np.diff(rank[order])[same] > 0)
+
+
 def test_vectorisable_sin_cos_exp_log_match_libm():
     from jelly_sim_node import elementary
 

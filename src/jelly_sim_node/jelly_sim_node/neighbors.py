@@ -99,7 +99,16 @@ def field_cell_order(x, y, dx, nx, ny, count, cell_order, order):
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
 def _field_cell(x, y, dx, nx, ny):
-    return min(int(y / dx), ny - 1) * nx + min(int(x / dx), nx - 1)
+    """The row-major index of the cell holding (x, y), clamped to the grid; a NaN position
+    (a run gone bad, stopped at its next frame) gives the last cell, never an index
+    outside the table."""
+    return _clamped_cell(y / dx, ny) * nx + _clamped_cell(x / dx, nx)
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _clamped_cell(f, n):
+    f = f if f < n - 1.0 else n - 1.0  # NaN fails the test: n - 1
+    return int(f if f > 0.0 else 0.0)
 
 
 @nb.njit(cache=True, error_model="numpy")
