@@ -107,8 +107,7 @@ def _field_cell(x, y, dx, nx, ny):
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
 def _clamped_cell(f, n):
-    f = f if f < n - 1.0 else n - 1.0  # NaN fails the test: n - 1
-    return int(f if f > 0.0 else 0.0)
+    return int(max(0.0, min(n - 1.0, f)))  # min(n - 1, NaN) is n - 1
 
 
 @nb.njit(cache=True, error_model="numpy")
