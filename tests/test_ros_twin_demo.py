@@ -24,5 +24,8 @@ def test_the_twin_demo_runs_and_writes_recording_snapshot_and_summary(tmp_path):
     assert "bridge QA [WARN]" in text and "inf_to_nan 17926" in text
     assert (out / "twin.png").stat().st_size > 10_000
     rec = read_recording(out / "twin.rrd")
-    assert {"/tank/walls", "/tank/tracer", "/tank/sim/agents", "/tank/observed/agents",
-            "/metrics/R/sim", "/metrics/R/observed", "/comparison/csd_distance"} <= set(rec)
+    missing = {"/tank/walls", "/tank/tracer", "/tank/sim/agents", "/tank/observed/agents",
+               "/metrics/R/sim", "/metrics/R/observed", "/comparison/csd_distance"} - set(rec)
+    # The summary (comparisons, their last values) tells why a series is missing: the
+    # recording keeps finite values only.
+    assert not missing, f"{missing} not in the recording; the demo said:\n{text}"
