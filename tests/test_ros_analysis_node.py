@@ -117,8 +117,6 @@ def test_malformed_frames_are_counted_and_the_node_carries_on(analysis):
     bad.fields = [PointField(name="x", offset=0, datatype=PointField.FLOAT32, count=1)]
     bad.data = bytes(12)
     good = cv.agents_to_cloud(np.array([[5.0, 5.0], [6.0, 5.0], [20.0, 20.0]]), stamp=2.0)
-    assert probe.publish_until([(pub, bad), (pub, good)], lambda: sim_m), proc.output()
-    assert cv.msg_to_metrics(sim_m[0][1])["n_agents"] == 3
 
     def malformed():
         for _, m in diag:
@@ -128,7 +126,11 @@ def test_malformed_frames_are_counted_and_the_node_carries_on(analysis):
                     return "no field 'y'" in s.message
         return False
 
-    assert probe.spin_until(malformed, 5.0)
+    # Both frames again until both are seen: a best-effort sample can be lost (the bad one
+    # alone was, once, under a loaded test run), and diagnostics come at 1 Hz.
+    assert probe.publish_until([(pub, bad), (pub, good)], lambda: sim_m and malformed(),
+                               timeout=20.0), proc.output()
+    assert cv.msg_to_metrics(sim_m[0][1])["n_agents"] == 3
     assert proc.alive()
 
 
