@@ -246,8 +246,8 @@ def gradient(field_, stencil, gx, gy):
 def open_interior(solid: np.ndarray, dx: float) -> np.ndarray:
     """[lo, hi): the coordinates whose cell, as `cell_is_solid` finds it (int(x / dx)), is one
     of 1 ... n - 2, to the last bit; an empty interval unless every cell inside the outer ring
-    is fluid. A point with both coordinates in it is then in a fluid cell, which comparisons
-    tell, without the divisions and the lookup of `cell_is_solid`."""
+    is fluid. A point with both coordinates in it is then in a fluid cell, which
+    `in_open_interior` tells without the divisions and the lookup of `cell_is_solid`."""
     n = solid.shape[0]
     if solid.shape[0] != solid.shape[1] or solid[1:-1, 1:-1].any():
         return np.zeros(2)
@@ -262,6 +262,14 @@ def _first_at_least(k: int, dx: float) -> float:
     while x / dx < k:
         x = float(np.nextafter(x, np.inf))
     return x
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def in_open_interior(x, y, interior):
+    """True if (x, y) lies in the square of the grid's `open_interior` (then in a fluid cell);
+    branch-free, for SIMD loops. False for NaN."""
+    lo, hi = interior[0], interior[1]
+    return (lo <= x) & (x < hi) & (lo <= y) & (y < hi)
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")

@@ -18,10 +18,7 @@ import numba as nb
 import numpy as np
 
 from .elementary import FMA
-from .philox import normal_pair
-
-_WORD = np.uint64(0xFFFFFFFF)
-_32 = np.uint64(32)
+from .philox import normal_pair, words
 
 
 def noise_rows(diffusion: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -41,8 +38,7 @@ def draw_increments(key, step, amplitude, out, slot_agent, ahead):
     (a, r, m) serves steps 2m (its cosine) and 2m + 1 (its sine). An even ``step`` also writes
     the next step's into ``ahead`` (k, N); an odd one draws its own."""
     k0, k1 = key[0], key[1]
-    pair = np.uint64(step >> 1)
-    low, high = pair & _WORD, pair >> _32
+    low, high = words(np.uint64(step >> 1))
     even = step % 2 == 0
     for r in range(out.shape[0]):
         o, a, g = out[r], ahead[r], amplitude[r]

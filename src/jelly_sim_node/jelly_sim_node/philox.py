@@ -53,6 +53,12 @@ def philox4x32(c0, c1, c2, c3, k0, k1):
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
+def words(value):
+    """A uint64 as its two 32-bit counter words (low, high)."""
+    return value & _WORD, value >> _32
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def _unit(hi, lo):
     """A float64 in [1, 2) from the top 52 of the 64 bits (hi, lo), by its mantissa bits (AVX2
     has no vector conversion from 64-bit integers)."""

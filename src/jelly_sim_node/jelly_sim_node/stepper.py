@@ -18,7 +18,7 @@ import math
 import numba as nb
 import numpy as np
 
-from .grid import blend, gradient, reset_into_fluid
+from .grid import blend, gradient, in_open_interior, reset_into_fluid
 from .integrator import correct, draw_increments, predict
 from .model import BELL, NOISE, P_JV, P_RI, THETA, X, Y, bell_pulses, drift
 from .neighbors import (
@@ -188,20 +188,19 @@ def _reset_moves(state, moved, dx, size, solid, interior, ref_x, ref_y, skin2, c
     A SIMD loop settles the moves that end inside the grid's open interior (all of them, away
     from the walls) with two comparisons per axis; a second loop, only if some did not,
     gives those the full test."""
-    lo, hi = interior[0], interior[1]
     xs, ys = moved[X], moved[Y]
     stale = False
     near = 0
     for j in range(xs.shape[0]):
         x, y = xs[j], ys[j]
-        inside = (lo <= x) & (x < hi) & (lo <= y) & (y < hi)
+        inside = in_open_interior(x, y, interior)
         near += not inside
         stale |= inside & outside_skin(x, y, ref_x[j], ref_y[j], skin2)
     if near == 0:
         return stale
     for j in range(xs.shape[0]):
         x, y = xs[j], ys[j]
-        if not ((lo <= x) & (x < hi) & (lo <= y) & (y < hi)):
+        if not in_open_interior(x, y, interior):
             x, y, was_reset = reset_into_fluid(state[X, j], state[Y, j], x, y, dx, size,
                                                solid)
             xs[j] = x
