@@ -204,3 +204,32 @@ def test_kernels_cache_under_a_hash_of_the_sources(tmp_path):
     model = copy / "model.py"
     model.write_text(model.read_text() + "\n# an edit\n")
     assert jelly_sim_node.kernel_cache_dir(copy) != here
+
+
+def test_every_compiled_kernel_names_its_floating_point_flags():
+    # numba compiles a kernel first met as a callee with its caller's fastmath flags unless it
+    # sets its own, and caches that: results would then depend on which kernel a fresh
+    # install happened to compile first. Inlined helpers take their caller's, as intended.
+    import importlib
+    import pkgutil
+
+    from numba.core.registry import CPUDispatcher
+
+    import jelly_analysis_node
+    import jelly_sim_node
+
+    unflagged, kernels = [], 0
+    for package in (jelly_sim_node, jelly_analysis_node):
+        for info in pkgutil.iter_modules(package.__path__, package.__name__ + "."):
+            source = Path(importlib.util.find_spec(info.name).origin).read_text()
+            if "numba" not in source:
+                continue
+            module = importlib.import_module(info.name)
+            for name, obj in vars(module).items():
+                if isinstance(obj, CPUDispatcher) and obj.__module__ == info.name:
+                    kernels += 1
+                    options = obj.targetoptions
+                    if options.get("inline") != "always" and "fastmath" not in options:
+                        unflagged.append(f"{info.name}.{name}")
+    assert kernels > 40
+    assert not unflagged, f"kernels without explicit fastmath: {unflagged}"

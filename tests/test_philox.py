@@ -18,7 +18,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import numpy_step
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def _philox(c0, c1, c2, c3, k0, k1):
     return philox.philox4x32(c0, c1, c2, c3, k0, k1)
 

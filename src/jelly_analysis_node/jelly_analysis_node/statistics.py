@@ -314,7 +314,7 @@ def _add_bond(dx, dy, acc):
         acc[2] += 1.0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def _bond_order_rows(x, y, index, psi_re, psi_im):
     """psi_6 over the neighbours ``index`` (P, k) of every point; NaN without a direction."""
     acc = np.zeros(4)
@@ -327,7 +327,7 @@ def _bond_order_rows(x, y, index, psi_re, psi_im):
         psi_im[p] = acc[1] / acc[2] if acc[2] > 0 else np.nan
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def _unique_triangle_edges(simplices, neighbours, edges):
     """Write each edge of a triangulation once into ``edges`` (3T, 2); return the count.
 
@@ -344,7 +344,7 @@ def _unique_triangle_edges(simplices, neighbours, edges):
     return count
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def _bond_order_edges(x, y, edges, r2_mean, psi_re, psi_im):
     """psi_6 and the mean squared bond length of every point over undirected ``edges``.
 
@@ -369,7 +369,7 @@ def _bond_order_edges(x, y, edges, r2_mean, psi_re, psi_im):
         psi_im[q] = total[q, 1] / total[q, 2] if total[q, 2] > 0 else np.nan
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def _tracer_at_points(x, y, tracer, solid, dx, out):
     """Tracer at each point, bilinear over the four surrounding cell centres (clamped to the
     grid) with solid corners dropped and the weights renormalised; NaN if no fluid weight.

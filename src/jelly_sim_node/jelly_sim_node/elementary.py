@@ -37,6 +37,9 @@ _INV_LN2 = 1.44269504088896338700e+00
 # The fast-math flag of numba's kernels that use these: only contraction (a * b + c in one FMA
 # instruction, one rounding instead of two; twice the polynomial throughput). No reassociation
 # or finite-math assumptions, so results stay bit-reproducible run to run.
+# Every kernel that is not inlined names its flags (this or fastmath=False): numba compiles a
+# kernel first met as a callee with its caller's flags unless it has its own, and caches that,
+# so results would depend on which kernel a fresh install compiled first.
 FMA = {"contract"}
 
 _INV_FACT13 = 1.0 / 6227020800.0  # a product: a division would dominate the polynomial

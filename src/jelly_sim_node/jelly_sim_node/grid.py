@@ -230,7 +230,7 @@ def gradient_stencil(solid: np.ndarray, dx: float) -> np.ndarray:
     return coef
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath=False)
 def gradient(field_, stencil, gx, gy):
     """Centre gradient of a centre field with a `gradient_stencil`; writes gx, gy (ny, nx).
     The outer ring is solid, so only interior cells are visited (ring values are 0)."""
@@ -295,7 +295,7 @@ def reset_into_fluid(x_old, y_old, x_new, y_new, dx, size, solid):
     return x_old, y_old, 1
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath=False)
 def blend(a, b, w, out):
     """out = (1 - w) a + w b: a field between two snapshots, linear in time."""
     fa = a.ravel()

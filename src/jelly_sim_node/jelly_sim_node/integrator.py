@@ -62,7 +62,7 @@ def _add_increments(rows, increments, out):
             o[j] += dw[j]
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath=False)
 def predict(state, drift0, affine, dt, rows, increments, out):
     """X~ = X + f(X) dt + g dW into ``out``: f is ``drift0`` for its rows (the leading ones),
     affine for the rest; ``increments`` (k, N) drive the state ``rows``."""
@@ -77,7 +77,7 @@ def predict(state, drift0, affine, dt, rows, increments, out):
     _add_increments(rows, increments, out)
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath=False)
 def correct(state, drift0, drift1, predicted, affine, dt, rows, increments, out):
     """X' = X + (f(X) + f(X~)) dt / 2 + g dW into ``out``, with the predictor's increments;
     f(X~) is ``drift1`` for its rows, affine in the ``predicted`` X~ for the rest. ``out`` may

@@ -180,7 +180,7 @@ WALL_COS = _B_PI * np.cos(_DELTA_N)
 WALL_SIN = _B_PI * np.sin(_DELTA_N)
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath=elementary.FMA)
 def repulsion(x, y, radius, pairs, count, members, work):
     """(1/N^a) sum_k I(x_k, x_j), I = d_hat (1 - R_i/|d|), d = x_k - x_j, over |d| < R_i, of
     every agent j into ``work[0]``, ``work[1]`` (x, y); ``work`` is (REPULSION_ROWS, N).

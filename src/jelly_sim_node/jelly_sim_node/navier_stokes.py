@@ -88,7 +88,7 @@ def _interp(q_up, q_down, q_far, far_ok):
     return 0.5 * (q_up + q_down)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def momentum_rhs(a, b, cls, wall_speed, nu, dx, advection_out, diffusion_out):
     """-div(U a) and nu lap a for the velocity component ``a`` normal to the faces along
     axis 1, on its INTERIOR faces (0 elsewhere).
@@ -162,7 +162,7 @@ def momentum_rhs(a, b, cls, wall_speed, nu, dx, advection_out, diffusion_out):
             diffusion_out[j, i] = nu * (east + west + north + south - 4.0 * c) * inv_dx * inv_dx
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def face_divergence(u, v, solid, dx, out):
     """div U at cell centres, (ny, nx) [1/s]; 0 in solid cells."""
     ny, nx = solid.shape
@@ -174,7 +174,7 @@ def face_divergence(u, v, solid, dx, out):
                 out[j, i] = (u[j, i + 1] - u[j, i] + v[j + 1, i] - v[j, i]) / dx
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def subtract_gradient(u, v, psi, u_cls, v_cls, dx):
     """u -= d psi/dx, v -= d psi/dy on the INTERIOR faces (in place)."""
     ny, nxp = u.shape

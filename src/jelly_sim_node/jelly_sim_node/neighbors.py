@@ -53,7 +53,7 @@ def bucket(cx, cy, cells_x, table_size):
     return (cy * cells_x + cx) & (table_size - 1)
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath=False)
 def build_cell_list(x, y, cell_size, cells_x, table_size, bucket_start, cursor, order,
                     sorted_x, sorted_y, bucket_of):
     """Counting sort of agents by hashed cell; agents stay in index order within a bucket,
@@ -77,7 +77,7 @@ def build_cell_list(x, y, cell_size, cells_x, table_size, bucket_start, cursor, 
         sorted_y[k] = y[j]
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath=False)
 def field_cell_order(x, y, dx, nx, ny, count, cell_order, order):
     """``order`` (N,): the agents' storage slots sorted by the cell of the field grid (edge
     ``dx``, ny x nx, row by row) their position is in, and within one in ``cell_order`` (the
@@ -110,7 +110,7 @@ def _clamped_cell(f, n):
     return int(max(0.0, min(n - 1.0, f)))  # min(n - 1, NaN) is n - 1
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath=False)
 def sort_slots(order, state, pulse, increments, slot_agent, agent_slot, scratch,
                int_scratch):
     """Put the agents' storage slots in the order ``order`` (`field_cell_order`): slot s of
@@ -130,7 +130,7 @@ def sort_slots(order, state, pulse, increments, slot_agent, agent_slot, scratch,
         agent_slot[int_scratch[s]] = s
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath=False)
 def _permute_rows(a, order, scratch):
     for r in range(a.shape[0]):
         row, tmp = a[r], scratch[r]
@@ -139,7 +139,7 @@ def _permute_rows(a, order, scratch):
         row[:] = tmp[:order.shape[0]]
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath=False)
 def take_slots(agents, slot_agent, state, agent_slot):
     """state[:, s] = agents[:, slot_agent[s]] (agents in agent order into their slots); also
     fills the inverse map ``agent_slot``."""
@@ -151,7 +151,7 @@ def take_slots(agents, slot_agent, state, agent_slot):
             row[s] = src[slot_agent[s]]
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath=False)
 def put_slots(state, slot_agent, agents):
     """agents[:, slot_agent[s]] = state[:, s]: back into agent order."""
     for v in range(state.shape[0]):
@@ -171,7 +171,7 @@ AGENT_BUILD_COST = 20.0
 RADIUS, HALF_SKIN, CELL_SIZE, CELLS_X, SERVED = range(5)
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath=False)
 def set_skin(search, interaction_radius, skin, size):
     """``search`` for lists of the given skin: radius R_i + skin, cells of twice that edge
     (the disc around an agent then lies in the 2 x 2 cells nearest to it)."""
@@ -182,7 +182,7 @@ def set_skin(search, interaction_radius, skin, size):
     search[CELLS_X] = math.ceil(size / (2.0 * radius)) + 1.0
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath=False)
 def retune(search, listed, n_agents, interaction_radius, size):
     """Choose the skin of the list about to be built, from the one it replaces: ``listed``
     pairs that served ``search[SERVED]`` steps. The listed pairs are taken to grow as the
@@ -269,7 +269,7 @@ def outside_skin(x, y, ref_x, ref_y, limit2):
     return not dx * dx + dy * dy <= limit2
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath=False)
 def build_neighbor_list(x, y, radius, cell_size, cells_x, table_size, bucket_start, cursor,
                         order, sorted_x, sorted_y, bucket_of, pairs, count, members,
                         member_of, ref_x, ref_y):

@@ -44,7 +44,7 @@ TWO_PI = 2.0 * math.pi
 SORT_EVERY = 8
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath=False)
 def advance(n_steps, dt, t0, step0, key, noise_rows, noise_amplitude, increments, agents,
             state, slot_agent, agent_slot, p, affine, dx, size, solid, interior, corner_masks,
             stencil, tracer, tracer_gx, tracer_gy, r_s, c_phi, d_phi, gamma,
@@ -178,7 +178,7 @@ def advance(n_steps, dt, t0, step0, key, noise_rows, noise_amplitude, increments
     return n_steps, 0
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath=False)
 def _reset_moves(state, moved, dx, size, solid, interior, ref_x, ref_y, skin2, counters,
                  count):
     """The wall reset (`reset_into_fluid`) of the moves from ``state`` to ``moved``, applied to
@@ -211,7 +211,7 @@ def _reset_moves(state, moved, dx, size, solid, interior, ref_x, ref_y, skin2, c
     return stale
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath=False)
 def _take_corrected(corrected, state):
     """The corrected agents onto ``state``, headings wrapped into [-pi, pi] and bell phases
     into [0, 2 pi); returns the bell closures, the crossings of varphi = 0 mod 2 pi (the
@@ -233,7 +233,7 @@ def _take_corrected(corrected, state):
     return closures
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath=False)
 def _rebuild(x, y, search, interaction_radius, size, table_size, bucket_start, cursor, order,
              sorted_x, sorted_y, bucket_of, pairs, count, members, member_of, ref_x, ref_y,
              counters):
@@ -247,7 +247,7 @@ def _rebuild(x, y, search, interaction_radius, size, table_size, bucket_start, c
                                bucket_of, pairs, count, members, member_of, ref_x, ref_y)
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath=False)
 def _blend_flow(w, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b, gcy_b,
                 u, v, absc, gcx, gcy):
     blend(u_a, u_b, w, u)

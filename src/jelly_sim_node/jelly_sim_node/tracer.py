@@ -76,7 +76,7 @@ def deposit(x, y, dx, r_s, c_phi, solid, source, wx, wy):
                     source[j_lo + b, i_lo + a] = 0.0
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath=False)
 def apply_source(tracer, source, c_phi):
     """Coupling with saturation (Appendix B): a cell gains C_phi c where phi + C_phi c <= 1,
     else C_phi (1 - phi), so phi never exceeds 1. ``source`` holds C_phi c and is cleared.
@@ -106,7 +106,7 @@ def _limited_face_value(up2, up, down, up2_ok, down_ok):
     return up + 0.5 * dd * (2.0 * r / (1.0 + r))
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath=False)
 def transport(tracer, solid, u, v, has_flow, d_phi, decay, dx, dt, flux_x, flux_y):
     """One explicit finite-volume step of advection (face velocities u, v), diffusion and the
     sink (``decay`` = exp(-Gamma dt), applied exactly). No diffusive flux through a face with a
@@ -142,7 +142,7 @@ def transport(tracer, solid, u, v, has_flow, d_phi, decay, dx, dt, flux_x, flux_
             phi[i] = phi[i] if wall[i] else (phi[i] + change) * decay
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath=False)
 def _add_advection(tracer, solid, u, v, flux_x, flux_y):
     """The upwind advective fluxes of `transport`, added to ``flux_x``, ``flux_y``, one row
     of faces at a time, each face without a branch on the flow's direction (`_add_upwind`)."""
