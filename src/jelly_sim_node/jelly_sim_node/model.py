@@ -200,10 +200,12 @@ def repulsion(x, y, radius, pairs, count, members, work):
         n_close[:] = 0.0
         _pair_sums(x, y, radius, pairs, count[0], rep_x, rep_y, n_close,
                    n > SIFT_ABOVE_MEMBERS)
+        # The sums of an agent without a close pair are zero: divided by 1 rather than
+        # skipped, the loop needs no branch (an unpredictable one in a crowd) and runs in SIMD.
         for j in range(n):
-            if n_close[j] > 0.0:
-                rep_x[j] = rep_x[j] / n_close[j]
-                rep_y[j] = rep_y[j] / n_close[j]
+            rep_x[j] = rep_x[j] / max(n_close[j], 1.0)
+        for j in range(n):
+            rep_y[j] = rep_y[j] / max(n_close[j], 1.0)
         return
     mx, my, sum_x, sum_y = work[2], work[3], work[4], work[5]
     n_members = count[1]
