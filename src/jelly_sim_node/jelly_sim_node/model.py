@@ -240,9 +240,12 @@ def _pair_sums(x, y, radius, pairs, n_pairs, sum_x, sum_y, n_close, sift):
     """The sums of I and the counts N^a of `repulsion` over the first ``n_pairs`` pairs, in
     list order either way, so that runs stay bit-reproducible.
 
-    With ``sift``, in two passes per chunk of pairs: a branch-free one notes the pairs inside
-    R_i (a third to two thirds of those listed: a branch the CPU cannot predict), then the
-    terms of those alone; the sums are those of the single loop, bit for bit."""
+    With ``sift``, per chunk of pairs: their squared distances (loads free of any chain), a
+    branch-free pass that notes the pairs inside R_i (a third to two thirds of those listed: a
+    branch the CPU cannot predict), then the terms of those alone; the sums are those of the
+    single loop, bit for bit. (With the note in the distance loop, each store's address waited
+    on the comparison before it, and the loads behind it too: N = 131072 on grid 2 88 -> 83 ns
+    per agent-step apart.)"""
     r2max = radius * radius
     if not sift:
         for k in range(n_pairs):
@@ -255,15 +258,18 @@ def _pair_sums(x, y, radius, pairs, n_pairs, sum_x, sum_y, n_close, sift):
                 _add_pair(j, other, dx, dy, r2, radius, sum_x, sum_y, n_close)
         return
     close = np.empty(PAIR_CHUNK, np.uintp)
+    r2s = np.empty(PAIR_CHUNK)
     for start in range(0, n_pairs, PAIR_CHUNK):
         n_chunk = min(PAIR_CHUNK, n_pairs - start)
-        n_in = _ZERO
         for c in range(n_chunk):
             k = start + c
             dx = x[np.uintp(pairs[1, k])] - x[np.uintp(pairs[0, k])]
             dy = y[np.uintp(pairs[1, k])] - y[np.uintp(pairs[0, k])]
-            close[n_in] = k
-            n_in += np.uintp(dx * dx + dy * dy < r2max)
+            r2s[c] = dx * dx + dy * dy
+        n_in = _ZERO
+        for c in range(n_chunk):
+            close[n_in] = start + c
+            n_in += np.uintp(r2s[c] < r2max)
         for c in range(n_in):
             k = close[c]
             j = np.uintp(pairs[0, k])
