@@ -244,8 +244,8 @@ def _pair_sums(x, y, radius, pairs, n_pairs, sum_x, sum_y, n_close, sift):
     branch-free pass that notes the pairs inside R_i (a third to two thirds of those listed: a
     branch the CPU cannot predict), then the terms of those alone; the sums are those of the
     single loop, bit for bit. (With the note in the distance loop, each store's address waited
-    on the comparison before it, and the loads behind it too: N = 131072 on grid 2 88 -> 83 ns
-    per agent-step apart.)"""
+    on the comparison before it, and the loads behind it too: two loops took N = 131072 on
+    grid 2 from 88 to 83 ns per agent-step.)"""
     r2max = radius * radius
     if not sift:
         for k in range(n_pairs):
