@@ -16,6 +16,7 @@ from pathlib import Path
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
+import numba
 import numpy as np
 from jelly_sim_node.grid import Grid
 from jelly_sim_node.navier_stokes import NavierStokes, snapshot_steps
@@ -67,7 +68,7 @@ def run() -> dict:
         "config": str(CONFIG.relative_to(HERE.parent)),
         "machine": platform.machine(),
         "python": platform.python_version(),
-        "numba_threads": int(os.environ.get("NUMBA_NUM_THREADS", "0")),
+        "numba_threads": numba.get_num_threads(),
         "grids": {str(c): bench_grid(c) for c in (41, 161)},
     }
 

@@ -34,6 +34,8 @@ from pathlib import Path
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
+import numba
+
 from jelly_sim_node import sweep as sw
 
 HERE = Path(__file__).resolve().parent
@@ -151,7 +153,7 @@ def run(quick: bool = False) -> dict:
     return {
         "benchmark": "paper_sweeps", "quick": quick,
         "machine": {"python": platform.python_version(), "processor": platform.machine(),
-                    "cpus": os.cpu_count(), "numba_threads": os.environ["NUMBA_NUM_THREADS"],
+                    "cpus": os.cpu_count(), "numba_threads": numba.get_num_threads(),
                     "load_average_before": load_before, "load_average_after": _load(),
                     "date": time.strftime("%Y-%m-%d %H:%M")},
         "method": ("task cost measured in-process at the paper's N and settings (grid 1: the "

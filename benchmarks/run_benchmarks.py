@@ -7,8 +7,10 @@ Simulation core (issue 2): cost per agent-step of the full Heun step (all terms,
 included) on grid 2 at N = 256 ... 131072, the same step in plain NumPy side by side, the wall
 time of the paper's grid-2 sink run (N = 1024, 7200 s), and the warm start of `jelly-sim run`.
 Other areas add their figures through their own modules (bench_*.py with ``run() -> dict``).
-Times are wall-clock on one core (NUMBA_NUM_THREADS=1), best of a few repeats, after
-WARMUP_STEPS steps (1 s simulated) that leave the transient of the random start.
+Times are wall-clock on one core (numba held to one thread), best of a few repeats, after
+WARMUP_STEPS steps (1 s simulated) that leave the transient of the random start; the core's
+step costs are measured again on every core of the machine (or NUMBA_NUM_THREADS of them),
+where runs of stepper.THREADED_FROM agents or more share each step out to threads.
 """
 
 from __future__ import annotations
@@ -25,8 +27,9 @@ import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+os.environ.setdefault("NUMBA_NUM_THREADS", str(os.cpu_count() or 1))
 
+import numba
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
@@ -35,7 +38,7 @@ sys.path.insert(0, str(HERE))
 
 from jelly_sim_node.simulation import Simulation
 
-from jelly_sim_node import params
+from jelly_sim_node import params, stepper
 
 GRID2 = ROOT / "config" / "grid2_sink.yaml"
 
@@ -155,6 +158,28 @@ def warm_start() -> dict:
         return {"jelly_sim_run_1s_wall_s": round(time.perf_counter() - t0, 2)}
 
 
+def all_cores(quick: bool, sizes) -> dict:
+    """The step costs of grid 2 and of its density in scaled tanks with numba's every thread:
+    what a run on this machine costs (one core below stepper.THREADED_FROM agents)."""
+    threads = numba.config.NUMBA_NUM_THREADS
+    print(f"  on {threads} cores (threaded from N = {stepper.THREADED_FROM}):")
+    numba.set_num_threads(threads)
+    try:
+        costs, _ = step_costs(quick, [(n, grid2_config(n)) for n in sizes])
+        print(f"  cost of a step ~ N^{cost_exponent(costs)} from N = 1024 to 131072")
+        print("  the same density as N = 1024:")
+        fixed, _ = step_costs(quick, [(n, fixed_density_config(n)) for n in sizes])
+        print(f"  cost of a step ~ N^{cost_exponent(fixed)} from N = 1024 to 131072")
+    finally:
+        numba.set_num_threads(1)
+    return {"threads": threads, "ns_per_agent_step": costs,
+            "linearity_131072_over_1024": round(costs["131072"] / costs["1024"], 2),
+            "cost_exponent_1024_to_131072": cost_exponent(costs),
+            "fixed_density_ns_per_agent_step": fixed,
+            "fixed_density_131072_over_1024": round(fixed["131072"] / fixed["1024"], 2),
+            "fixed_density_cost_exponent_1024_to_131072": cost_exponent(fixed)}
+
+
 def core(quick: bool) -> dict:
     print("simulation core (grid 2, all terms, tracer included, one core):")
     sizes = (256, 1024, 16384, 131072)
@@ -163,6 +188,7 @@ def core(quick: bool) -> dict:
     print("  the same density as N = 1024 (tank and grid scaled with sqrt(N)):")
     fixed, _ = step_costs(quick, [(n, fixed_density_config(n)) for n in sizes[1:]])
     print(f"  cost of a step ~ N^{cost_exponent(fixed)} from N = 1024 to 131072")
+    machine = all_cores(quick, sizes[1:])
     base = {}
     for n in (1024, 16384):
         base[str(n)] = round(numpy_ns_per_agent_step(n, 20 if n == 1024 else 5), 1)
@@ -187,6 +213,7 @@ def core(quick: bool) -> dict:
         "fixed_density_ns_per_agent_step": fixed,
         "fixed_density_131072_over_1024": round(fixed["131072"] / fixed["1024"], 2),
         "fixed_density_cost_exponent_1024_to_131072": cost_exponent(fixed),
+        "all_cores": machine,
         "grid2_sink_run": sink,
         "flow_scenario": flow,
         "warm_start": warm,
@@ -199,6 +226,7 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="shorter runs, extrapolated")
     parser.add_argument("--only", nargs="*", help="sections to run (core, statistics, ...)")
     args = parser.parse_args(argv)
+    numba.set_num_threads(1)  # one core, but where a section says otherwise
     results = {"machine": {"python": platform.python_version(), "cpu": platform.processor(),
                            "cores": os.cpu_count(), "date": time.strftime("%Y-%m-%d %H:%M")}}
     sections = {"core": lambda: core(args.quick)}

@@ -138,6 +138,42 @@ def test_output_is_bit_identical_whatever_the_number_of_threads(tmp_path):
         assert np.array_equal(files[0][name].values, files[1][name].values), name
 
 
+THREADED_RUN = """
+import numba, numpy as np
+from jelly_sim_node import params, stepper
+from jelly_sim_node.simulation import Simulation
+cfg = params.Config().updated({"agents.n": stepper.THREADED_FROM, "tank.size": 12.0,
+                               "agents.init_box": 11.4, "tracer.c_phi": 0.02})
+runs = []
+for threads in (1, 2):
+    numba.set_num_threads(threads)
+    chosen = stepper.advance_for(stepper.THREADED_FROM)
+    assert chosen is (stepper.advance_threaded if threads > 1 else stepper.advance)
+    sim = Simulation(cfg)
+    for steps in (1, 120, 37, 142):  # odd and even starts: the noise drawn ahead or not
+        sim.advance(steps)
+    runs.append(sim)
+one, two = runs
+print(*(int(c) for c in one.counters), one.neighbors.count[1] == one.n_agents)
+assert np.array_equal(one.state, two.state)
+assert np.array_equal(one.tracer, two.tracer)
+assert np.array_equal(one.counters, two.counters)
+"""
+
+
+def test_the_threaded_step_gives_the_serial_steps_bits():
+    # Its own process, so that numba has two threads whatever the machine.
+    env = {**os.environ, "NUMBA_NUM_THREADS": "2"}
+    result = subprocess.run([sys.executable, "-c", THREADED_RUN], capture_output=True,
+                            text=True, env=env, check=False)
+    assert result.returncode == 0, result.stderr
+    closures, resets, builds, crowded = result.stdout.split()[-4:]
+    # Bell closures, wall resets and list builds (with re-sorted storage) all on the way, in
+    # the crowded repulsion (every agent a member of the Verlet list).
+    assert int(closures) > 0 and int(resets) > 0
+    assert int(builds) > stepper.SORT_EVERY and crowded == "True"
+
+
 def test_a_run_cut_into_calls_of_any_length_is_bit_identical():
     from jelly_sim_node.simulation import Simulation
 

@@ -41,7 +41,7 @@ def test_philox4x32_10_gives_random123s_known_answers(counter, key, expected):
 def draw(key, step, n, slot_agent=None, amplitude=1.0):
     out, ahead = np.zeros((1, n)), np.zeros((1, n))
     slot_agent = np.arange(n) if slot_agent is None else slot_agent
-    draw_increments(key, step, np.array([amplitude]), out, slot_agent, ahead)
+    draw_increments(key, step, np.array([amplitude]), out, slot_agent, ahead, 0, n)
     return out[0], ahead[0]
 
 

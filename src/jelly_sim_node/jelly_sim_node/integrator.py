@@ -28,9 +28,10 @@ def noise_rows(diffusion: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=FMA)
-def draw_increments(key, step, amplitude, out, slot_agent, ahead):
-    """g dW of step number ``step`` into ``out`` (k, N): ``amplitude`` (k,) times standard
-    normal numbers, that of agent a, row r stored in its slot s (``slot_agent[s]`` = a).
+def draw_increments(key, step, amplitude, out, slot_agent, ahead, lo, hi):
+    """g dW of step number ``step`` into slots [lo, hi) of ``out`` (k, N): ``amplitude`` (k,)
+    times standard normal numbers, that of agent a, row r stored in its slot s
+    (``slot_agent[s]`` = a).
 
     The numbers are counter-based (philox.py): a function of the key (2,) and (a, r, step)
     alone, so each agent's noise does not depend on where it is stored, how a run is cut
@@ -40,55 +41,58 @@ def draw_increments(key, step, amplitude, out, slot_agent, ahead):
     k0, k1 = key[0], key[1]
     low, high = words(np.uint64(step >> 1))
     even = step % 2 == 0
+    agent = slot_agent[lo:hi]
     for r in range(out.shape[0]):
-        o, a, g = out[r], ahead[r], amplitude[r]
+        o, a, g = out[r, lo:hi], ahead[r, lo:hi], amplitude[r]
         row = np.uint64(r)
         if even:
             for s in range(o.shape[0]):
-                z_now, z_next = normal_pair(np.uint64(slot_agent[s]), row, low, high, k0, k1)
+                z_now, z_next = normal_pair(np.uint64(agent[s]), row, low, high, k0, k1)
                 o[s] = g * z_now
                 a[s] = g * z_next
         else:
             for s in range(o.shape[0]):
-                o[s] = g * normal_pair(np.uint64(slot_agent[s]), row, low, high, k0, k1)[1]
+                o[s] = g * normal_pair(np.uint64(agent[s]), row, low, high, k0, k1)[1]
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
-def _add_increments(rows, increments, out):
-    """out[rows[r]] += increments[r]: the g dW of the noisy state rows."""
+def _add_increments(rows, increments, out, lo, hi):
+    """out[rows[r]] += increments[r] in columns [lo, hi): the g dW of the noisy state rows."""
     for r in range(rows.shape[0]):
-        o, dw = out[rows[r]], increments[r]
+        o, dw = out[rows[r], lo:hi], increments[r, lo:hi]
         for j in range(o.shape[0]):
             o[j] += dw[j]
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=False)
-def predict(state, drift0, affine, dt, rows, increments, out):
-    """X~ = X + f(X) dt + g dW into ``out``: f is ``drift0`` for its rows (the leading ones),
-    affine for the rest; ``increments`` (k, N) drive the state ``rows``."""
+def predict(state, drift0, affine, dt, rows, increments, out, lo, hi):
+    """X~ = X + f(X) dt + g dW of agents [lo, hi) into ``out``: f is ``drift0`` for its rows
+    (the leading ones), affine for the rest; ``increments`` (k, N) drive the state ``rows``."""
     for v in range(drift0.shape[0]):
-        x, f, o = state[v], drift0[v], out[v]
+        x, f, o = state[v, lo:hi], drift0[v, lo:hi], out[v, lo:hi]
         for j in range(x.shape[0]):
             o[j] = x[j] + f[j] * dt
     for v in range(drift0.shape[0], state.shape[0]):
-        x, o, a, b = state[v], out[v], affine[0, v], affine[1, v]
+        x, o, a, b = state[v, lo:hi], out[v, lo:hi], affine[0, v], affine[1, v]
         for j in range(x.shape[0]):
             o[j] = x[j] + (a * x[j] + b) * dt
-    _add_increments(rows, increments, out)
+    _add_increments(rows, increments, out, lo, hi)
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=False)
-def correct(state, drift0, drift1, predicted, affine, dt, rows, increments, out):
-    """X' = X + (f(X) + f(X~)) dt / 2 + g dW into ``out``, with the predictor's increments;
-    f(X~) is ``drift1`` for its rows, affine in the ``predicted`` X~ for the rest. ``out`` may
-    be ``predicted`` or ``state`` (each element is read before it is written)."""
+def correct(state, drift0, drift1, predicted, affine, dt, rows, increments, out, lo, hi):
+    """X' = X + (f(X) + f(X~)) dt / 2 + g dW of agents [lo, hi) into ``out``, with the
+    predictor's increments; f(X~) is ``drift1`` for its rows, affine in the ``predicted`` X~
+    for the rest. ``out`` may be ``predicted`` or ``state`` (each element is read before it is
+    written)."""
     half_dt = 0.5 * dt
     for v in range(drift0.shape[0]):
-        x, f0, f1, o = state[v], drift0[v], drift1[v], out[v]
+        x, f0, f1, o = state[v, lo:hi], drift0[v, lo:hi], drift1[v, lo:hi], out[v, lo:hi]
         for j in range(x.shape[0]):
             o[j] = x[j] + (f0[j] + f1[j]) * half_dt
     for v in range(drift0.shape[0], state.shape[0]):
-        x, xp, o, a, b = state[v], predicted[v], out[v], affine[0, v], affine[1, v]
+        x, xp, o = state[v, lo:hi], predicted[v, lo:hi], out[v, lo:hi]
+        a, b = affine[0, v], affine[1, v]
         for j in range(x.shape[0]):
             o[j] = x[j] + ((a * x[j] + b) + (a * xp[j] + b)) * half_dt
-    _add_increments(rows, increments, out)
+    _add_increments(rows, increments, out, lo, hi)

@@ -9,7 +9,8 @@ additively, with amplitude sqrt(2 D_theta) (`diffusion`). The integrator (integr
 knows none of this.
 
 Each term is a small kernel: swimming speed, repulsion, flow responses, tracer response and
-wall turning; `drift` sums them. Parameters arrive packed in a float64 vector (`pack`).
+wall turning; `drift` sums them, the repulsion (a sum over the Verlet list's pairs, the one
+term that is not an agent's own) evaluated for the whole swarm first. Parameters arrive packed in a float64 vector (`pack`).
 
 Kernels compile with numba's numpy error model: every division that can meet a zero is
 guarded in the code, and the per-division Python checks would cost a third of the drift.
@@ -312,17 +313,17 @@ BLOCK_SIZE = 20 * SENSE_BLOCK
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=elementary.FMA)
-def drift(state, pulse, work, block, out, p, dx, corner_masks, tracer, tracer_gx, tracer_gy,
-          has_flow, u, v, absc_field, gcx_field, gcy_field, nbr_pairs, nbr_count,
-          nbr_members):
-    """d(state)/dt of rows X, Y, THETA for all agents into ``out`` (N_DRIFT_ROWS, N).
+def drift(state, pulse, repelled, block, out, p, dx, corner_masks, tracer, tracer_gx,
+          tracer_gy, has_flow, u, v, absc_field, gcx_field, gcy_field, lo, hi):
+    """d(state)/dt of rows X, Y, THETA of agents [lo, hi) into ``out`` (N_DRIFT_ROWS, N).
 
     ``pulse`` (N,) holds beta(varphi) of the state's bell phases (`bell_pulses`): the stepper
     evaluates it once per stage and reuses the corrector's value in the next predictor.
-    ``work`` (REPULSION_ROWS, N) is scratch for the repulsion (`repulsion`), ``block``
-    (BLOCK_SIZE,) for the rest. Fields: tracer and its gradient at cell centres (ny, nx); the
-    flow at the stage's time (face velocities u (ny, nx+1), v (ny+1, nx), |C| and grad |C| at
-    centres). The Verlet list must be valid for ``state``'s positions.
+    ``repelled`` holds the repulsion at the state's positions in rows 0 and 1 (x, y: what
+    `repulsion` leaves in its ``work``): computed over the whole swarm first, it lets the
+    rest run on any range of the agents. ``block`` (BLOCK_SIZE,) is scratch. Fields: tracer
+    and its gradient at cell centres (ny, nx); the flow at the stage's time (face velocities
+    u (ny, nx+1), v (ny+1, nx), |C| and grad |C| at centres).
 
     Per block of agents, a SIMD loop finds the square of cell centres around each; a scalar
     loop gathers what each senses (field values at scattered cells: half the time it took
@@ -335,17 +336,20 @@ def drift(state, pulse, work, block, out, p, dx, corner_masks, tracer, tracer_gx
     use_tracer = p[P_EPS_PHI0] > 0.0
     use_current = has_flow and p[P_EPS_U0] > 0.0
     use_vorticity = has_flow and p[P_EPS_C0] > 0.0
-    xs = state[X]
-    ys = state[Y]
-    repulsion(xs, ys, p[P_RI], nbr_pairs, nbr_count, nbr_members, work)
-    rep_x, rep_y = work[0], work[1]
+    # Rows of the range, indexed from 0: numba then knows no index is negative (a loop from
+    # ``lo`` would pay its negative-index wrap-around at every access, and lose SIMD).
+    xs, ys, thetas, noises = state[X, lo:hi], state[Y, lo:hi], state[THETA, lo:hi], \
+        state[NOISE, lo:hi]
+    pulse = pulse[lo:hi]
+    rep_x, rep_y = repelled[0, lo:hi], repelled[1, lo:hi]
+    drift_x, drift_y, drift_theta = out[X, lo:hi], out[Y, lo:hi], out[THETA, lo:hi]
     if not has_flow:  # read below but not gathered
         block[B_UX:B_UX + SENSE_BLOCK] = 0.0
         block[B_UY:B_UY + SENSE_BLOCK] = 0.0
     far_edge_on = use_tracer and not tracer_edges_apart(p)
     if not far_edge_on:
         block[B_FAR_EDGE:B_FAR_EDGE + SENSE_BLOCK] = 1.0
-    n = state.shape[1]
+    n = hi - lo
     for start in range(0, n, SENSE_BLOCK):
         m = min(SENSE_BLOCK, n - start)
         for b in range(m):  # the squares of cell centres around the agents (SIMD)
@@ -381,7 +385,7 @@ def drift(state, pulse, work, block, out, p, dx, corner_masks, tracer, tracer_gx
         if far_edge_on:  # its own loop, so that the usual case pays nothing for it
             for b in range(m):
                 block[B_FAR_EDGE + b] = _logistic(tracer_edges(block[B_PHI + b], p)[1])
-        theta, noise, beta = state[THETA, start:], state[NOISE, start:], pulse[start:]
+        theta, noise, beta = thetas[start:], noises[start:], pulse[start:]
         for b in range(m):  # heading, wall turning and noise (SIMD)
             sin_t, cos_t = elementary.sincos(theta[b])
             # Turn to delta_n + pi, away from the wall, at pi rad/s (0 away from walls).
@@ -423,7 +427,7 @@ def drift(state, pulse, work, block, out, p, dx, corner_masks, tracer, tracer_gx
                     * turn_toward(block[B_SIN + b], block[B_COS + b], block[B_PHI_GX + b],
                                   block[B_PHI_GY + b]))
         # One output row per loop: few enough arrays for LLVM to vectorise with alias checks.
-        out_x, out_y, out_theta = out[X, start:], out[Y, start:], out[THETA, start:]
+        out_x, out_y, out_theta = drift_x[start:], drift_y[start:], drift_theta[start:]
         for b in range(m):
             out_x[b] = block[B_DRIFT_X + b] + rep_x[start + b]
         for b in range(m):

@@ -105,7 +105,7 @@ class Simulation:
         self._pulse = np.zeros(n)
         self._pulse_next = np.zeros(n)
         self._work = np.zeros((model.REPULSION_ROWS, n))
-        self._block = np.zeros(model.BLOCK_SIZE)
+        self._chunk_counts = np.zeros((3, stepper.chunk_count(n)), np.int64)
         self._source = np.zeros_like(self.tracer)
         self._kernel_x = np.zeros(g.nx)
         self._kernel_y = np.zeros(g.ny)
@@ -169,9 +169,10 @@ class Simulation:
         g, nl = self.grid, self.neighbors
         c = nl.cells
         tr = self.cfg.tracer
+        advance = stepper.advance_for(self.n_agents)
         done = 0
         while done < n_steps:
-            steps, needed = stepper.advance(
+            steps, needed = advance(
                 n_steps - done, self.dt, self.time, self.step_count, self._noise_key,
                 self._noise_rows,
                 self._noise_amplitude, self._increments, self.state, self._slots,
@@ -188,10 +189,10 @@ class Simulation:
                 c.cursor, c.order, self._sort_count, c.sorted_x, c.sorted_y, c.bucket_of,
                 nl.pairs, nl.count, nl.members, nl.member_of, nl.ref_x, nl.ref_y,
                 self._predicted, self._drift0, self._drift1, self._pulse,
-                self._pulse_next, self._work, self._block, self._source, self._kernel_x,
+                self._pulse_next, self._work, self._source, self._kernel_x,
                 self._kernel_y, self._u_mix, self._v_mix,
                 self._absc_mix, self._gcx_mix, self._gcy_mix, self._flux_x, self._flux_y,
-                self.counters)
+                self.counters, self._chunk_counts)
             done += steps
             self.step_count += steps
             if needed:
