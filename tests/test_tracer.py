@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 from jelly_sim_node.flow import uniform_snapshot
-from jelly_sim_node.grid import Grid
+from jelly_sim_node.grid import Grid, gradient_stencil
 from jelly_sim_node.simulation import Simulation
 
 from jelly_sim_node import params, tracer
@@ -128,3 +128,38 @@ def test_a_blob_moves_with_a_uniform_flow_at_the_flow_speed():
     moved = centroid() - start
     assert moved == pytest.approx([10.0, 5.0], abs=0.1)
     assert phi.min() >= -1e-12 and phi.max() <= 1.0 + 1e-12  # limiter: no new extrema
+
+
+def test_transport_and_gradient_by_rows_give_the_whole_grids_bits():
+    """What threads share out of a large grid (stepper.py): rows in chunks, fluxes of all
+    first, then the update, then the gradient, must equal the whole-grid call, bit for bit,
+    with advection, walls and an obstacle inside."""
+    from jelly_sim_node.grid import gradient
+
+    cfg = params.Config().updated({"tank.cells": 161})
+    grid = Grid.from_config(cfg)
+    flow = uniform_snapshot(grid, (0.1, -0.05))
+    flow.u *= 1.0 + 0.5 * np.sin(np.arange(grid.ny) / 7.0)[:, None]  # sheared: both signs
+    flow.v *= np.cos(np.arange(grid.nx) / 5.0)[None, :]
+    solid = grid.solid.copy()
+    solid[70:90, 60:75] = True
+    phi = np.where(solid, 0.0, _blob(grid, 12.0, 14.0, 4.0) + 0.3 * _blob(grid, 20.0, 8.0, 2.0))
+    stencil = gradient_stencil(solid, grid.dx)
+    whole, rows = phi.copy(), phi.copy()
+    fx, fy = np.zeros((grid.ny, grid.nx + 1)), np.zeros((grid.ny + 1, grid.nx))
+    bounds = [(0, 1), (1, 40), (40, 41), (41, 120), (120, grid.ny)]
+    gx_w, gy_w, gx_r, gy_r = (np.zeros_like(phi) for _ in range(4))
+    for _ in range(30):
+        tracer.transport(whole, solid, flow.u, flow.v, True, 0.01, 0.999, grid.dx, 0.05, fx, fy)
+        for lo, hi in bounds:
+            tracer.transport_fluxes(rows, solid, flow.u, flow.v, True, 0.01, grid.dx, fx, fy,
+                                    lo, hi)
+        for lo, hi in bounds:
+            tracer.transport_update(rows, solid, fx, fy, 0.999, grid.dx, 0.05, lo, hi)
+    gradient(whole, stencil, gx_w, gy_w, 0, grid.ny)
+    for lo, hi in bounds:
+        gradient(rows, stencil, gx_r, gy_r, lo, hi)
+    assert not np.array_equal(whole, phi)  # it moved
+    assert np.array_equal(whole, rows)
+    assert np.array_equal(gx_w, gx_r) and np.array_equal(gy_w, gy_r)
+    assert np.abs(gx_w).max() > 0.0

@@ -39,7 +39,7 @@ class FlowSnapshot:
         self.grad_abs_vorticity_x = np.zeros_like(self.vorticity)
         self.grad_abs_vorticity_y = np.zeros_like(self.vorticity)
         gradient(self.abs_vorticity, grid.stencil, self.grad_abs_vorticity_x,
-                 self.grad_abs_vorticity_y)
+                 self.grad_abs_vorticity_y, 0, grid.ny)
         return self
 
     def centre_velocity(self) -> tuple[np.ndarray, np.ndarray]:

@@ -231,16 +231,19 @@ def gradient_stencil(solid: np.ndarray, dx: float) -> np.ndarray:
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=False)
-def gradient(field_, stencil, gx, gy):
-    """Centre gradient of a centre field with a `gradient_stencil`; writes gx, gy (ny, nx).
-    The outer ring is solid, so only interior cells are visited (ring values are 0)."""
+def gradient(field_, stencil, gx, gy, lo, hi):
+    """Centre gradient of a centre field with a `gradient_stencil`; writes rows [lo, hi) of
+    gx, gy (ny, nx). The outer ring is solid, so only interior cells are visited (ring values
+    are 0)."""
     ny, nx = field_.shape
-    for j in range(1, ny - 1):
+    one = np.uintp(1)
+    for row in range(max(lo, 1), min(hi, ny - 1)):
+        j = np.uintp(row)  # unsigned: numba adds no negative-index wrap-around to the accesses
         for i in range(1, nx - 1):
             gx[j, i] = (stencil[0, j, i] * field_[j, i + 1] + stencil[1, j, i] * field_[j, i]
                         + stencil[2, j, i] * field_[j, i - 1])
-            gy[j, i] = (stencil[3, j, i] * field_[j + 1, i] + stencil[4, j, i] * field_[j, i]
-                        + stencil[5, j, i] * field_[j - 1, i])
+            gy[j, i] = (stencil[3, j, i] * field_[j + one, i] + stencil[4, j, i] * field_[j, i]
+                        + stencil[5, j, i] * field_[j - one, i])
 
 
 def open_interior(solid: np.ndarray, dx: float) -> np.ndarray:

@@ -152,7 +152,8 @@ class Simulation:
         if tracer.shape != self.tracer.shape:
             raise ValueError(f"tracer shape {tracer.shape} != grid {self.tracer.shape}")
         self.tracer[:] = np.where(self.grid.solid, 0.0, tracer)
-        gradient(self.tracer, self.grid.stencil, self.tracer_gx, self.tracer_gy)
+        gradient(self.tracer, self.grid.stencil, self.tracer_gx, self.tracer_gy, 0,
+                 self.grid.ny)
 
     def advance(self, n_steps: int) -> None:
         """Advance agents and tracer by ``n_steps`` steps of dt (the flow, if any, along)."""

@@ -38,7 +38,7 @@ from .neighbors import (
     sort_slots,
     take_slots,
 )
-from .tracer import apply_source, deposit, transport
+from .tracer import apply_source, deposit, transport, transport_fluxes, transport_update
 
 TWO_PI = 2.0 * math.pi
 # The slots are sorted at every SORT_EVERY-th list build (if it starts a step): agents cross
@@ -49,6 +49,11 @@ SORT_EVERY = 8
 # Agents per chunk of a Heun stage: a chunk's rows (about 300 bytes per agent) stay in a
 # 512 KB L2 cache through the stage's kernels, and the chunks are what threads share out.
 CHUNK = 2048
+
+
+# Cells per chunk of rows of the tracer's transport and gradient: grids of fewer (grid 2 has
+# 1681 cells) are stepped in one go, and larger ones shared out to threads by rows.
+ROW_CHUNK_CELLS = 8192
 
 
 def chunk_count(n_agents: int) -> int:
@@ -99,6 +104,8 @@ def _advance(n_steps, dt, t0, step0, key, noise_rows, noise_amplitude, increment
     calls again (nothing of the unfinished step has been applied)."""
     n = state.shape[1]
     n_chunks = chunk_counts.shape[1]
+    ny = tracer.shape[0]
+    row_chunks = min(ny, tracer.size // ROW_CHUNK_CELLS + 1)
     take_slots(agents, slot_agent, state, agent_slot)
     decay = math.exp(-gamma * dt)
     span = t_b - t_a
@@ -188,8 +195,21 @@ def _advance(n_steps, dt, t0, step0, key, noise_rows, noise_amplitude, increment
             wm = 0.5 * (w0 + w1)
             blend(u_a, u_b, wm, u_mix)
             blend(v_a, v_b, wm, v_mix)
-        transport(tracer, solid, u_mix, v_mix, has_flow, d_phi, decay, dx, dt, flux_x, flux_y)
-        gradient(tracer, stencil, tracer_gx, tracer_gy)
+        if row_chunks == 1:
+            transport(tracer, solid, u_mix, v_mix, has_flow, d_phi, decay, dx, dt, flux_x,
+                      flux_y)
+            gradient(tracer, stencil, tracer_gx, tracer_gy, 0, ny)
+        else:  # a large grid: by rows, each loop waiting for the one before
+            for c in nb.prange(row_chunks):
+                lo, hi = _chunk_bounds(c, row_chunks, ny)
+                transport_fluxes(tracer, solid, u_mix, v_mix, has_flow, d_phi, dx, flux_x,
+                                 flux_y, lo, hi)
+            for c in nb.prange(row_chunks):
+                lo, hi = _chunk_bounds(c, row_chunks, ny)
+                transport_update(tracer, solid, flux_x, flux_y, decay, dx, dt, lo, hi)
+            for c in nb.prange(row_chunks):
+                lo, hi = _chunk_bounds(c, row_chunks, ny)
+                gradient(tracer, stencil, tracer_gx, tracer_gy, lo, hi)
         search[SERVED] += 1.0
     put_slots(state, slot_agent, agents)
     return n_steps, 0

@@ -112,49 +112,68 @@ def transport(tracer, solid, u, v, has_flow, d_phi, decay, dx, dt, flux_x, flux_
     sink (``decay`` = exp(-Gamma dt), applied exactly). No diffusive flux through a face with a
     solid cell; advective flux through such a face only where the face velocity is non-zero
     (inlets carry phi = 0 in, outlets carry the interior phi out). flux_x (ny, nx+1) and
-    flux_y (ny+1, nx) are scratch.
+    flux_y (ny+1, nx) are scratch. The whole grid: `transport_fluxes`, then
+    `transport_update`, which threads may share out by rows."""
+    ny = tracer.shape[0]
+    transport_fluxes(tracer, solid, u, v, has_flow, d_phi, dx, flux_x, flux_y, 0, ny)
+    transport_update(tracer, solid, flux_x, flux_y, decay, dx, dt, 0, ny)
 
-    The diffusive fluxes and the update are branch-free loops along rows (SIMD); the
-    advective fluxes, with their upwind choices, are added in loops of their own."""
+
+@nb.njit(cache=True, error_model="numpy", fastmath=False)
+def transport_fluxes(tracer, solid, u, v, has_flow, d_phi, dx, flux_x, flux_y, lo, hi):
+    """The face fluxes of `transport` for cell rows [lo, hi): their x faces and the y faces
+    on their south side (the north wall's face row with the last rows). The diffusive fluxes
+    are branch-free loops along rows (SIMD); the advective fluxes, with their upwind choices,
+    are added in loops of their own."""
     ny, nx = tracer.shape
     k = d_phi / dx
-    flux_x[:, :] = 0.0
-    flux_y[:, :] = 0.0
-    for j in range(ny):  # face i + 1 joins cells i and i + 1
+    for j in range(lo, hi):  # face i + 1 joins cells i and i + 1
         phi, wall, face = tracer[j], solid[j], flux_x[j]
+        face[0] = 0.0
+        face[nx] = 0.0
         for i in range(nx - 1):
             f = -k * (phi[i + 1] - phi[i])
             face[i + 1] = 0.0 if wall[i] | wall[i + 1] else f
-    for j in range(ny - 1):  # face row j + 1 joins cell rows j and j + 1
-        south, north = tracer[j], tracer[j + 1]
-        wall_s, wall_n, face = solid[j], solid[j + 1], flux_y[j + 1]
+    if lo == 0:
+        flux_y[0, :] = 0.0
+    if hi == ny:
+        flux_y[ny, :] = 0.0
+    for j in range(max(lo, 1), hi):  # face row j joins cell rows j - 1 and j
+        south, north = tracer[j - 1], tracer[j]
+        wall_s, wall_n, face = solid[j - 1], solid[j], flux_y[j]
         for i in range(nx):
             f = -k * (north[i] - south[i])
             face[i] = 0.0 if wall_s[i] | wall_n[i] else f
     if has_flow:
-        _add_advection(tracer, solid, u, v, flux_x, flux_y)
+        _add_advection(tracer, solid, u, v, flux_x, flux_y, lo, hi)
+
+
+@nb.njit(cache=True, error_model="numpy", fastmath=False)
+def transport_update(tracer, solid, flux_x, flux_y, decay, dx, dt, lo, hi):
+    """Cell rows [lo, hi) of `transport` from the fluxes of every row (SIMD row loops)."""
     c = dt / dx
-    for j in range(ny):
+    for j in range(lo, hi):
         phi, wall = tracer[j], solid[j]
         west_east, south, north = flux_x[j], flux_y[j], flux_y[j + 1]
-        for i in range(nx):
+        for i in range(phi.shape[0]):
             change = c * (west_east[i] - west_east[i + 1] + south[i] - north[i])
             phi[i] = phi[i] if wall[i] else (phi[i] + change) * decay
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=False)
-def _add_advection(tracer, solid, u, v, flux_x, flux_y):
-    """The upwind advective fluxes of `transport`, added to ``flux_x``, ``flux_y``, one row
-    of faces at a time, each face without a branch on the flow's direction (`_add_upwind`)."""
+def _add_advection(tracer, solid, u, v, flux_x, flux_y, lo, hi):
+    """The upwind advective fluxes of `transport_fluxes` for cell rows [lo, hi), added to
+    ``flux_x``, ``flux_y``, one row of faces at a time, each face without a branch on the
+    flow's direction (`_add_upwind`)."""
     ny, nx = tracer.shape
-    for j in range(ny):  # face i joins cells i - 1 and i
+    for j in range(lo, hi):  # face i joins cells i - 1 and i
         phi, wall, vel, face = tracer[j], solid[j], u[j], flux_x[j]
         for i in range(1, nx):
             back, ahead = max(i - 2, 0), min(i + 1, nx - 1)  # clamped: read, never used
             face[i] = _add_upwind(face[i], vel[i], phi[back], phi[i - 1], phi[i], phi[ahead],
                                   (i >= 2) & ~wall[back], ~wall[i - 1], ~wall[i],
                                   (i + 1 < nx) & ~wall[ahead])
-    for j in range(1, ny):  # face row j joins cell rows j - 1 and j
+    for j in range(max(lo, 1), hi):  # face row j joins cell rows j - 1 and j
         back, ahead = max(j - 2, 0), min(j + 1, ny - 1)
         has_back, has_ahead = j >= 2, j + 1 < ny
         phi_b, phi_s, phi_n, phi_a = tracer[back], tracer[j - 1], tracer[j], tracer[ahead]
