@@ -46,8 +46,9 @@ TWO_PI = 2.0 * math.pi
 SORT_EVERY = 8
 
 
-# Agents per chunk of a Heun stage: a chunk's rows (about 300 bytes per agent) stay in a
-# 512 KB L2 cache through the stage's kernels, and the chunks are what threads share out.
+# Agents per chunk of a Heun stage: the rows a stage reads and writes (~170 bytes per agent,
+# 350 KB) stay in a 512 KB L2 cache from kernel to kernel, and the chunks are what threads
+# share out.
 CHUNK = 2048
 
 
