@@ -259,6 +259,9 @@ class AnalysisNode(Node):
                     "compute_ms": c.compute_ms, "tank": self.tank_source,
                     "cluster_radius": self.statistics.cluster_radius,
                     "comparisons": self.comparisons, "last_error": c.last_error,
+                    # matched by this node's publishers (discovery is pairwise)
+                    "metrics_subscribers": self.pub_metrics[stream].get_subscription_count(),
+                    "comparison_subscribers": self.pub_comparison.get_subscription_count(),
                 }, hardware_id="jelly_twin"))
         self.pub_diag.publish(cv.diagnostic_array(statuses, stamp=self.get_clock().now()))
 

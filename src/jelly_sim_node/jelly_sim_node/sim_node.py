@@ -591,6 +591,10 @@ class SimNode(Node):
             "tracer_mean": float(tracer.mean()) if tracer.size else math.nan,
             "publish_cost_ms": 1e3 * self._last_publish_cost,
             "pending_reset": ", ".join(pending),
+            # Subscriptions this node's publishers have matched: discovery is pairwise, so a
+            # subscriber that others see may not hear this node yet (the twin demo waits).
+            "agents_subscribers": self.pub_agents.get_subscription_count(),
+            "tracer_subscribers": self.pub_tracer.get_subscription_count(),
         }
         status = cv.diagnostic_status(f"{self.get_name()}: simulation", level, message, values,
                                       hardware_id="jelly_twin")

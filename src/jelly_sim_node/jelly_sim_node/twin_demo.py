@@ -132,11 +132,31 @@ class Monitor:
         return predicate()
 
     def listening(self) -> bool:
+        """Every node up, and the simulation's and the analysis' publishers matched with all
+        their subscribers. Discovery is pairwise: the monitor seeing the dashboard's
+        subscription does not mean the simulation hears it, and a stream of a few frames a
+        second can be over before the two find each other (under load, seconds later)."""
         count = self.node.count_subscribers
         t = self.topics
-        return (count(t.SIM_AGENTS) >= 3 and count(t.OBSERVED_AGENTS) >= 4
+        seen = (count(t.SIM_AGENTS) >= 3 and count(t.OBSERVED_AGENTS) >= 4
                 and count(t.SIM_TRACER) >= 3 and count(t.SIM_METRICS) >= 2
                 and count(t.COMPARISON) >= 2 and self.node.count_publishers(t.OBSERVED_AGENTS) >= 1)
+        return seen and all(
+            self._matched(status, key) >= need for status, key, need in (
+                ("jelly_sim_node: simulation", "agents_subscribers", count(t.SIM_AGENTS)),
+                ("jelly_sim_node: simulation", "tracer_subscribers", count(t.SIM_TRACER)),
+                ("jelly_analysis_node: sim metrics", "metrics_subscribers", count(t.SIM_METRICS)),
+                ("jelly_analysis_node: observed metrics", "metrics_subscribers",
+                 count(t.OBSERVED_METRICS)),
+                ("jelly_analysis_node: sim metrics", "comparison_subscribers",
+                 count(t.COMPARISON))))
+
+    def _matched(self, status_name: str, key: str) -> int:
+        """A node's count of matched subscriptions from its latest diagnostics (0 if none)."""
+        status = self.diagnostics.get(status_name)
+        if status is None:
+            return 0
+        return int(self.cv.diagnostic_values(status).get(key, 0))
 
     def call(self, srv_type, name: str, request, timeout: float = 20.0):
         from jelly_msgs_py.spin import call_service
