@@ -258,8 +258,9 @@ def _predictor_chunk(lo, hi, draw, key, step, noise_amplitude, increments, slot_
     left ahead), the drift at the state, X~ into ``predicted``, its wall reset and the pulses
     at X~. Returns whether a position left its Verlet skin. (The kernels take the whole
     arrays and the range: numba compiles a 2-D slice's rows as strided, without SIMD.)"""
-    block = np.empty(BLOCK_SIZE)  # the drift's scratch: the allocator hands back the same
-    # few KB, still in L1, at every call
+    # The drift's scratch, its own in each chunk: the allocator hands back the same few KB,
+    # still in L1, at every call.
+    block = np.empty(BLOCK_SIZE)
     k = noise_rows.shape[0]
     current, ahead = increments[:k], increments[k:]
     if draw:
