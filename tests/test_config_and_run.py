@@ -142,22 +142,28 @@ THREADED_RUN = """
 import numba, numpy as np
 from jelly_sim_node import params, stepper
 from jelly_sim_node.simulation import Simulation
-cfg = params.Config().updated({"agents.n": stepper.THREADED_FROM, "tank.size": 12.0,
-                               "agents.init_box": 11.4, "tracer.c_phi": 0.02})
-runs = []
-for threads in (1, 2):
-    numba.set_num_threads(threads)
-    chosen = stepper.advance_for(stepper.THREADED_FROM)
-    assert chosen is (stepper.advance_threaded if threads > 1 else stepper.advance)
-    sim = Simulation(cfg)
-    for steps in (1, 120, 37, 142):  # odd and even starts: the noise drawn ahead or not
-        sim.advance(steps)
-    runs.append(sim)
-one, two = runs
-print(*(int(c) for c in one.counters), one.neighbors.count[1] == one.n_agents)
-assert np.array_equal(one.state, two.state)
-assert np.array_equal(one.tracer, two.tracer)
-assert np.array_equal(one.counters, two.counters)
+crowded = {"agents.n": stepper.THREADED_FROM, "tank.size": 12.0, "agents.init_box": 11.4,
+           "tracer.c_phi": 0.02}
+# A current and a grid of rows shared out too (161 x 161 cells > stepper.ROW_CHUNK_CELLS).
+flowing = {"agents.n": stepper.THREADED_FROM, "tank.size": 40.0, "tank.cells": 161,
+           "agents.init_box": 38.0, "tracer.c_phi": 0.02, "tracer.d_phi": 0.001,
+           "flow.kind": "uniform", "flow.uniform_velocity": [0.03, -0.01]}
+for case in (crowded, flowing):
+    cfg = params.Config().updated(case)
+    runs = []
+    for threads in (1, 2):
+        numba.set_num_threads(threads)
+        chosen = stepper.advance_for(stepper.THREADED_FROM)
+        assert chosen is (stepper.advance_threaded if threads > 1 else stepper.advance)
+        sim = Simulation(cfg)
+        for steps in (1, 120, 37, 142):  # odd and even starts: the noise drawn ahead or not
+            sim.advance(steps)
+        runs.append(sim)
+    one, two = runs
+    print(*(int(c) for c in one.counters), one.neighbors.count[1] == one.n_agents)
+    assert np.array_equal(one.state, two.state)
+    assert np.array_equal(one.tracer, two.tracer)
+    assert np.array_equal(one.counters, two.counters)
 """
 
 
@@ -167,7 +173,7 @@ def test_the_threaded_step_gives_the_serial_steps_bits():
     result = subprocess.run([sys.executable, "-c", THREADED_RUN], capture_output=True,
                             text=True, env=env, check=False)
     assert result.returncode == 0, result.stderr
-    closures, resets, builds, crowded = result.stdout.split()[-4:]
+    closures, resets, builds, crowded = result.stdout.split()[-8:-4]  # the crowded case
     # Bell closures, wall resets and list builds (with re-sorted storage) all on the way, in
     # the crowded repulsion (every agent a member of the Verlet list).
     assert int(closures) > 0 and int(resets) > 0
