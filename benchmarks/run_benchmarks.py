@@ -158,18 +158,25 @@ def warm_start() -> dict:
         return {"jelly_sim_run_1s_wall_s": round(time.perf_counter() - t0, 2)}
 
 
+def both_series(quick: bool, sizes) -> tuple[dict, dict, dict]:
+    """Grid 2 at ``sizes`` and grid 2's density in scaled tanks at those from 1024 on:
+    (grid-2 costs, its neighbour search, fixed-density costs), each series' exponent printed."""
+    costs, search = step_costs(quick, [(n, grid2_config(n)) for n in sizes])
+    print(f"  cost of a step ~ N^{cost_exponent(costs)} from N = 1024 to 131072")
+    print("  the same density as N = 1024 (tank and grid scaled with sqrt(N)):")
+    fixed, _ = step_costs(quick, [(n, fixed_density_config(n)) for n in sizes if n >= 1024])
+    print(f"  cost of a step ~ N^{cost_exponent(fixed)} from N = 1024 to 131072")
+    return costs, search, fixed
+
+
 def all_cores(quick: bool, sizes) -> dict:
-    """The step costs of grid 2 and of its density in scaled tanks with numba's every thread:
-    what a run on this machine costs (one core below stepper.THREADED_FROM agents)."""
+    """`both_series` with numba's every thread: what a run on this machine costs (one core
+    below stepper.THREADED_FROM agents)."""
     threads = numba.config.NUMBA_NUM_THREADS
     print(f"  on {threads} cores (threaded from N = {stepper.THREADED_FROM}):")
     numba.set_num_threads(threads)
     try:
-        costs, _ = step_costs(quick, [(n, grid2_config(n)) for n in sizes])
-        print(f"  cost of a step ~ N^{cost_exponent(costs)} from N = 1024 to 131072")
-        print("  the same density as N = 1024:")
-        fixed, _ = step_costs(quick, [(n, fixed_density_config(n)) for n in sizes])
-        print(f"  cost of a step ~ N^{cost_exponent(fixed)} from N = 1024 to 131072")
+        costs, _, fixed = both_series(quick, sizes)
     finally:
         numba.set_num_threads(1)
     return {"threads": threads, "ns_per_agent_step": costs,
@@ -183,11 +190,7 @@ def all_cores(quick: bool, sizes) -> dict:
 def core(quick: bool) -> dict:
     print("simulation core (grid 2, all terms, tracer included, one core):")
     sizes = (256, 1024, 16384, 131072)
-    costs, search = step_costs(quick, [(n, grid2_config(n)) for n in sizes])
-    print(f"  cost of a step ~ N^{cost_exponent(costs)} from N = 1024 to 131072")
-    print("  the same density as N = 1024 (tank and grid scaled with sqrt(N)):")
-    fixed, _ = step_costs(quick, [(n, fixed_density_config(n)) for n in sizes[1:]])
-    print(f"  cost of a step ~ N^{cost_exponent(fixed)} from N = 1024 to 131072")
+    costs, search, fixed = both_series(quick, sizes)
     machine = all_cores(quick, sizes[1:])
     base = {}
     for n in (1024, 16384):
