@@ -18,10 +18,10 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numba
 import numpy as np
-from jelly_sim_node.grid import Grid
-from jelly_sim_node.navier_stokes import NavierStokes, snapshot_steps
 
 from jelly_sim_node import params
+from jelly_sim_node.flow.navier_stokes import NavierStokes, snapshot_steps
+from jelly_sim_node.physics.grid import Grid
 
 HERE = Path(__file__).resolve().parent
 CONFIG = HERE.parent / "config" / "grid2_flow.yaml"

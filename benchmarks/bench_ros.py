@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent / "tests"))
+sys.path.insert(0, str(HERE.parent / "tests" / "ros"))
 
 from ros_helpers import REPO, DomainIds, NodeProcess, Probe
 
@@ -144,10 +144,10 @@ def bench_sim_with_analysis(domain: int, duration: float) -> tuple[dict, dict]:
     def ns(stamp) -> int:
         return stamp.sec * 10**9 + stamp.nanosec
 
-    with NodeProcess("jelly_sim_node.sim_node", domain,
+    with NodeProcess("jelly_sim_node.ros.sim_node", domain,
                      ["-p", f"config_file:={GRID2}", "-p", "real_time_factor:=1.0",
                       "-p", "start_paused:=true"]) as sim, \
-            NodeProcess("jelly_analysis_node.analysis_node", domain,
+            NodeProcess("jelly_analysis_node.ros.analysis_node", domain,
                         ["-p", "use_sim_time:=true"]) as analysis, Probe(domain) as probe:
         agents = probe.collect(PointCloud2, topics.SIM_AGENTS, qos.SENSOR_QOS,
                                lambda m: ns(m.header.stamp))

@@ -23,6 +23,7 @@ from pathlib import Path
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np
+
 from jelly_analysis_node.statistics import (
     SwarmStatistics,
     TankGeometry,

@@ -36,7 +36,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numba
 
-from jelly_sim_node import sweep as sw
+from jelly_sim_node.apps import sweep as sw
 
 HERE = Path(__file__).resolve().parent
 SWEEPS = HERE.parent / "sweeps"

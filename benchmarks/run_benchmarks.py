@@ -35,10 +35,11 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(HERE.parent / "tests" / "reference"))  # the NumPy reference step
 
+from jelly_sim_node import params
+from jelly_sim_node.physics import stepper
 from jelly_sim_node.simulation import Simulation
-
-from jelly_sim_node import params, stepper
 
 GRID2 = ROOT / "config" / "grid2_sink.yaml"
 

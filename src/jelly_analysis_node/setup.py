@@ -1,14 +1,14 @@
 """ament_python build of jelly_analysis_node for a colcon workspace (the repo's pyproject.toml is
 the pip/venv build; both install the same package directory)."""
 
-from setuptools import setup
+from setuptools import find_packages, setup
 
 package_name = "jelly_analysis_node"
 
 setup(
     name=package_name,
     version="0.1.0",
-    packages=[package_name],
+    packages=find_packages(exclude=["test", "test.*"]),
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
@@ -21,8 +21,9 @@ setup(
     license="MIT",
     entry_points={
         "console_scripts": [
-            "jelly-analysis-node = jelly_analysis_node.analysis_node:main",
-            "jelly-bridge-node = jelly_analysis_node.bridge_node:main",
+            "jelly-analysis-node = jelly_analysis_node.ros.analysis_node:main",
+            "jelly-bridge-node = jelly_analysis_node.ros.bridge_node:main",
+            "jelly-dashboard = jelly_analysis_node.ros.dashboard_node:main",
         ],
     },
 )

@@ -4,14 +4,14 @@ pip/venv build; both install the same package directory). In a workspace:
     ros2 run jelly_sim_node jelly-sim-node --ros-args --params-file config/jelly_sim_node.yaml
 """
 
-from setuptools import setup
+from setuptools import find_packages, setup
 
 package_name = "jelly_sim_node"
 
 setup(
     name=package_name,
     version="0.1.0",
-    packages=[package_name],
+    packages=find_packages(exclude=["test", "test.*"]),
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
@@ -24,10 +24,9 @@ setup(
     license="MIT",
     entry_points={
         "console_scripts": [
-            "jelly-sim = jelly_sim_node.cli:main",
-            "jelly-sim-node = jelly_sim_node.sim_node:main",
-            "jelly-dashboard = jelly_sim_node.dashboard:main",
-            "jelly-twin-demo = jelly_sim_node.twin_demo:main",
+            "jelly-sim = jelly_sim_node.apps.cli:main",
+            "jelly-sim-node = jelly_sim_node.ros.sim_node:main",
+            "jelly-twin-demo = jelly_sim_node.apps.twin_demo:main",
         ],
     },
 )

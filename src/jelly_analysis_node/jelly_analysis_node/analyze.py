@@ -46,8 +46,14 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from . import timeseries as ts
-from .statistics import M_NEAREST, N_NEAREST, SERIES, SwarmStatistics, TankGeometry
+from jelly_analysis_node import timeseries as ts
+from jelly_analysis_node.statistics import (
+    M_NEAREST,
+    N_NEAREST,
+    SERIES,
+    SwarmStatistics,
+    TankGeometry,
+)
 
 #: The series the paper plots; the first four are normalised by their value near t = 0.
 PAPER_SERIES = ("R", "R_voronoi", "hex", "hex_voronoi", "tracer_ratio", "phi_agents",

@@ -31,8 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import timeseries as ts
-from .statistics import FrameMetrics
+from jelly_analysis_node import timeseries as ts
+from jelly_analysis_node.statistics import FrameMetrics
 
 DEFAULT_WINDOW = 60.0  # [s]
 

@@ -2,8 +2,8 @@
 Appendix C; MODEL.md "Statistics").
 
 One :class:`FrameNeighbours` is built per frame and shared by every measure: a single
-k-nearest query (k = max(n, m); pykdtree's, 1.4-1.7x faster than ``cKDTree.query`` for
-k = 25 and exact alike) serves R_n and Hex_m, and a single Delaunay
+k-nearest query (k = max(n, m); pykdtree's, faster than ``cKDTree.query`` for k = 25 and
+exact alike) serves R_n and Hex_m, and a single Delaunay
 triangulation serves the Voronoi variants and the clusters (without the Voronoi variants the
 clusters come from the nearest lists instead). :class:`SwarmStatistics` holds the settings
 and the tank and turns positions (+ tracer) into a :class:`FrameMetrics`; the measures are also
@@ -83,7 +83,7 @@ SERIES: dict[str, tuple[str, str]] = {
 class TankGeometry:
     """Square tank of edge ``size`` [m] on a grid of ``solid.shape`` cells.
 
-    Same conventions as ``jelly_sim_node.grid.Grid`` (which can be passed wherever a tank is
+    Same conventions as ``jelly_sim_node.physics.grid.Grid`` (which can be passed wherever a tank is
     taken): cell (j, i) is row j from the south, column i from the west, its centre at
     ((i + 1/2) dx, (j + 1/2) dx); ``solid`` (ny, nx) is True in wall cells.
     """
@@ -375,7 +375,7 @@ def _tracer_at_points(x, y, tracer, solid, dx, out):
     grid) with solid corners dropped and the weights renormalised; NaN if no fluid weight.
 
     The same rule as the simulation's ``corner_weights`` / ``fluid_weights`` in
-    ``jelly_sim_node.grid``, restated here so the analysis reads observed data without the
+    ``jelly_sim_node.physics.grid``, restated here so the analysis reads observed data without the
     simulation core."""
     ny, nx = tracer.shape
     for p in range(x.size):

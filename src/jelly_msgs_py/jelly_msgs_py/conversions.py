@@ -52,7 +52,7 @@ from nav_msgs.msg import MapMetaData, OccupancyGrid
 from sensor_msgs.msg import Image, JointState, PointCloud2, PointField
 from std_msgs.msg import Header
 
-from .topics import TANK_FRAME
+from jelly_msgs_py.topics import TANK_FRAME
 
 __all__ = [
     "AGENT_DTYPE",

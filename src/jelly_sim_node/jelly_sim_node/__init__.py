@@ -1,47 +1,38 @@
-"""jelly_sim_node: the ABP-jellyfish model (ROS-free numerics) and the simulation node."""
+"""jelly_sim_node: the ABP-jellyfish model (ROS-free numerics), its simulation loop, run files,
+the simulation node and the command-line tools.
 
-import hashlib
-import os
-import shutil
-import time
-from pathlib import Path
+The public API for scripts and notebooks::
 
-import numba
+    from jelly_sim_node import Simulation, load_config
+    sim = Simulation(load_config("config/grid1_quiescent.yaml", {"agents.n": 64}))
+    sim.run(duration=10.0)
+
+Subpackages by layer (each imports only those before it): ``physics`` (compiled kernels),
+``flow`` (the water), then ``params``/``simulation`` (the one loop), ``io`` (run files),
+``ros`` (the node) and ``apps`` (the jelly-sim CLI, sweeps, the twin demo). Importing the
+package loads nothing heavy: the names below are imported on first use.
+"""
+
+from __future__ import annotations
+
+import importlib
 
 __version__ = "0.1.0"
 
-_STALE_AFTER = 7 * 86400.0  # s: cache directories of other source versions unused this long go
+_EXPORTS = {
+    "Simulation": ("jelly_sim_node.simulation", "Simulation"),
+    "SimulationError": ("jelly_sim_node.simulation", "SimulationError"),
+    "Config": ("jelly_sim_node.params", "Config"),
+    "ConfigError": ("jelly_sim_node.params", "ConfigError"),
+    "load_config": ("jelly_sim_node.params", "load"),
+}
+__all__ = ["Config", "ConfigError", "Simulation", "SimulationError", "__version__", "load_config"]
 
 
-def kernel_cache_dir(package_dir: Path = Path(__file__).parent) -> Path:
-    """Where numba caches this package's compiled kernels: one directory per hash of the
-    package's sources and numba's version, under NUMBA_CACHE_DIR if set, else
-    ~/.cache/jelly-twin/numba (XDG_CACHE_HOME honoured).
-
-    numba keys a cached function by its own file only, so after an edit of model.py a cached
-    ``stepper.advance`` would go on running the old drift compiled into it; with the hash in
-    the path any edit recompiles everything."""
-    digest = hashlib.sha256(numba.__version__.encode())
-    for path in sorted(package_dir.glob("*.py")):
-        digest.update(path.name.encode() + b"\0" + path.read_bytes())
-    root = os.environ.get("NUMBA_CACHE_DIR")
-    if not root:
-        home = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-        root = Path(home) / "jelly-twin" / "numba"
-    return Path(root) / f"jelly_sim_node-{digest.hexdigest()[:16]}"
-
-
-def _use_kernel_cache() -> None:
-    path = kernel_cache_dir()
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        os.utime(path)  # marks it in use for the clean-up below
-    except OSError:  # not writable: numba's own default (next to the sources)
-        return
-    numba.config.CACHE_DIR = str(path)
-    for other in path.parent.glob("jelly_sim_node-*"):
-        if other != path and time.time() - other.stat().st_mtime > _STALE_AFTER:
-            shutil.rmtree(other, ignore_errors=True)
-
-
-_use_kernel_cache()
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'jelly_sim_node' has no attribute {name!r}")
+    module, attr = _EXPORTS[name]
+    value = getattr(importlib.import_module(module), attr)
+    globals()[name] = value
+    return value

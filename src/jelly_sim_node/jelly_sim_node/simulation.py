@@ -13,12 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import model, philox, stepper
-from .flow import flow_source
-from .grid import Grid, gradient
-from .integrator import noise_rows
-from .neighbors import NeighborList
-from .params import Config
+from jelly_sim_node.flow.sources import flow_source
+from jelly_sim_node.params import Config
+from jelly_sim_node.physics import model, philox, stepper
+from jelly_sim_node.physics.grid import Grid, gradient
+from jelly_sim_node.physics.integrator import noise_rows
+from jelly_sim_node.physics.neighbors import NeighborList
 
 #: Config sections a running simulation can take over (`Simulation.update_config`): the model
 #: coefficients. Every other section (agents, tank, run, flow, output) shapes the state, the grid

@@ -1,0 +1,39 @@
+"""Pictures of a run: the swarm over the tracer field."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from jelly_sim_node.physics.grid import Grid
+from jelly_sim_node.simulation import Frame
+
+
+def swarm_snapshot(path: str | Path, grid: Grid, frame: Frame, title: str = "") -> Path:
+    """PNG of agents (dots with heading ticks) over phi, walls in grey, at ``frame.time``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig = Figure(figsize=(7, 6), dpi=120)
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    extent = (0, grid.size, 0, grid.size)
+    tracer = np.ma.masked_where(grid.solid, frame.tracer)
+    vmax = max(float(tracer.max()) if tracer.count() else 0.0, 1e-6)
+    im = ax.imshow(tracer, origin="lower", extent=extent, cmap="viridis", vmin=0, vmax=vmax)
+    walls = np.ma.masked_where(~grid.solid, np.ones_like(frame.tracer))
+    ax.imshow(walls, origin="lower", extent=extent, cmap="Greys", vmin=0, vmax=1.6)
+    ax.scatter(frame.x, frame.y, s=3, c="white", edgecolors="black", linewidths=0.3)
+    tick = 0.012 * grid.size
+    ax.quiver(frame.x, frame.y, np.cos(frame.theta) * tick, np.sin(frame.theta) * tick,
+              angles="xy", scale_units="xy", scale=1, width=0.002, color="black")
+    fig.colorbar(im, ax=ax, label="tracer phi")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(title or f"t = {frame.time:.1f} s, N = {frame.x.size}")
+    ax.set_aspect("equal")
+    fig.tight_layout()
+    fig.savefig(path)
+    return path

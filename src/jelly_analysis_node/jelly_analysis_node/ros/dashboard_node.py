@@ -1,0 +1,197 @@
+"""`jelly-dashboard`: a rerun recording of the running twin, live or saved.
+
+Subscribes to the twin's topics and logs them with ``jelly_analysis_node.viz.rerun_log`` (the layout
+and blueprint that ``jelly-sim run --rrd`` writes too), on the ``sim_time`` timeline of the
+message stamps::
+
+    jelly-dashboard --save run.rrd                  # a file (finalised on Ctrl-C / SIGTERM)
+    jelly-dashboard --connect                       # a viewer already running (`rerun`)
+    jelly-dashboard --connect rerun+http://127.0.0.1:9876/proxy --save run.rrd
+    jelly-dashboard --serve [--port 9876]           # viewers connect to this node
+    jelly-dashboard --spawn                         # start a local viewer
+    jelly-dashboard --save run.rrd --ros-args -p cluster_radius:=1.0
+
+Topics: /jelly/tank (walls), /jelly/sim/agents, /jelly/observed/agents (points with heading
+arrows, coloured by cluster), /jelly/sim/tracer (heat map), /jelly/sim/flow (arrows),
+/jelly/sim/metrics, /jelly/observed/metrics, /jelly/comparison (time series), /diagnostics
+(status changes to the event log).
+
+Parameters: ``cluster_radius`` [m] (0: 0.5 m up to a 60 m tank, else 1 m), ``tracer_scale``
+(phi at the top of the colour map, 1), ``flow_scale`` [s] (arrow length per speed; 0 = ten
+cells per m/s), ``max_rate`` (agent frames logged per second of stamp time and stream; 0 =
+every frame).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import OccupancyGrid
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+from rclpy.node import Node
+from rclpy.utilities import remove_ros_args
+from sensor_msgs.msg import Image, JointState, PointCloud2
+
+from jelly_analysis_node.viz.rerun_log import TwinLogger
+from jelly_msgs_py import conversions as cv
+from jelly_msgs_py import qos, topics
+from jelly_msgs_py.spin import spin_until_shutdown
+
+NODE_NAME = "jelly_dashboard"
+_LEVEL_NAMES = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
+_TEXT_LEVELS = {"OK": "INFO", "WARN": "WARN", "ERROR": "ERROR", "STALE": "WARN"}
+
+
+def _descriptor(description: str, lo: float, hi: float) -> ParameterDescriptor:
+    return ParameterDescriptor(
+        description=description, type=ParameterType.PARAMETER_DOUBLE, read_only=True,
+        floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi, step=0.0)])
+
+
+class DashboardNode(Node):
+    """Subscribes to the twin and logs every message into a `TwinLogger`."""
+
+    def __init__(self, logger_factory, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        self.declare_parameter("cluster_radius", 0.0, _descriptor(
+            "R_c [m] of the cluster colours; 0 = 0.5 m up to a 60 m tank, else 1 m", 0.0, 1e6))
+        self.declare_parameter("tracer_scale", 1.0, _descriptor(
+            "tracer phi at the top of the colour map", 1e-9, 1e9))
+        self.declare_parameter("flow_scale", 0.0, _descriptor(
+            "flow arrow length per speed [s]; 0 = ten cells per m/s", 0.0, 1e9))
+        self.declare_parameter("max_rate", 0.0, _descriptor(
+            "agent frames logged per second of stamp time, per stream; 0 = every frame",
+            0.0, 1e6))
+        get = lambda n: float(self.get_parameter(n).value)
+        self.max_rate = get("max_rate")
+        self.rerun: TwinLogger = logger_factory(
+            cluster_radius=get("cluster_radius") or None, tracer_scale=get("tracer_scale"),
+            flow_scale=get("flow_scale") or None)
+        self.counts = {"tank": 0, "sim": 0, "observed": 0, "tracer": 0, "flow": 0,
+                       "metrics": 0, "comparison": 0, "errors": 0}
+        self._last_agents = {"sim": -math.inf, "observed": -math.inf}
+        self._diag_levels: dict[str, int] = {}
+
+        sensor = qos.SENSOR_QOS
+        self.create_subscription(OccupancyGrid, topics.TANK, self._on_tank, qos.LATCHED_QOS)
+        self.create_subscription(PointCloud2, topics.SIM_AGENTS,
+                                 lambda m: self._on_agents("sim", m), sensor)
+        self.create_subscription(PointCloud2, topics.OBSERVED_AGENTS,
+                                 lambda m: self._on_agents("observed", m), sensor)
+        self.create_subscription(Image, topics.SIM_TRACER, self._on_tracer, sensor)
+        self.create_subscription(Image, topics.SIM_FLOW, self._on_flow, sensor)
+        for stream, topic in (("sim", topics.SIM_METRICS),
+                              ("observed", topics.OBSERVED_METRICS)):
+            self.create_subscription(JointState, topic,
+                                     lambda m, s=stream: self._on_metrics(s, m),
+                                     qos.METRICS_QOS)
+        self.create_subscription(JointState, topics.COMPARISON, self._on_comparison,
+                                 qos.METRICS_QOS)
+        self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics,
+                                 qos.DIAGNOSTICS_QOS)
+
+    def _failed(self, what: str, err: Exception) -> None:
+        self.counts["errors"] += 1
+        self.get_logger().warning(f"{what}: {err}", throttle_duration_sec=5.0)
+
+    def _on_tank(self, msg: OccupancyGrid) -> None:
+        try:
+            geo = cv.occupancy_to_tank(msg)
+        except ValueError as err:
+            return self._failed(topics.TANK, err)
+        self.rerun.log_tank(geo.solid, geo.dx, geo.origin, time=cv.stamp_to_sec(msg.header.stamp))
+        self.counts["tank"] += 1
+
+    def _on_agents(self, stream: str, msg: PointCloud2) -> None:
+        t = cv.stamp_to_sec(msg.header.stamp)
+        last = self._last_agents[stream]
+        if self.max_rate > 0 and last <= t < last + 1.0 / self.max_rate - 1e-9:
+            return
+        try:
+            a = cv.cloud_to_agents(msg)
+        except ValueError as err:
+            return self._failed(f"{stream} agents", err)
+        self.rerun.log_agents(stream, t, a.positions, a.theta, a.ids)
+        self._last_agents[stream] = t
+        self.counts[stream] += 1
+
+    def _on_tracer(self, msg: Image) -> None:
+        try:
+            self.rerun.log_tracer(cv.stamp_to_sec(msg.header.stamp), cv.image_to_grid(msg))
+        except ValueError as err:
+            return self._failed(topics.SIM_TRACER, err)
+        self.counts["tracer"] += 1
+
+    def _on_flow(self, msg: Image) -> None:
+        try:
+            u, v = cv.image_to_flow(msg)
+        except ValueError as err:
+            return self._failed(topics.SIM_FLOW, err)
+        self.rerun.log_flow(cv.stamp_to_sec(msg.header.stamp), u, v)
+        self.counts["flow"] += 1
+
+    def _on_metrics(self, stream: str, msg: JointState) -> None:
+        try:
+            values = cv.msg_to_metrics(msg)
+        except ValueError as err:
+            return self._failed(f"{stream} metrics", err)
+        self.rerun.log_metrics(stream, cv.stamp_to_sec(msg.header.stamp), values)
+        self.counts["metrics"] += 1
+
+    def _on_comparison(self, msg: JointState) -> None:
+        try:
+            values = cv.msg_to_metrics(msg)
+        except ValueError as err:
+            return self._failed(topics.COMPARISON, err)
+        self.rerun.log_comparison(cv.stamp_to_sec(msg.header.stamp), values)
+        self.counts["comparison"] += 1
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        t = cv.stamp_to_sec(msg.header.stamp)
+        for status in msg.status:
+            level = int.from_bytes(status.level, "little") if isinstance(status.level, bytes) \
+                else int(status.level)
+            if self._diag_levels.get(status.name, 0) != level or (
+                    status.name not in self._diag_levels and level != 0):
+                name = _LEVEL_NAMES.get(level, str(level))
+                self.rerun.log_event(t, f"{status.name}: {name}: {status.message}",
+                                     _TEXT_LEVELS.get(name, "INFO"))
+            self._diag_levels[status.name] = level
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="jelly-dashboard", description=__doc__.split("\n\n")[0],
+                                epilog="ROS arguments follow --ros-args.")
+    p.add_argument("--save", metavar="RUN.rrd", help="write the recording to this file")
+    p.add_argument("--connect", nargs="?", const="", metavar="URL",
+                   help="stream to a running viewer (default rerun+http://127.0.0.1:9876/proxy)")
+    p.add_argument("--serve", action="store_true", help="serve the recording over gRPC")
+    p.add_argument("--port", type=int, default=None, help="gRPC port with --serve (9876)")
+    p.add_argument("--spawn", action="store_true", help="start a local rerun viewer")
+    p.add_argument("--recording-id", default=None, help="rerun recording id (default random)")
+    return p
+
+
+def main(args: list[str] | None = None) -> int:
+    argv = list(sys.argv if args is None else args)
+    options = build_parser().parse_args(remove_ros_args(args=argv)[1:])
+    if not (options.save or options.connect is not None or options.serve or options.spawn):
+        print("jelly-dashboard: give --save, --connect, --serve or --spawn", file=sys.stderr)
+        return 2
+
+    def factory(**kw: Any) -> TwinLogger:
+        return TwinLogger.open(save=options.save, connect=options.connect,
+                               serve=options.serve, serve_port=options.port,
+                               spawn=options.spawn, recording_id=options.recording_id, **kw)
+
+    spin_until_shutdown(lambda: DashboardNode(factory), argv,
+                        on_close=lambda node: node.rerun.close())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

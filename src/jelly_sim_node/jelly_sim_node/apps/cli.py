@@ -1,0 +1,163 @@
+"""`jelly-sim`: batch runs, flows, analysis and the demo, from the command line."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+import time
+from pathlib import Path
+
+from jelly_analysis_node import analyze
+from jelly_analysis_node.figures import panels as figures
+from jelly_sim_node import params
+from jelly_sim_node.apps import flow_command, sweep
+
+
+def _progress(total: float, desc: str, enabled: bool):
+    from tqdm import tqdm
+
+    bar = tqdm(total=round(total, 3), unit="s sim", desc=desc, disable=not enabled,
+               bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}]")
+
+    def update(sim):
+        bar.update(round(sim.time - bar.n, 3))  # update() honours mininterval, refresh() not
+
+    return bar, update
+
+
+def load_config(args) -> params.Config:
+    overrides = params.parse_set(args.set or [])
+    cfg = params.load(args.config, overrides)
+    if getattr(args, "duration", None) is not None:
+        cfg = cfg.updated({"run.duration": args.duration})
+    if getattr(args, "seed", None) is not None:
+        cfg = cfg.updated({"run.seed": args.seed})
+    return cfg
+
+
+def run_to_file(cfg: params.Config, out: Path, png: Path | None = None, progress: bool = True,
+                command: str = "", rrd: Path | None = None) -> Path:
+    """Run ``cfg`` for ``run.duration`` writing NetCDF to ``out`` (and a final PNG, and a
+    rerun recording ``rrd`` in the dashboard's layout)."""
+    from contextlib import ExitStack
+
+    from jelly_analysis_node.figures.snapshot import swarm_snapshot
+    from jelly_sim_node.io.run_file import NetCDFWriter
+    from jelly_sim_node.simulation import Simulation
+
+    sim = Simulation(cfg)
+    bar, update = _progress(cfg.run.duration, out.name, progress)
+    try:
+        with ExitStack() as stack:
+            writers = [stack.enter_context(NetCDFWriter(out, sim, command=command))]
+            if rrd is not None:
+                from jelly_analysis_node.viz.rerun_log import RrdWriter
+
+                writers.append(stack.enter_context(RrdWriter(rrd, sim)))
+            sim.run(writers=writers, callbacks=[update])
+    finally:
+        bar.close()
+    if png is not None:
+        swarm_snapshot(png, sim.grid, sim.frame())
+    return out
+
+
+def cmd_run(args) -> int:
+    cfg = load_config(args)
+    t0 = time.perf_counter()
+    run_to_file(cfg, Path(args.out), Path(args.png) if args.png else None,
+                progress=not args.quiet, command=shlex.join(sys.argv),
+                rrd=Path(args.rrd) if args.rrd else None)
+    if not args.quiet:
+        print(f"wrote {args.out} ({cfg.run.duration:g} s simulated in "
+              f"{time.perf_counter() - t0:.1f} s)")
+    return 0
+
+
+def cmd_config(args) -> int:
+    cfg = load_config(args)
+    table = params.parameter_table()
+    for key, value in cfg.flat().items():
+        meta = table[key]
+        unit = f" [{meta['unit']}]" if meta["unit"] and meta["unit"] != "1" else ""
+        print(f"{key} = {value}{unit}    # {meta['doc']}")
+    return 0
+
+
+def cmd_demo(args) -> int:
+    """The grid-1 quiescent scenario on the embedded defaults: run file, picture, summary."""
+    import numpy as np
+    import xarray as xr
+
+    out = Path(args.out)
+    cfg = params.Config().updated({"run.duration": args.duration})
+    run_file, png = out / "grid1_quiescent.nc", out / "grid1_quiescent.png"
+    t0 = time.perf_counter()
+    run_to_file(cfg, run_file, png, progress=True, command=shlex.join(sys.argv))
+    wall = time.perf_counter() - t0
+    with xr.open_dataset(run_file) as ds:
+        x, y = ds["x"].values[-1], ds["y"].values[-1]
+        nn = _mean_nearest_neighbour(np.column_stack([x, y]))
+        print(f"demo: N = {cfg.agents.n}, {cfg.run.duration:g} s simulated in {wall:.1f} s")
+        print(f"  tank mean tracer at the end: {float(ds['tracer_mean'][-1]):.4f}")
+        print(f"  mean nearest-neighbour distance: {nn:.3f} m")
+        print(f"  wrote {run_file} and {png}")
+    return 0
+
+
+def _mean_nearest_neighbour(points):
+    from scipy.spatial import cKDTree
+
+    dist, _ = cKDTree(points).query(points, k=2)
+    return float(dist[:, 1].mean())
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="jelly-sim", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def add_config_args(p, config_required=False):
+        p.add_argument("config", nargs=None if config_required else "?", default=None,
+                       help="YAML config (default: the embedded grid-1 defaults)")
+        p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                       help="override a parameter by dotted key or leaf name (repeatable)")
+
+    p = sub.add_parser("run", help="run a simulation to a NetCDF file")
+    add_config_args(p)
+    p.add_argument("--duration", type=float, help="simulated time [s] (run.duration)")
+    p.add_argument("--seed", type=int, help="random seed (run.seed)")
+    p.add_argument("--out", required=True, help="output NetCDF file")
+    p.add_argument("--png", help="also write a picture of the final swarm")
+    p.add_argument("--rrd", metavar="RUN.rrd",
+                   help="also write a rerun recording (view it with `rerun RUN.rrd`)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("config", help="print the resolved parameters with units")
+    add_config_args(p)
+    p.set_defaults(func=cmd_config)
+
+    p = sub.add_parser("demo", help="grid-1 quiescent demo: run file, PNG and summary")
+    p.add_argument("--out", default="demo_output", help="output folder")
+    p.add_argument("--duration", type=float, default=180.0, help="simulated time [s]")
+    p.set_defaults(func=cmd_demo)
+
+    flow_command.register_cli(sub)
+    analyze.register_cli(sub)
+    sweep.register_cli(sub)
+    figures.register_cli(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except params.ConfigError as err:
+        print(f"jelly-sim: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,108 @@
+"""Rerun recordings, read back with rerun's own reader: the batch RrdWriter of a Simulation run
+and the live jelly-dashboard node hold the expected entities with the run's values."""
+
+from __future__ import annotations
+
+import numpy as np
+from ros_helpers import DomainIds, NodeProcess, Probe
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState, PointCloud2
+from std_srvs.srv import SetBool
+
+from jelly_analysis_node.statistics import SwarmStatistics, TankGeometry
+from jelly_analysis_node.viz.rerun_log import RrdWriter, read_recording
+from jelly_msgs_py import conversions as cv
+from jelly_msgs_py import qos, topics
+from jelly_sim_node import params
+from jelly_sim_node.simulation import Simulation
+
+DOMAINS = DomainIds("test_ros_dashboard")
+STARTUP = 30.0
+SCENE = ("/tank", "/tank/walls", "/tank/outline", "/tank/tracer", "/tank/flow",
+         "/tank/sim/agents", "/tank/sim/headings", "/events")
+
+
+def rows(rec, entity, component):
+    """(time ns, value) of the non-static rows of one component."""
+    return [(t, c[component]) for t, c in rec[entity] if t is not None and component in c]
+
+
+def test_batch_recording_holds_the_scene_and_the_metrics(tmp_path):
+    cfg = params.Config().updated({"agents.n": 64})
+    sim = Simulation(cfg)
+    frames = []
+
+    class Keep:
+        def write(self, frame):
+            frames.append(frame)
+
+    path = tmp_path / "run.rrd"
+    with RrdWriter(path, sim) as writer:
+        sim.run(3.0, writers=[writer, Keep()])
+    rec = read_recording(path)
+    assert set(SCENE) <= set(rec)
+    assert {f"/metrics/{m}/sim" for m in ("R", "hex", "mean_cluster_size", "tracer_ratio")} \
+        <= set(rec)
+    agents = rows(rec, "/tank/sim/agents", "Points3D:positions")
+    assert [t for t, _ in agents] == [round(f.time * 1e9) for f in frames]  # every 0.5 s
+    last = np.array(agents[-1][1])
+    np.testing.assert_array_equal(last[:, 0], frames[-1].x.astype(np.float32))
+    np.testing.assert_array_equal(last[:, 1], frames[-1].y.astype(np.float32))
+    stats = SwarmStatistics(TankGeometry.walled(30.0, 41), cluster_radius=0.5)
+    want = [stats.compute(np.column_stack([f.x, f.y]), f.tracer).R for f in frames]
+    assert [v[0] for _, v in rows(rec, "/metrics/R/sim", "Scalars:scalars")] == want
+    (walls,) = [c for _, c in rec["/tank/walls"]]
+    rgba = np.array(walls["GridMap:data"], dtype=np.uint8).reshape(41, 41, 4)
+    np.testing.assert_array_equal(np.flipud(rgba[..., 3] > 0), sim.grid.solid)  # row 0 = top
+    tracer = rows(rec, "/tank/tracer", "GridMap:data")
+    level = np.flipud(np.array(tracer[-1][1], dtype=np.uint8).reshape(41, 41))
+    np.testing.assert_array_equal(level, np.rint(np.clip(frames[-1].tracer, 0, 1) * 255))
+
+
+def test_dashboard_node_records_the_live_twin(tmp_path):
+    domain = DOMAINS.next()
+    path = tmp_path / "live.rrd"
+    with NodeProcess("jelly_sim_node.ros.sim_node", domain,
+                     ["-p", "real_time_factor:=2.0", "-p", "stop_time:=4.0",
+                      "-p", "start_paused:=true"]), \
+            NodeProcess("jelly_analysis_node.ros.dashboard_node", domain, args=["--save", str(path)]) as dash, \
+            Probe(domain) as probe:
+        sim_agents = probe.collect(PointCloud2, topics.SIM_AGENTS, qos.SENSOR_QOS)
+        clock = probe.collect(Clock, topics.CLOCK, qos.CLOCK_QOS,
+                              lambda m: cv.stamp_to_sec(m.clock))
+        observed = probe.publisher(PointCloud2, topics.OBSERVED_AGENTS, qos.SENSOR_QOS)
+        metrics = probe.publisher(JointState, topics.OBSERVED_METRICS, qos.METRICS_QOS)
+        comparison = probe.publisher(JointState, topics.COMPARISON, qos.METRICS_QOS)
+        for pub in (observed, metrics, comparison):
+            assert probe.wait_for_subscribers(pub, timeout=STARTUP), dash.output()
+        assert probe.spin_until(lambda: all(  # the dashboard listens: start the sim
+            probe.node.count_subscribers(t) >= n for t, n in (
+                (topics.SIM_AGENTS, 2), (topics.SIM_TRACER, 1), (topics.SIM_FLOW, 1))), STARTUP)
+        probe.spin_for(1.0)  # both ends of every match (best effort drops samples until then)
+        assert probe.call(SetBool, "/jelly_sim_node/pause", SetBool.Request(data=False)).success
+        xy = np.array([[5.0, 5.0], [5.2, 5.1], [np.nan, np.nan], [20.0, 22.0]])
+        assert probe.publish_until(
+            [(observed, cv.agents_to_cloud(xy, stamp=1.0)),
+             (metrics, cv.metrics_to_msg({"R": 0.5, "hex": 0.25}, stamp=1.0)),
+             (comparison, cv.metrics_to_msg({"R_difference": 0.125}, stamp=1.0))],
+            lambda: clock and clock[-1][1] >= 4.0, timeout=STARTUP, period=0.5)
+        probe.spin_for(0.5)
+        assert dash.stop() == 0, dash.output()
+        log = dash.output()
+    rec = read_recording(path)
+    assert set(SCENE) <= set(rec), (sorted(rec), log)
+    assert {"/tank/observed/agents", "/metrics/R/observed", "/metrics/hex/observed",
+            "/comparison/R_difference"} <= set(rec)
+    obs = rows(rec, "/tank/observed/agents", "Points3D:positions")
+    assert obs[0][0] == 10**9  # the lost track is not drawn:
+    np.testing.assert_array_equal(np.array(obs[0][1], np.float32)[:, :2],
+                                  xy[[0, 1, 3]].astype(np.float32))
+    assert rows(rec, "/comparison/R_difference", "Scalars:scalars")[0] == (10**9, [0.125])
+    recorded = dict(rows(rec, "/tank/sim/agents", "Points3D:positions"))
+    sent = {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec: m for _, m in sim_agents}
+    common = sorted(set(recorded) & set(sent))
+    assert common, "no sim frame both received by the probe and recorded"
+    a = cv.cloud_to_array(sent[common[-1]])
+    p = np.array(recorded[common[-1]])
+    np.testing.assert_array_equal(p[:, 0], a["x"])
+    np.testing.assert_array_equal(p[:, 1], a["y"])

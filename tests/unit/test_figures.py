@@ -1,0 +1,211 @@
+"""`jelly-sim figures`: every paper sweep's --quick variant runs on a loopback LocalCluster and
+its figure panels are drawn, non-empty; the panel helpers give known answers."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+from matplotlib.image import imread
+
+from jelly_analysis_node.figures import panels as fg
+from jelly_sim_node.apps import sweep as sw
+
+ROOT = Path(__file__).resolve().parents[2]
+SWEEPS = sorted((ROOT / "sweeps").glob("*.yaml"))
+EXPECTED = {  # panels each quick variant must yield (the sweep file's figures.panels)
+    "exp1_eps_phi0": {"summary", "snapshots", "timeseries", "csd_time", "csd"},
+    "exp1_sphi2_dphi": {"summary", "times", "transients", "clusters", "csd_time", "csd",
+                        "snapshots", "timeseries"},
+    "exp2_gamma": {"summary", "snapshots", "timeseries", "csd_time", "csd"},
+    "exp3_behaviours": {"snapshots", "flow", "density", "timeseries"},
+    "exp3_eps_phi0": {"snapshots", "density", "timeseries"},
+}
+
+
+@pytest.fixture(scope="module")
+def quick_results(tmp_path_factory):
+    """All five --quick sweeps, one LocalCluster: {sweep name: (results.nc, report)}."""
+    from distributed import Client, LocalCluster
+
+    out = tmp_path_factory.mktemp("quick")
+    done = {}
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None, env=dict(sw.WORKER_ENV), silence_logs=50,
+                      **sw.LOOPBACK_HTTP) as cluster, Client(cluster) as client:
+        for path in SWEEPS:  # in turn: HDF5 (netCDF4) is not thread-safe
+            sweep = sw.load_sweep(path, quick=True)
+            report = sw.run_sweep(sweep, out / sweep.name, client=client, progress=False,
+                                  log=lambda _: None)
+            done[sweep.name] = (report.results, report)
+    return done
+
+
+def test_every_quick_variant_runs_to_complete_results(quick_results):
+    assert set(quick_results) == set(EXPECTED)
+    for name, (results, report) in quick_results.items():
+        assert report.ok, (name, report.failed)
+        with xr.open_dataset(results) as ds:
+            assert ds["done"].values.all(), name
+            assert ds.attrs["quick"] == 1
+            assert np.isfinite(ds["R_min"].values).all(), name
+
+
+def test_figures_are_written_and_not_blank(quick_results, tmp_path):
+    for name, (results, _) in quick_results.items():
+        notes: list[str] = []
+        written = fg.make_figures(results, tmp_path, log=notes.append, dpi=50)
+        panels = {p.stem.removeprefix(f"{name}_quick_") for p in written}
+        assert panels == EXPECTED[name], (name, panels, notes)
+        table = (tmp_path / f"{name}_quick_table.md").read_text()
+        assert table.count("\n| ") == len(xr.open_dataset(results)["point_label"].values.flat) + 1
+        for png in written:
+            assert png.stat().st_size > 5_000, png
+            image = imread(png)
+            assert image.shape[0] > 150 and image.shape[1] > 250
+            assert image[..., :3].std() > 0.05, f"{png} looks blank"
+
+
+def test_figures_cli_and_its_errors(quick_results, tmp_path, capsys):
+    results, _ = quick_results["exp1_eps_phi0"]
+    folder = Path(results).parent
+    assert fg.main([str(folder), "--out", str(tmp_path), "--panels", "summary", "csd",
+                    "--dpi", "50"]) == 0
+    assert capsys.readouterr().out.count("wrote") == 2
+    assert fg.main([str(tmp_path / "nothing"), "--out", str(tmp_path)]) == 2
+    assert "no such results file" in capsys.readouterr().err
+    flowless, _ = quick_results["exp1_sphi2_dphi"]
+    assert fg.main([str(flowless), "--out", str(tmp_path), "--panels", "flow"]) == 2
+    assert "no flow" in capsys.readouterr().err
+
+
+def test_summary_marks_gamma_crit_and_selection_falls_back_to_the_nearest(quick_results):
+    results, _ = quick_results["exp2_gamma"]
+    ds = fg.open_results(results)
+    assert fg.hints(ds)["gamma_crit"] is True
+    fg.NOTES.clear()
+    sub = fg.select(ds, {"gamma": 0.0019})
+    assert float(sub["gamma"]) == 0.0016 and "nearest 0.0016" in fg.NOTES[0]
+    with pytest.raises(fg.FigureError, match="not in the sweep"):
+        fg.select(ds, {"gamma": 0.0019}, strict=True)
+    with pytest.raises(fg.FigureError, match="not an axis"):
+        fg.select(ds, {"eps": 1})
+    cfg = fg.point_config(ds.isel(gamma=0))
+    j = fg.tracer_rate(cfg, fg.fluid_area(ds))
+    # J = C_phi N Omega / (2 pi A) on grid 2's fluid area (39 x 39 cells of 90/41 m)
+    assert j == pytest.approx(0.00031 * 1024 * 7.54 / (2 * np.pi * (39 * 90 / 41) ** 2))
+
+
+def test_lognormal_fit_recovers_its_parameters():
+    sizes = np.arange(1, 200)
+    rho = fg.lognormal_curve(sizes, 0.3, 0.45)
+    mu, sigma, amplitude = fg.lognormal_fit(sizes, rho)
+    assert (mu, sigma) == pytest.approx((0.3, 0.45), rel=1e-6)
+    np.testing.assert_allclose(fg.lognormal_curve(sizes, mu, sigma, amplitude), rho,
+                               rtol=1e-6)
+    mu, sigma, _ = fg.lognormal_fit(np.array([1, 2]), np.array([0.9, 0.1]))  # moments
+    assert mu == pytest.approx(0.1 * np.log(2)) and sigma > 0
+
+
+def test_abs_vorticity_of_solid_body_rotation_is_twice_the_rate():
+    n, dx, omega = 21, 0.5, 0.01
+    centre = (np.arange(n) + 0.5) * dx
+    x, y = np.meshgrid(centre, centre)
+    c = 10.5 * dx / 2 + 0.0
+    u, v = -omega * (y - c), omega * (x - c)
+    solid = np.zeros((n, n), dtype=bool)
+    solid[0], solid[-1], solid[:, 0], solid[:, -1] = True, True, True, True
+    vort = fg.abs_vorticity(u, v, solid, dx)
+    assert np.isnan(vort[solid]).all()
+    np.testing.assert_allclose(vort[3:-3, 3:-3], 2 * omega)
+
+
+def test_quick_time_resolved_csd_averages_to_every_windowed_csd(quick_results):
+    """Fig. 3b against Fig. 3c: over the bins that tile a window (the quick runs' bins are
+    single 0.5 s frames) the sample-weighted mean of csd_over_time is that window's csd."""
+    results, _ = quick_results["exp1_sphi2_dphi"]
+    ds = fg.open_results(results)
+    assert ds["csd_over_time"].dims == ("d_phi", "s_phi2", "csd_time", "cluster_size")
+    assert ds["csd_time"].attrs["bin_width"] == pytest.approx(0.5)
+    rho, samples = ds["csd_over_time"], ds["csd_time_samples"]
+    for name, (t0, t1) in fg._windows(ds).items():
+        var = "csd" if name == "clustering" else f"csd_{name}"
+        inside = (ds["csd_time"] >= t0) & (ds["csd_time"] <= t1)
+        mean = (rho * samples).where(inside).sum("csd_time") / samples.where(inside).sum(
+            "csd_time")
+        np.testing.assert_allclose(mean.values, ds[var].values, rtol=1e-12, atol=1e-15,
+                                   err_msg=var)
+
+
+def test_cluster_colours_follow_the_labels_of_find_clusters():
+    from jelly_analysis_node.statistics import FrameNeighbours, find_clusters
+
+    frame = np.array([[10.0, 10.0], [10.3, 10.0], [10.6, 10.0],  # a cluster of 3
+                      [20.0, 20.0], [20.3, 20.0],  # a pair
+                      [5.0, 25.0], [np.nan, np.nan], [15.0, 15.0]])  # alone, lost, alone
+    labels, sizes = fg.cluster_labels(frame[:, 0], frame[:, 1], 0.5)
+    neighbours = FrameNeighbours(frame)
+    direct = find_clusters(neighbours, 0.5)
+    np.testing.assert_array_equal(labels, neighbours.to_agents(direct.labels, fill=-1))
+    np.testing.assert_array_equal(sizes, direct.sizes)
+    assert list(sizes) == [3, 2, 1, 1] and list(labels[:5]) == [0, 0, 0, 1, 1]
+    assert labels[6] == -1
+    colours = fg.cluster_colours(labels, sizes)
+    assert (colours[:3] == colours[0]).all() and (colours[3:5] == colours[3]).all()
+    assert not np.allclose(colours[0], colours[3])
+    for k in (5, 6, 7):  # solitary agents and the lost track: grey
+        np.testing.assert_allclose(colours[k], fg.SOLITARY_GREY)
+    assert not np.allclose(colours[:5], fg.SOLITARY_GREY)
+
+
+def jet_fed_from_one_side(direction: float = 1.0):
+    """A uniform jet of 0.1 m/s for 3 < x < 7 m in a walled 10 m tank, along x, fed by a
+    0.01 m/s stream: with the flow along +x it enters the jet (|U| rising downstream) at the
+    left edge |U| = 0.03 m/s and leaves it at the right edge."""
+    n, dx = 40, 0.25
+    centres = (np.arange(n) + 0.5) * dx
+    x, _ = np.meshgrid(centres, centres)
+    speed = 0.01 + 0.09 * 0.5 * (np.tanh(2 * (x - 3)) - np.tanh(2 * (x - 7)))
+    solid = np.zeros((n, n), dtype=bool)
+    solid[0], solid[-1], solid[:, 0], solid[:, -1] = True, True, True, True
+    # where 0.01 + 0.045 (tanh(2 (x - 3)) + 1) = 0.03 (the far tanh is 1 to 1e-6)
+    edge = 3 + np.arctanh(0.02 / 0.045 - 1) / 2
+    return centres, direction * speed, np.zeros_like(speed), solid, edge
+
+
+def test_turning_shock_is_the_inflow_edge_of_the_counter_current_region():
+    centres, u, v, solid, edge = jet_fed_from_one_side()
+    shock = fg.turning_shock(centres, centres, u, v, solid, 0.03)
+    assert len(shock) == 1
+    line = shock[0]
+    np.testing.assert_allclose(line[:, 0], edge, atol=0.02)  # on |U| = S_U2, inflow side
+    assert line[:, 1].min() < 1.0 and line[:, 1].max() > 9.0  # across the tank to the walls
+    # the same contour on the outflow side (x = 10 - edge) carries no shock
+    assert not any((abs(part[:, 0] - (10 - edge)) < 0.5).any() for part in shock)
+    # reversed flow: the jet is entered from the right, the shock moves there
+    reversed_shock = fg.turning_shock(centres, centres, -u, v, solid, 0.03)
+    assert len(reversed_shock) == 1
+    np.testing.assert_allclose(reversed_shock[0][:, 0], 10 - edge, atol=0.02)
+    # no counter-current region (or no flow): no contour, no shock
+    assert fg.turning_shock(centres, centres, u, v, solid, 0.5) == []
+    assert fg.turning_shock(centres, centres, 0 * u, v, solid, 0.03) == []
+
+
+def test_turning_shock_on_a_closed_contour_keeps_only_the_upstream_arc():
+    """A round jet patch in a uniform 0.01 m/s stream along +x: the flow enters the closed
+    contour |U| = S_U2 on its upstream (left) half only; that half is one unbroken arc."""
+    n, dx = 60, 0.25
+    centres = (np.arange(n) + 0.5) * dx
+    x, y = np.meshgrid(centres, centres)
+    r = np.hypot(x - 7.5, y - 7.5)
+    u = 0.01 + 0.09 * np.exp(-(r / 2.0) ** 2)
+    solid = np.zeros((n, n), dtype=bool)
+    shock = fg.turning_shock(centres, centres, u, 0 * u, solid, 0.03)
+    assert len(shock) == 1
+    arc = shock[0]
+    radius = 2.0 * np.sqrt(np.log(0.09 / 0.02))
+    np.testing.assert_allclose(np.hypot(arc[:, 0] - 7.5, arc[:, 1] - 7.5), radius, atol=0.03)
+    assert (arc[:, 0] < 7.5 + 0.2).all()  # upstream half only
+    assert arc[:, 1].min() < 7.5 - 0.9 * radius and arc[:, 1].max() > 7.5 + 0.9 * radius
