@@ -20,7 +20,8 @@ import numba
 import numpy as np
 
 from jelly_sim_node import params
-from jelly_sim_node.flow.navier_stokes import NavierStokes, snapshot_steps
+from jelly_sim_node.flow.navier_stokes import NavierStokes
+from jelly_sim_node.flow.providers import snapshot_steps
 from jelly_sim_node.physics.grid import Grid
 
 HERE = Path(__file__).resolve().parent

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from jelly_sim_node import params
-from jelly_sim_node.flow.snapshots import FlowSnapshot, SteadyFlow
+from jelly_sim_node.flow.providers import SteadyFlow
+from jelly_sim_node.flow.snapshots import FlowSnapshot
 from jelly_sim_node.physics import model
 from jelly_sim_node.physics.grid import Grid
 from jelly_sim_node.simulation import Simulation

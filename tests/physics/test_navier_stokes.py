@@ -14,13 +14,9 @@ import pytest
 from jelly_sim_node import params
 from jelly_sim_node.apps import flow_command
 from jelly_sim_node.flow import navier_stokes
-from jelly_sim_node.flow.navier_stokes import (
-    FileFlow,
-    NavierStokes,
-    read_flow_netcdf,
-    stable_time_step,
-    write_flow_netcdf,
-)
+from jelly_sim_node.flow.flow_file import read_flow_netcdf, write_flow_netcdf
+from jelly_sim_node.flow.navier_stokes import NavierStokes, stable_time_step
+from jelly_sim_node.flow.providers import FileFlow, snapshot_steps
 from jelly_sim_node.flow.sources import flow_source
 from jelly_sim_node.physics.grid import Grid
 
@@ -290,7 +286,7 @@ def test_solver_flow_brackets_agent_time_after_the_spinup():
         assert a.time <= t <= b.time
         assert a.time >= last
         last = a.time
-    assert 0 < b.time - a.time <= provider.every * navier_stokes.stable_time_step(
+    assert 0 < b.time - a.time <= provider.every * stable_time_step(
         grid.dx, cfg.flow.mu / cfg.flow.rho, cfg.flow.inflow_speed, cfg.flow.cfl) * (1 + 1e-9)
     a, b = provider.bracket(b.time)  # at a snapshot time it moves on: a.time <= t < b.time
     assert a.time < b.time
@@ -299,8 +295,8 @@ def test_solver_flow_brackets_agent_time_after_the_spinup():
 
 
 def test_snapshots_come_every_solver_step_when_dt_exceeds_a_second():
-    assert navier_stokes.snapshot_steps(5.4) == 1
-    assert navier_stokes.snapshot_steps(0.01) == 100
+    assert snapshot_steps(5.4) == 1
+    assert snapshot_steps(0.01) == 100
 
 
 def test_flow_file_replays_exactly_what_the_solver_gives_the_agents(tmp_path):

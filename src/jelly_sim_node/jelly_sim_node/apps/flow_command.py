@@ -4,13 +4,13 @@ Computes the Navier-Stokes flow of a config alone, for inspection and for cachin
 spins up ``flow.spinup`` seconds from rest, then records ``--duration`` more seconds (default 0:
 only the spun-up state). Frames are written at agent time 0 (the spun-up state) and then
 
-- without ``--interval``: every agent snapshot of the solver (`navier_stokes.snapshot_steps`),
+- without ``--interval``: every agent snapshot of the solver (`providers.snapshot_steps`),
   so a run with ``flow.kind=file`` replays exactly the flow ``flow.kind=navier_stokes`` would
   compute on the fly;
 - with ``--interval S``: every S seconds (and at the end).
 
 Reuse the file in runs with ``--set flow.kind=file --set flow.file=FLOW.nc`` (one frame: a
-steady flow; several: replayed, the last one held; see `navier_stokes.FileFlow`).
+steady flow; several: replayed, the last one held; see `providers.FileFlow`).
 
 Examples::
 
@@ -68,7 +68,9 @@ def run(args: argparse.Namespace) -> int:
     """Run the ``flow`` subcommand; returns the exit code."""
     from tqdm import tqdm
 
-    from jelly_sim_node.flow.navier_stokes import FlowWriter, NavierStokes, SolverFlow
+    from jelly_sim_node.flow.flow_file import FlowWriter
+    from jelly_sim_node.flow.navier_stokes import NavierStokes
+    from jelly_sim_node.flow.providers import SolverFlow
 
     try:
         cfg = params.load(args.config, params.parse_set(args.overrides))

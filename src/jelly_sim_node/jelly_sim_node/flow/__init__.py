@@ -1,2 +1,3 @@
-"""The water agents swim in: flow snapshots and steady flows, the 2D Navier-Stokes solver,
-flow files, and `sources.flow_source`, the flow a config asks for."""
+"""The water agents swim in: flow snapshots (`snapshots`), the 2D Navier-Stokes solver
+(`navier_stokes`), the providers the simulation reads (`providers`), flow files (`flow_file`)
+and `sources.flow_source`, the provider a config asks for."""

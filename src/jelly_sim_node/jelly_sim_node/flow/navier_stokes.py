@@ -40,21 +40,16 @@ Face arrays ``u`` (ny, nx+1) and ``v`` (ny+1, nx) follow grid.py; faces with a s
 either side hold 0, except inlet and outlet faces (their normal velocity) and the faces inside
 the north wall, which hold the lid speed.
 
-Agents use `flow_provider`: snapshots (`flow.FlowSnapshot`) every `snapshot_steps` solver steps
-(about one per second of flow time, or every step when dt > 1 s), with a.time <= t < b.time
-for linear interpolation in time. Agent time 0 is solver time ``flow.spinup``. A flow written by
-``jelly-sim flow`` (`FlowWriter`, `read_flow_netcdf`) is replayed by `FileFlow` for
-``flow.kind = file``: the same snapshots, so the same run, without solving again.
+`NavierStokes.snapshot` gives the current flow as a `snapshots.FlowSnapshot`; the agents read
+the solver through `providers.SolverFlow`, and ``jelly-sim flow`` writes its snapshots to a flow
+file (`flow_file`).
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Self
 
 import numba as nb
 import numpy as np
@@ -63,7 +58,7 @@ import scipy.sparse.linalg as spla
 from scipy.sparse import csgraph
 
 from jelly_sim_node.flow.snapshots import FlowSnapshot
-from jelly_sim_node.params import Config, Flow, Segment
+from jelly_sim_node.params import Flow, Segment
 from jelly_sim_node.physics.grid import Grid
 
 log = logging.getLogger(__name__)
@@ -73,8 +68,6 @@ INTERIOR = 0  # both cells fluid: the momentum equation is solved here
 FIXED = 1  # a wall face (fluid | solid): prescribed normal velocity, 0 or the inflow speed
 OUTLET = 2  # a wall face of an outlet segment: zero-gradient outflow, rescaled
 GHOST = 3  # inside the solid (both cells solid) or on the tank edge: ghost value for no slip
-
-SNAPSHOT_INTERVAL = 1.0  # s: the flow time between agent snapshots (at least one solver step)
 
 
 # -- kernels ---------------------------------------------------------------------------------
@@ -95,8 +88,8 @@ def momentum_rhs(a, b, cls, wall_speed, nu, dx, advection_out, diffusion_out):
 
     a: (n0, n1+1) the component (u, or v transposed); b: (n0+1, n1) the other component
     (v, or u transposed); cls: face classes of ``a``; wall_speed: tangential wall velocity
-    for GHOST faces of ``a`` (the lid); advection_out, diffusion_out: (n0, n1+1) [m/s^2]. Called with transposed views
-    for v, so one kernel serves both components."""
+    for GHOST faces of ``a`` (the lid); advection_out, diffusion_out: (n0, n1+1) [m/s^2].
+    Called with transposed views for v, so one kernel serves both components."""
     n0, n1p = a.shape
     inv_dx = 1.0 / dx
     for j in range(n0):
@@ -347,7 +340,7 @@ class NavierStokes:
         self._keep = keep
         reduced = lap[keep][:, keep].tocsc()
         # positive definite after the sign flip: a symmetric fill-reducing ordering with
-        # diagonal pivots halves the fill (and the solve time) against the default COLAMD
+        # diagonal pivots gives less fill (and a faster solve) than the default COLAMD
         self._lu = spla.splu(-reduced, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                              options={"SymmetricMode": True})
         self._fluid = self.grid.fluid
@@ -480,253 +473,3 @@ class NavierStokes:
         """The current flow as a derived `FlowSnapshot` at time ``self.time - time_offset``."""
         return FlowSnapshot(self.time - time_offset, self.u.copy(), self.v.copy()).derive(
             self.grid)
-
-
-# -- flow providers for the simulation -------------------------------------------------------
-
-def snapshot_steps(dt: float, interval: float = SNAPSHOT_INTERVAL) -> int:
-    """Solver steps between agent snapshots: about ``interval`` of flow time, at least 1."""
-    return max(1, round(interval / dt))
-
-
-class SolverFlow:
-    """Flow for the agents from a running solver: ``bracket(t)`` advances it lazily.
-
-    Spins up ``spinup`` seconds of solver time on construction; agent time t is solver time
-    ``spinup + t``. Snapshots come every ``every`` solver steps (`snapshot_steps`). Calls must
-    come with non-decreasing t (the solver only goes forward). ``callback(solver)`` runs after
-    every solver step (progress bars)."""
-
-    moving = True
-
-    def __init__(self, solver: NavierStokes, spinup: float = 0.0, callback=None):
-        self.solver = solver
-        self.spinup = float(spinup)
-        self.callback = callback
-        if self.spinup > 0:
-            solver.advance(self.spinup, callback)
-        self.time_offset = solver.time
-        self.every = snapshot_steps(solver.dt)
-        self.first = solver.snapshot(self.time_offset)
-        self._a = self.first
-        self._b: FlowSnapshot | None = None
-
-    def next_snapshot(self) -> FlowSnapshot:
-        """Advance ``every`` solver steps and return the new snapshot (agent time)."""
-        for _ in range(self.every):
-            self.solver.step()
-            if self.callback is not None:
-                self.callback(self.solver)
-        return self.solver.snapshot(self.time_offset)
-
-    def bracket(self, t: float) -> tuple[FlowSnapshot, FlowSnapshot]:
-        if t < self._a.time - 1e-9:
-            raise ValueError(f"flow asked for t = {t} s after t = {self._a.time} s: the solver "
-                             "only advances (use a new provider to restart)")
-        if self._b is None:
-            self._b = self.next_snapshot()
-        while self._b.time <= t:  # a.time <= t < b.time, so a stepper can go on to b
-            self._a, self._b = self._b, self.next_snapshot()
-        return self._a, self._b
-
-
-class FileFlow:
-    """Flow for the agents from a NetCDF file written by `write_flow_netcdf`.
-
-    The file's ``time`` is agent time (seconds after the spin-up). One frame: a steady flow.
-    Several frames: replayed with linear interpolation in time; before the first frame the
-    first is held, after the last frame the last is held (a spun-up flow continues steady)."""
-
-    def __init__(self, snapshots: list[FlowSnapshot]):
-        if not snapshots:
-            raise ValueError("flow file holds no frames")
-        self.snapshots = snapshots
-        self.times = np.array([s.time for s in snapshots])
-        self.moving = any(bool(np.any(s.u) or np.any(s.v)) for s in snapshots)
-
-    def bracket(self, t: float) -> tuple[FlowSnapshot, FlowSnapshot]:
-        # the same pairs as SolverFlow: a.time <= t < b.time
-        if t < self.times[0]:
-            return self.snapshots[0], self.snapshots[0]
-        k = int(np.searchsorted(self.times, t, side="right"))
-        if k >= len(self.snapshots):
-            return self.snapshots[-1], self.snapshots[-1]
-        return self.snapshots[k - 1], self.snapshots[k]
-
-
-def flow_provider(cfg: Config, grid: Grid):
-    """The moving flow a config asks for (``flow.kind`` navier_stokes or file): an object with
-    ``moving`` and ``bracket(t) -> (a, b)``, a.time <= t <= b.time (t in agent time)."""
-    if cfg.flow.kind == "navier_stokes":
-        return SolverFlow(NavierStokes(grid, cfg.flow), cfg.flow.spinup)
-    if cfg.flow.kind == "file":
-        record = read_flow_netcdf(cfg.flow.file)
-        record.check_grid(grid, cfg.flow.file)
-        return FileFlow(record.snapshots(grid))
-    raise ValueError(f"flow.kind = {cfg.flow.kind!r} has no flow provider here")
-
-
-# -- NetCDF ----------------------------------------------------------------------------------
-
-def _code_version() -> str:
-    try:
-        from importlib.metadata import version
-
-        return version("jelly-twin")
-    except Exception:  # noqa: BLE001 - not installed as a distribution
-        from jelly_sim_node import __version__
-
-        return __version__
-
-
-class FlowWriter:
-    """Appends flow frames to a NetCDF file as they are computed (see `write_flow_netcdf`)."""
-
-    def __init__(self, path: str | Path, cfg: Config, grid: Grid, *, spinup: float | None = None,
-                 pressure: bool = False, solver_dt: float | None = None):
-        import netCDF4
-
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.spinup = cfg.flow.spinup if spinup is None else float(spinup)
-        self.frames = 0
-        ny, nx = grid.ny, grid.nx
-        ds = self.ds = netCDF4.Dataset(self.path, "w", format="NETCDF4")
-        ds.title = "jelly-twin Navier-Stokes tank flow"
-        ds.Conventions = "CF-1.8"
-        ds.config = cfg.to_json()
-        ds.code_version = _code_version()
-        ds.tank_size = grid.size
-        ds.tank_cells = grid.cells
-        ds.dx = grid.dx
-        ds.spinup = self.spinup
-        if solver_dt is not None:
-            ds.solver_dt = float(solver_dt)
-        ds.createDimension("time", None)
-        ds.createDimension("y", ny)
-        ds.createDimension("x", nx)
-        ds.createDimension("y_face", ny + 1)
-        ds.createDimension("x_face", nx + 1)
-
-        def var(name, dims, units, long_name, dtype="f8"):
-            v = ds.createVariable(name, dtype, dims, zlib=True, complevel=4, shuffle=True)
-            v.units = units
-            v.long_name = long_name
-            return v
-
-        var("time", ("time",), "s", "time after the flow spin-up (agent time)")
-        var("solver_time", ("time",), "s", "time since the flow started from rest")
-        var("x_centre", ("x",), "m", "x of cell centres")[:] = grid.x_centres
-        var("y_centre", ("y",), "m", "y of cell centres")[:] = grid.y_centres
-        var("x_face", ("x_face",), "m", "x of cell edges (u faces)")[:] = np.arange(nx + 1) * grid.dx
-        var("y_face", ("y_face",), "m", "y of cell edges (v faces)")[:] = np.arange(ny + 1) * grid.dx
-        var("solid", ("y", "x"), "1", "solid cell mask", "i1")[:] = grid.solid.astype(np.int8)
-        centre = ("time", "y", "x")
-        for name, long_name, units in (("u", "eastward velocity at cell centres", "m/s"),
-                                       ("v", "northward velocity at cell centres", "m/s"),
-                                       ("vorticity", "vorticity dv/dx - du/dy", "1/s")):
-            var(name, centre, units, long_name, "f4").coordinates = "y_centre x_centre"
-        var("u_face", ("time", "y", "x_face"), "m/s", "u on west cell faces (MAC)")
-        var("v_face", ("time", "y_face", "x"), "m/s", "v on south cell faces (MAC)")
-        if pressure:
-            var("pressure", centre, "Pa", "pressure relative to its fluid mean",
-                "f4").coordinates = "y_centre x_centre"
-
-    def append(self, snap: FlowSnapshot, pressure: np.ndarray | None = None) -> None:
-        ds, k = self.ds, self.frames
-        uc, vc = snap.centre_velocity()
-        ds["time"][k] = snap.time
-        ds["solver_time"][k] = snap.time + self.spinup
-        ds["u"][k] = uc
-        ds["v"][k] = vc
-        ds["vorticity"][k] = snap.vorticity
-        ds["u_face"][k] = snap.u
-        ds["v_face"][k] = snap.v
-        if pressure is not None and "pressure" in ds.variables:
-            ds["pressure"][k] = pressure
-        self.frames += 1
-
-    def close(self) -> None:
-        self.ds.close()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-
-def write_flow_netcdf(path: str | Path, cfg: Config, grid: Grid,
-                      snapshots: list[FlowSnapshot], *, spinup: float | None = None,
-                      pressure: list[np.ndarray] | None = None,
-                      solver_dt: float | None = None) -> Path:
-    """Write flow frames to NetCDF.
-
-    Dimensions time, y, x (cell centres), y_face, x_face (cell edges). Variables: time [s,
-    agent time = solver time - spinup], solver_time [s since rest], x_centre(x), y_centre(y),
-    x_face(x_face), y_face(y_face) [m]; u, v (time, y, x) velocity averaged to cell centres
-    [m/s]; vorticity (time, y, x) [1/s]; optionally pressure (time, y, x) [Pa] (these four in
-    float32, for inspection); u_face (time, y, x_face), v_face (time, y_face, x) [m/s], the
-    solver's MAC velocities in float64 (what `read_flow_netcdf` replays); solid (y, x).
-    Attributes: config (the full config as JSON), code_version, tank_size, tank_cells, dx,
-    spinup, solver_dt."""
-    with FlowWriter(path, cfg, grid, spinup=spinup, pressure=pressure is not None,
-                    solver_dt=solver_dt) as writer:
-        for k, snap in enumerate(snapshots):
-            writer.append(snap, None if pressure is None else pressure[k])
-    return Path(path)
-
-
-@dataclass
-class FlowRecord:
-    """A flow file read back: frames of face velocities on the file's grid."""
-
-    times: np.ndarray  # (k,) [s] agent time
-    u_face: np.ndarray  # (k, ny, nx+1) [m/s]
-    v_face: np.ndarray  # (k, ny+1, nx) [m/s]
-    solid: np.ndarray  # (ny, nx) bool
-    size: float
-    cells: int
-    config: dict
-    attrs: dict
-
-    def check_grid(self, grid: Grid, name: str = "flow file") -> None:
-        """Raise ValueError naming the mismatch if the file was not computed on ``grid``."""
-        problems = []
-        if not math.isclose(self.size, grid.size, rel_tol=1e-9):
-            problems.append(f"tank.size = {self.size:g} m in the file, {grid.size:g} m in "
-                            "the config")
-        if self.cells != grid.cells:
-            problems.append(f"tank.cells = {self.cells} in the file, {grid.cells} in the config")
-        elif not np.array_equal(self.solid, grid.solid):
-            problems.append(f"the solid mask differs in {int((self.solid != grid.solid).sum())}"
-                            " cells (tank.obstacles)")
-        if problems:
-            raise ValueError(f"{name} does not match the tank: " + "; ".join(problems))
-
-    def snapshots(self, grid: Grid) -> list[FlowSnapshot]:
-        return [FlowSnapshot(float(t), self.u_face[k].copy(), self.v_face[k].copy()).derive(grid)
-                for k, t in enumerate(self.times)]
-
-
-def read_flow_netcdf(path: str | Path) -> FlowRecord:
-    """Read a file written by `write_flow_netcdf`."""
-    import netCDF4
-
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"flow file {path} does not exist (write one with `jelly-sim "
-                                "flow CONFIG --out FILE`)")
-    with netCDF4.Dataset(path) as ds:
-        for name in ("time", "u_face", "v_face", "solid"):
-            if name not in ds.variables:
-                raise ValueError(f"{path} is not a jelly-sim flow file (no variable '{name}')")
-        attrs = {k: ds.getncattr(k) for k in ds.ncattrs()}
-        times = np.asarray(ds["time"][:], dtype=float)
-        u_face = np.asarray(ds["u_face"][:], dtype=float)
-        v_face = np.asarray(ds["v_face"][:], dtype=float)
-        solid = np.asarray(ds["solid"][:]).astype(bool)
-    config = json.loads(attrs["config"]) if "config" in attrs else {}
-    cells = int(attrs.get("tank_cells", solid.shape[0]))
-    size = float(attrs.get("tank_size", config.get("tank", {}).get("size", math.nan)))
-    return FlowRecord(times, u_face, v_face, solid, size, cells, config, attrs)

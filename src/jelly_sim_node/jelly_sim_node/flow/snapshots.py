@@ -1,8 +1,9 @@
 """Flow fields as agents and the tracer see them: snapshots on the MAC grid.
 
 A `FlowSnapshot` holds the face velocities at one instant and the centre fields derived from
-them (vorticity C and grad |C|). Flow sources (`flow_source`) produce snapshots at increasing
-times; the simulation interpolates linearly in time between the two that bracket t.
+them (vorticity C and grad |C|); `uniform_snapshot` and `still_snapshot` build the prescribed
+ones. Flow providers (`providers`) hand the simulation the two snapshots that bracket its time t,
+and it interpolates linearly in time between them.
 """
 
 from __future__ import annotations
@@ -89,14 +90,3 @@ def uniform_snapshot(grid: Grid, velocity: tuple[float, float], time: float = 0.
 
 def still_snapshot(grid: Grid, time: float = 0.0) -> FlowSnapshot:
     return uniform_snapshot(grid, (0.0, 0.0), time)
-
-
-class SteadyFlow:
-    """A flow that does not change: the same snapshot at every time."""
-
-    def __init__(self, snapshot: FlowSnapshot):
-        self.snapshot = snapshot
-        self.moving = bool(np.any(snapshot.u) or np.any(snapshot.v))
-
-    def bracket(self, t: float) -> tuple[FlowSnapshot, FlowSnapshot]:
-        return self.snapshot, self.snapshot
