@@ -60,7 +60,7 @@ __all__ = [
     "FREE",
     "OCCUPIED",
     "AgentArrays",
-    "TankGeometry",
+    "TankMap",
     "agents_to_cloud",
     "agents_to_posearray",
     "check_finite",
@@ -443,9 +443,11 @@ OCCUPIED = 100
 FREE = 0
 
 
-class TankGeometry(NamedTuple):
-    """Tank read from an OccupancyGrid: solid mask (ny, nx), cell edge dx [m] (float32 on the
-    wire), origin (x, y) [m] of the south-west corner of cell (0, 0)."""
+class TankMap(NamedTuple):
+    """The tank as an OccupancyGrid carries it: solid mask (ny, nx), cell edge dx [m] (float32
+    on the wire), origin (x, y) [m] of the south-west corner of cell (0, 0). A map may be
+    rectangular and offset; the analysis' square tank at the origin is
+    ``jelly_analysis_node.statistics.TankGeometry``."""
 
     solid: np.ndarray
     dx: float
@@ -481,8 +483,8 @@ def tank_to_occupancy(solid: Any, dx: float, *, origin: tuple[float, float] = (0
 
 
 def occupancy_to_tank(msg: OccupancyGrid, *, threshold: int = 50,
-                      unknown_is_solid: bool = True) -> TankGeometry:
-    """TankGeometry from an OccupancyGrid: solid where value >= threshold, and where the
+                      unknown_is_solid: bool = True) -> TankMap:
+    """TankMap from an OccupancyGrid: solid where value >= threshold, and where the
     value is -1 (unknown) if ``unknown_is_solid``. Rotated maps are rejected."""
     info = msg.info
     n = info.width * info.height
@@ -500,8 +502,8 @@ def occupancy_to_tank(msg: OccupancyGrid, *, threshold: int = 50,
     solid = grid >= threshold
     if unknown_is_solid:
         solid |= grid < 0
-    return TankGeometry(solid, float(info.resolution),
-                        (float(info.origin.position.x), float(info.origin.position.y)))
+    return TankMap(solid, float(info.resolution),
+                   (float(info.origin.position.x), float(info.origin.position.y)))
 
 
 # ---------------------------------------------------------------- metrics: JointState

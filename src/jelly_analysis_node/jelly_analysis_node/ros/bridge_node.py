@@ -157,7 +157,7 @@ class BridgeNode(Node):
         self.notes: list[str] = []
         self.tracks: Tracks | None = None
         self.calibration: Calibration | None = None
-        self.tank_geometry: cv.TankGeometry | None = None
+        self.tank_geometry: cv.TankMap | None = None
         self.tank_size: float | None = self.p["tank_size"] or None
         self.in_walls: int | None = None
         self.live = _LiveCounters()
