@@ -254,6 +254,17 @@ def test_idtracker_truncated_copy(tmp_path):
         read_idtracker(tmp_path)
 
 
+@pytest.mark.parametrize("inside", ["trajectories/trajectories.npy", "trajectories.npy",
+                                    "trajectories/without_gaps.npy", "trajectories_wo_gaps.npy"])
+def test_idtracker_session_folder_is_detected_where_the_reader_looks(tmp_path, inside):
+    traj = np.arange(24, dtype=np.float64).reshape(4, 3, 2)
+    (tmp_path / inside).parent.mkdir(parents=True, exist_ok=True)
+    np.save(tmp_path / inside, traj)
+    t = load_tracks(tmp_path)
+    assert t.format == "idtracker" and t.source == str(tmp_path / inside)
+    assert np.array_equal(t.positions, traj)
+
+
 # ---------------------------------------------------------------- FastTrack
 
 @needs_data

@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from jelly_analysis_node.tracking.calibration import Calibration, CalibrationError
-from jelly_analysis_node.tracking.idtracker import read_idtracker
+from jelly_analysis_node.tracking.idtracker import IDTRACKER_FILES, read_idtracker
 from jelly_analysis_node.tracking.sleap import read_sleap
 from jelly_analysis_node.tracking.text_formats import (
     FASTTRACK_FILE,
@@ -83,8 +83,7 @@ def detect_format(source: Any) -> str:
             return "trex"
         if (p / FASTTRACK_FILE).exists():
             return "fasttrack"
-        if any((p / c).exists() for c in ("trajectories.npy", "trajectories/trajectories.npy",
-                                          "trajectories_wo_gaps.npy")):
+        if any((p / c).exists() for c in IDTRACKER_FILES):
             return "idtracker"
         raise TrackingFileError(p, "folder with no TRex .npz, FastTrack tracking.txt or "
                                 "idtracker.ai trajectories.npy")
