@@ -4,8 +4,11 @@ machine only.
 Every process (the pytest process too) runs with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
 and a ``ROS_DOMAIN_ID`` of its own test: each test module owns a block of ten domain ids in
 100..199 (see ``DOMAIN_BLOCKS``), so modules running in parallel (pytest-xdist) never see
-each other's traffic. The probe joins the same domain through its own rclpy context
+each other's traffic; the ``ros_domain`` fixture (conftest.py beside this file) hands a test
+its id. The probe joins the same domain through its own rclpy context
 (``rclpy.init(context=..., domain_id=...)``), so one pytest process can hold several.
+
+A helper module, not a test: the ROS tests import it, and so does benchmarks/bench_ros.py.
 
 Nodes are always stopped: `NodeProcess` is a context manager (SIGINT, then SIGTERM, then
 SIGKILL, each with a bounded wait) and `Probe` shuts its context down on exit.

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import OccupancyGrid
-from ros_helpers import DomainIds, NodeProcess, Probe
+from ros_helpers import NodeProcess, Probe
 from sensor_msgs.msg import Image, JointState, PointCloud2, PointField
 
 from jelly_analysis_node import comparison
@@ -19,7 +19,6 @@ from jelly_analysis_node.statistics import SwarmStatistics, TankGeometry
 from jelly_msgs_py import conversions as cv
 from jelly_msgs_py import qos, topics
 
-DOMAINS = DomainIds("test_ros_analysis_node")
 STARTUP = 30.0
 TANK = TankGeometry.walled(30.0, 41)
 
@@ -44,10 +43,9 @@ def expected_metrics(positions, tracer=None, tracer_time=math.nan):
 
 
 @pytest.fixture
-def analysis():
-    domain = DOMAINS.next()
-    with NodeProcess("jelly_analysis_node.ros.analysis_node", domain,
-                     ["-p", "comparison_rate:=0.0"]) as proc, Probe(domain) as probe:
+def analysis(ros_domain):
+    with NodeProcess("jelly_analysis_node.ros.analysis_node", ros_domain,
+                     ["-p", "comparison_rate:=0.0"]) as proc, Probe(ros_domain) as probe:
         yield proc, probe
 
 
@@ -134,11 +132,10 @@ def test_malformed_frames_are_counted_and_the_node_carries_on(analysis):
     assert proc.alive()
 
 
-def test_metrics_of_the_running_sim_equal_the_library_on_the_same_frame():
-    domain = DOMAINS.next()
-    with NodeProcess("jelly_sim_node.ros.sim_node", domain, ["-p", "real_time_factor:=2.0"]), \
-            NodeProcess("jelly_analysis_node.ros.analysis_node", domain,
-                        ["-p", "use_sim_time:=true"]) as proc, Probe(domain) as probe:
+def test_metrics_of_the_running_sim_equal_the_library_on_the_same_frame(ros_domain):
+    with NodeProcess("jelly_sim_node.ros.sim_node", ros_domain, ["-p", "real_time_factor:=2.0"]), \
+            NodeProcess("jelly_analysis_node.ros.analysis_node", ros_domain,
+                        ["-p", "use_sim_time:=true"]) as proc, Probe(ros_domain) as probe:
         agents = probe.collect(PointCloud2, topics.SIM_AGENTS, qos.SENSOR_QOS)
         tracers = probe.collect(Image, topics.SIM_TRACER, qos.SENSOR_QOS)
         metrics = probe.collect(JointState, topics.SIM_METRICS, qos.METRICS_QOS)

@@ -12,14 +12,13 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Pose, PoseArray
-from ros_helpers import REPO, SHARED_TRACKING, DomainIds, NodeProcess, Probe
+from ros_helpers import REPO, SHARED_TRACKING, NodeProcess, Probe
 from sensor_msgs.msg import PointCloud2, PointField
 
 from jelly_analysis_node.tracking import Calibration, load_tracks
 from jelly_msgs_py import conversions as cv
 from jelly_msgs_py import qos, topics
 
-DOMAINS = DomainIds("test_ros_bridge_node")
 STARTUP = 40.0
 TREX = SHARED_TRACKING / "trex_sunbleak1024" / "window_fish0-39_frames0-1999"
 IDT = SHARED_TRACKING / "idtrackerai_trajectorytools" / "test_trajectories_idtrackerai.npy"
@@ -93,9 +92,9 @@ def cases(files: Path) -> dict[str, tuple]:
 
 
 @pytest.fixture(scope="module")
-def replay(files):
+def replay(files, ros_domains):
     """Every format replayed by its own bridge process, all in one domain."""
-    domain = DOMAINS.next()
+    domain = ros_domains.next()
     procs = []
     with Probe(domain) as probe:
         try:
@@ -197,13 +196,12 @@ def test_unreadable_files_are_an_error_status_not_a_crash(replay):
     assert all(p.alive() for p in procs)
 
 
-def test_live_tracker_points_and_poses_are_calibrated_counted_and_relayed(tmp_path):
+def test_live_tracker_points_and_poses_are_calibrated_counted_and_relayed(tmp_path, ros_domain):
     cal = tmp_path / "cal.yaml"
     cal.write_text("type: scale_offset\nscale: 0.01\noffset: [0.0, 3.0]\nflip_y: true\n"
                    "tank_size: 3.0\n")
-    domain = DOMAINS.next()
-    with NodeProcess("jelly_analysis_node.ros.bridge_node", domain,
-                     ["-p", f"calibration_file:={cal}"]) as proc, Probe(domain) as probe:
+    with NodeProcess("jelly_analysis_node.ros.bridge_node", ros_domain,
+                     ["-p", f"calibration_file:={cal}"]) as proc, Probe(ros_domain) as probe:
         out = probe.collect(PointCloud2, topics.OBSERVED_AGENTS, qos.SENSOR_QOS)
         poses_out = probe.collect(PoseArray, topics.OBSERVED_POSES, qos.SENSOR_QOS)
         diag = probe.collect(DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS_QOS)

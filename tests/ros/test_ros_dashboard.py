@@ -4,7 +4,7 @@ and the live jelly-dashboard node hold the expected entities with the run's valu
 from __future__ import annotations
 
 import numpy as np
-from ros_helpers import DomainIds, NodeProcess, Probe
+from ros_helpers import NodeProcess, Probe
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, PointCloud2
 from std_srvs.srv import SetBool
@@ -13,10 +13,8 @@ from jelly_analysis_node.statistics import SwarmStatistics, TankGeometry
 from jelly_analysis_node.viz.rerun_log import RrdWriter, read_recording
 from jelly_msgs_py import conversions as cv
 from jelly_msgs_py import qos, topics
-from jelly_sim_node import params
 from jelly_sim_node.simulation import Simulation
 
-DOMAINS = DomainIds("test_ros_dashboard")
 STARTUP = 30.0
 SCENE = ("/tank", "/tank/walls", "/tank/outline", "/tank/tracer", "/tank/flow",
          "/tank/sim/agents", "/tank/sim/headings", "/events")
@@ -27,9 +25,8 @@ def rows(rec, entity, component):
     return [(t, c[component]) for t, c in rec[entity] if t is not None and component in c]
 
 
-def test_batch_recording_holds_the_scene_and_the_metrics(tmp_path):
-    cfg = params.Config().updated({"agents.n": 64})
-    sim = Simulation(cfg)
+def test_batch_recording_holds_the_scene_and_the_metrics(tmp_path, small_config):
+    sim = Simulation(small_config)
     frames = []
 
     class Keep:
@@ -59,14 +56,14 @@ def test_batch_recording_holds_the_scene_and_the_metrics(tmp_path):
     np.testing.assert_array_equal(level, np.rint(np.clip(frames[-1].tracer, 0, 1) * 255))
 
 
-def test_dashboard_node_records_the_live_twin(tmp_path):
-    domain = DOMAINS.next()
+def test_dashboard_node_records_the_live_twin(tmp_path, ros_domain):
     path = tmp_path / "live.rrd"
-    with NodeProcess("jelly_sim_node.ros.sim_node", domain,
+    with NodeProcess("jelly_sim_node.ros.sim_node", ros_domain,
                      ["-p", "real_time_factor:=2.0", "-p", "stop_time:=4.0",
                       "-p", "start_paused:=true"]), \
-            NodeProcess("jelly_analysis_node.ros.dashboard_node", domain, args=["--save", str(path)]) as dash, \
-            Probe(domain) as probe:
+            NodeProcess("jelly_analysis_node.ros.dashboard_node", ros_domain,
+                        args=["--save", str(path)]) as dash, \
+            Probe(ros_domain) as probe:
         sim_agents = probe.collect(PointCloud2, topics.SIM_AGENTS, qos.SENSOR_QOS)
         clock = probe.collect(Clock, topics.CLOCK, qos.CLOCK_QOS,
                               lambda m: cv.stamp_to_sec(m.clock))

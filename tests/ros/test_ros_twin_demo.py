@@ -6,18 +6,19 @@ from __future__ import annotations
 import subprocess
 import sys
 
-from ros_helpers import DOMAIN_BLOCKS, REPO, ros_env
+from ros_helpers import ros_env
 
 from jelly_analysis_node.viz.rerun_log import read_recording
 
 
-def test_the_twin_demo_runs_and_writes_recording_snapshot_and_summary(tmp_path):
-    domain = DOMAIN_BLOCKS["test_ros_twin_demo"]
+def test_the_twin_demo_runs_and_writes_recording_snapshot_and_summary(tmp_path, ros_domain,
+                                                                     repo_root):
     out = tmp_path / "demo"
     done = subprocess.run(
         [sys.executable, "-m", "jelly_sim_node.apps.twin_demo", "--out", str(out), "--duration", "6",
-         "--real-time-factor", "3", "--domain", str(domain)],
-        env=ros_env(domain), cwd=REPO, capture_output=True, text=True, timeout=150, check=False)
+         "--real-time-factor", "3", "--domain", str(ros_domain)],
+        env=ros_env(ros_domain), cwd=repo_root, capture_output=True, text=True, timeout=150,
+        check=False)
     assert done.returncode == 0, done.stdout + done.stderr
     text = done.stdout
     assert "6.0 s simulated" in text and "simulation (grid 1, quiescent)" in text

@@ -8,7 +8,6 @@ import xarray as xr
 
 from jelly_sim_node.apps import cli
 
-FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "before_restructure"
 SMALL = ["--set", "agents.n=48", "--set", "tank.size=15", "--set", "tank.cells=21",
          "--set", "agents.init_box=13", "--set", "output.interval=3", "--set", "eps_phi0=0.64",
          "--seed", "3", "--duration", "30", "--quiet"]
@@ -33,22 +32,27 @@ def _same(made: Path, before: Path) -> None:
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
+def before(repo_root) -> Path:
+    """The files made before the restructure."""
+    return repo_root / "tests" / "fixtures" / "before_restructure"
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory, config_dir):
     out = tmp_path_factory.mktemp("runs")
-    root = Path(__file__).resolve().parents[2]
     for name, extra in RUNS.items():
-        assert cli.main(["run", str(root / "config" / "grid1_quiescent.yaml"), *SMALL, *extra,
+        assert cli.main(["run", str(config_dir / "grid1_quiescent.yaml"), *SMALL, *extra,
                          "--out", str(out / name)]) == 0
     return out
 
 
 @pytest.mark.parametrize("name", sorted(RUNS))
-def test_run_files_keep_their_bits(runs, name):
-    _same(runs / name, FIXTURES / name)
+def test_run_files_keep_their_bits(runs, before, name):
+    _same(runs / name, before / name)
 
 
-def test_metrics_file_keeps_its_bits(runs, monkeypatch):
+def test_metrics_file_keeps_its_bits(runs, before, monkeypatch):
     monkeypatch.chdir(runs)  # the metrics name their run files as given
     assert cli.main(["analyze", "quiescent.nc", "uniform.nc", *ANALYSIS,
                      "--out", "metrics.nc"]) == 0
-    _same(runs / "metrics.nc", FIXTURES / "metrics.nc")
+    _same(runs / "metrics.nc", before / "metrics.nc")
