@@ -5,7 +5,8 @@ Four nodes, each its own process, on one fresh ``ROS_DOMAIN_ID`` with
 
 - ``jelly_sim_node``: the grid-1 quiescent scenario (30 m tank, 256 agents), at
   ``--real-time-factor`` (5), pausing at ``--duration`` (60 s) of simulated time;
-- ``jelly_bridge_node``: replays the bundled TRex recording ``data/trex_demo`` (40 sunbleak,
+- ``jelly_bridge_node``: replays the TRex recording the package ships (``TREX_DEMO`` of
+  :mod:`jelly_analysis_node.data`, the checkout's ``data/trex_demo``: 40 sunbleak,
   Walter & Couzin 2021, CC BY 4.0, see its ATTRIBUTION.md) on the simulation's /clock, every
   4th frame (10 fps), looping; its uncalibrated TRex units are fitted into the 30 m tank
   (uniform scale, 1 m from the walls, image y flipped);
@@ -34,10 +35,9 @@ from pathlib import Path
 
 import numpy as np
 
+from jelly_analysis_node.data import TREX_DEMO
 from jelly_msgs_py.processes import local_ros_env, stop_process
 
-REPO = Path(__file__).resolve().parents[4]
-TREX_DEMO = REPO / "data" / "trex_demo"
 DOMAIN_RANGE = (160, 190)  # the demo's block of domain ids (tests use 110-159, benchmarks 190+)
 SUMMARY_METRICS = ("R", "hex", "mean_cluster_size", "cluster_size_p95", "tracer_ratio",
                    "n_agents", "n_missing")
@@ -54,9 +54,8 @@ class Child:
         self.log_path = log_dir / f"{name}.log"
         self.log = open(self.log_path, "w")  # noqa: SIM115 - open for the process's life
         self.proc = subprocess.Popen([sys.executable, "-m", module, *args, "--ros-args",
-                                      *ros_args], env=local_ros_env(domain), cwd=REPO,
-                                     stdout=self.log,
-                                     stderr=subprocess.STDOUT)
+                                      *ros_args], env=local_ros_env(domain),
+                                     stdout=self.log, stderr=subprocess.STDOUT)
 
     def alive(self) -> bool:
         return self.proc.poll() is None
@@ -199,7 +198,7 @@ def summary(monitor: Monitor, wall: float, duration: float, domain: int) -> str:
         lines.append("    mean over the second half: "
                      + ", ".join(f"{k} {_fmt(means[k])}" for k in SUMMARY_METRICS[:5]))
     lines.append("    observed data: TRex sunbleak recording, Walter & Couzin (2021) eLife "
-                 "10:e64000, CC BY 4.0; subset, see data/trex_demo/ATTRIBUTION.md")
+                 f"10:e64000, CC BY 4.0; subset, see {TREX_DEMO / 'ATTRIBUTION.md'}")
     comp = monitor.series["comparison"]
     if comp:
         t, last = comp[-1]
