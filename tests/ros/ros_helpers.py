@@ -48,6 +48,7 @@ SHARED_TRACKING = (REPO / ".." / "shared" / "data" / "tracking").resolve()
 
 #: First domain id of each test module's block of ten.
 DOMAIN_BLOCKS = {
+    "test_installed_package": 100,
     "test_ros_sim_node": 110,
     "test_ros_analysis_node": 120,
     "test_ros_bridge_node": 130,
