@@ -22,7 +22,7 @@ from jelly_msgs_py import qos, topics
 from jelly_msgs_py.processes import stop_process
 
 DOMAINS = DomainIds("test_installed_package")
-STARTUP = 90.0  # [s] the installed copy compiles its kernels once (2 shared cores)
+STARTUP = 60.0  # [s] bound on a node start-up, its kernels compiled (2 shared cores)
 
 
 @dataclass
@@ -86,7 +86,13 @@ def installed(tmp_path_factory) -> Installed:
     (site / "shared_venv.pth").write_text("".join(f"{p}\n" for p in shared))
     run_dir = root / "run"
     run_dir.mkdir()
-    return Installed(venv, site, run_dir, root / "numba")
+    installed = Installed(venv, site, run_dir, root / "numba")
+    # The installed copy compiles its kernels once, here (one output interval, 50 steps),
+    # rather than inside the bounds of the nodes below.
+    done = installed.run([str(venv / "bin" / "jelly-sim"), "run", "--duration", "0.5", "--out",
+                          "warm_up.nc", "--quiet"], DOMAINS.next(), 600)
+    assert done.returncode == 0 and (run_dir / "warm_up.nc").is_file(), done.stderr
+    return installed
 
 
 def test_the_fresh_venv_imports_the_installed_copy_with_its_data(installed):
@@ -116,7 +122,7 @@ def test_the_installed_twin_demo_runs_on_the_packaged_tracking_sample(installed)
     out = installed.run_dir / "demo"
     done = installed.run([str(installed.venv / "bin" / "jelly-twin-demo"), "--out", "demo",
                           "--duration", "4", "--real-time-factor", "2", "--domain", str(domain)],
-                         domain, 150 + STARTUP)
+                         domain, 150)
     logs = "".join(f"\n--- {p.name}\n{p.read_text(errors='replace')}"
                    for p in sorted((out / "logs").glob("*.log")))
     assert done.returncode == 0, done.stdout + done.stderr + logs
