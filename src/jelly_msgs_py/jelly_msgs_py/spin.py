@@ -11,12 +11,12 @@ from rclpy.node import Node
 
 
 def spin_until_shutdown(make_node: Callable[[], Node], args: list[str] | None = None, *,
-                        init: bool = True, on_close: Callable[[Node], None] | None = None) -> None:
-    """Init rclpy (unless ``init`` is False), build the node, spin it until SIGINT/SIGTERM or
-    an external shutdown, then clean up (``on_close(node)`` first). Exceptions raised while
+                        on_close: Callable[[Node], None] | None = None) -> None:
+    """Every node's ``main()``, the ros2/demos pattern for Jazzy, whose ``rclpy.init`` is no
+    context manager: init rclpy with ``args``, build the node, spin it until SIGINT/SIGTERM
+    or an external shutdown, then clean up (``on_close(node)`` first). Exceptions raised while
     building the node propagate after the clean-up."""
-    if init:
-        rclpy.init(args=args)
+    rclpy.init(args=args)
     node = None
     try:
         node = make_node()
