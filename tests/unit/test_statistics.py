@@ -14,6 +14,8 @@ from jelly_analysis_node.statistics import (
     FrameNeighbours,
     SwarmStatistics,
     TankGeometry,
+    cluster_labels,
+    default_cluster_radius,
     density_map,
     find_clusters,
     hexatic_order,
@@ -137,6 +139,34 @@ def test_clusters_of_a_hand_built_configuration():
     labels = SwarmStatistics(TANK, cluster_radius=r_c).compute(points).cluster_labels
     assert set(labels[:4]) == {0} and labels[4] == labels[5] == 1
     assert len(set(labels[6:])) == 3
+
+
+def test_cluster_labels_of_a_frame_are_the_labels_of_its_statistics():
+    """The one labelling rule: the pictures' labels are FrameMetrics.cluster_labels, lost
+    tracks -1, on a Poisson swarm with real clusters and on a hand-built frame."""
+    rng = np.random.default_rng(5)
+    points = rng.uniform(30, 60, (600, 2))
+    points[[3, 50, 400]] = np.nan
+    labels, sizes = cluster_labels(points, 1.0)
+    metrics = SwarmStatistics(TANK, cluster_radius=1.0).compute(points)
+    np.testing.assert_array_equal(labels, metrics.cluster_labels)
+    assert (labels[[3, 50, 400]] == -1).all()
+    np.testing.assert_array_equal(np.bincount(labels[labels >= 0]), sizes)
+    assert (np.diff(sizes) <= 0).all() and sizes[0] > 5  # largest first, real clusters
+    assert np.bincount(sizes).tolist() == metrics.cluster_size_counts.tolist()
+    frame = np.array([[10.0, 10.0], [10.3, 10.0], [10.6, 10.0], [20.0, 20.0], [20.3, 20.0],
+                      [5.0, 25.0], [np.nan, np.nan], [15.0, 15.0]])
+    labels, sizes = cluster_labels(frame, 0.5)
+    assert labels.tolist() == [0, 0, 0, 1, 1, 2, -1, 3] and sizes.tolist() == [3, 2, 1, 1]
+    labels, sizes = cluster_labels(np.empty((0, 2)), 0.5)
+    assert labels.size == 0 and sizes.size == 0
+
+
+def test_default_cluster_radius_is_the_papers_grid_1_value_up_to_60_m_and_grid_2_above():
+    assert default_cluster_radius(30.0) == 0.5
+    assert default_cluster_radius(60.0) == 0.5
+    assert default_cluster_radius(60.01) == 1.0
+    assert default_cluster_radius(90.0) == 1.0
 
 
 @pytest.mark.parametrize("method", ["nearest", "delaunay"])

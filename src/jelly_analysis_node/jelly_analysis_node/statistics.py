@@ -29,6 +29,8 @@ Measures (positions in metres, tank origin south-west):
   paper's first moment of rho_c); ``mean_cluster_size_per_agent`` = sum K^2 / sum K, the size of
   the cluster a randomly picked agent belongs to; ``cluster_size_p95``: the smallest K with at
   least 95 % of the clusters of size <= K (the inverted-CDF percentile of rho_c).
+  R_c by default follows the tank (:func:`default_cluster_radius`); :func:`cluster_labels`
+  gives one frame's agents their cluster labels, the one rule every picture colours by.
 - ``density``: agents per cell divided by the cell area [1/m^2], on the tank grid.
 
 Bad input: agents with a non-finite coordinate (lost tracks) are excluded and counted in
@@ -60,6 +62,13 @@ from scipy.spatial import Delaunay, QhullError, cKDTree
 N_NEAREST = 6  # n of R_n
 M_NEAREST = 24  # m of Hex_m
 HEXATIC_SYMMETRY = 6
+#: The paper's R_c [m]: 0.5 m in its 30 m tank (grid 1), 1 m in its 90 m tank (grid 2).
+GRID1_CLUSTER_RADIUS = 0.5
+GRID2_CLUSTER_RADIUS = 1.0
+LARGEST_GRID1_TANK = 60.0  # [m] tanks up to this edge take the grid-1 R_c, larger ones grid 2's
+#: :func:`default_cluster_radius` in words, for help texts.
+DEFAULT_CLUSTER_RADIUS_RULE = (f"{GRID1_CLUSTER_RADIUS:g} m for tanks up to "
+                               f"{LARGEST_GRID1_TANK:g} m, {GRID2_CLUSTER_RADIUS:g} m above")
 
 #: The per-frame series: name -> (unit, long name). Used for NetCDF output and plots.
 SERIES: dict[str, tuple[str, str]] = {
@@ -455,6 +464,10 @@ class Clusters:
     sizes: np.ndarray
     size_counts: np.ndarray
 
+    def agent_labels(self, neighbours: FrameNeighbours) -> np.ndarray:
+        """(N,) each agent's label in input row order, -1 for lost tracks."""
+        return neighbours.to_agents(self.labels, fill=-1)
+
     @property
     def n_clusters(self) -> int:
         return int(self.sizes.size)
@@ -507,6 +520,28 @@ def find_clusters(neighbours: FrameNeighbours, cluster_radius: float,
     relabel[rank] = np.arange(n_clusters)
     sizes = sizes[rank]
     return Clusters(relabel[labels], sizes, np.bincount(sizes))
+
+
+def default_cluster_radius(tank_size: float) -> float:
+    """R_c [m] when none is given, by the tank edge ``tank_size`` [m]: the paper's grid-1
+    0.5 m for tanks up to 60 m, its grid-2 1 m for larger ones."""
+    return GRID1_CLUSTER_RADIUS if tank_size <= LARGEST_GRID1_TANK else GRID2_CLUSTER_RADIUS
+
+
+def cluster_labels(positions: np.ndarray, cluster_radius: float
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The clusters of one frame by agent, for pictures: (N,) labels in input row order
+    (links shorter than ``cluster_radius`` [m], 0 the largest cluster, -1 a lost track: the
+    ``FrameMetrics.cluster_labels`` of the same frame) and (C,) the cluster sizes, largest
+    first.
+
+    Args:
+        positions: (N, 2) agent positions [m]; NaN rows are lost tracks.
+    """
+    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    neighbours = FrameNeighbours(positions, k_nearest=1)
+    clusters = find_clusters(neighbours, cluster_radius)
+    return clusters.agent_labels(neighbours), clusters.sizes
 
 
 def tracer_at(points: np.ndarray, tracer: np.ndarray, tank: TankGeometry) -> np.ndarray:
@@ -604,8 +639,8 @@ class SwarmStatistics:
             ratio and the density map, may be None for positions alone.
         n_nearest: n of R_n (default 6).
         m_nearest: m of Hex_m (default 24).
-        cluster_radius: R_c [m], links shorter than this join clusters (default 0.5 m,
-            the paper's grid 1; 1 m on grid 2).
+        cluster_radius: R_c [m], links shorter than this join clusters (default the
+            paper's grid-1 0.5 m; :func:`default_cluster_radius` gives it by tank size).
         voronoi: also compute R and Hex over the Delaunay neighbours (one triangulation).
         overlap: triangulate on a helper thread during the nearest-neighbour query (see
             `FrameNeighbours`); False keeps every frame on the calling thread.
@@ -618,7 +653,7 @@ class SwarmStatistics:
     """
 
     def __init__(self, tank: TankGeometry | None = None, *, n_nearest: int = N_NEAREST,
-                 m_nearest: int = M_NEAREST, cluster_radius: float = 0.5,
+                 m_nearest: int = M_NEAREST, cluster_radius: float = GRID1_CLUSTER_RADIUS,
                  voronoi: bool = True, overlap: bool = True) -> None:
         if n_nearest < 1 or m_nearest < 1:
             raise ValueError(f"n_nearest and m_nearest must be >= 1, got {n_nearest}, "
@@ -673,7 +708,7 @@ class SwarmStatistics:
             cluster_size_p95=clusters.size_p95,
             mean_nearest_distance=_nanmean(nb.nearest_distance),
             cluster_size_counts=clusters.size_counts,
-            cluster_labels=nb.to_agents(clusters.labels, -1),
+            cluster_labels=clusters.agent_labels(nb),
             mean_square_distance=nb.to_agents(r2),
             bond_order=nb.to_agents(psi, np.nan + 0j),
             mean_square_distance_voronoi=r2_vor, bond_order_voronoi=psi_vor, tracer_at_agents=at_agents, density=density)

@@ -49,13 +49,13 @@ from rclpy.node import Node
 from sensor_msgs.msg import Image, JointState, PointCloud2
 
 from jelly_analysis_node import comparison
-from jelly_analysis_node.analyze import default_cluster_radius
 from jelly_analysis_node.statistics import (
     M_NEAREST,
     N_NEAREST,
     SERIES,
     SwarmStatistics,
     TankGeometry,
+    default_cluster_radius,
 )
 from jelly_msgs_py import conversions as cv
 from jelly_msgs_py import qos, topics

@@ -1,6 +1,6 @@
 """Rerun recordings of the jelly twin: one entity layout and blueprint for the live dashboard
-(``jelly_analysis_node.ros.dashboard_node``, fed by ROS messages) and for batch runs (`RrdWriter`, fed by
-`Simulation` frames through ``Simulation.run(writers=[...])``).
+(``jelly_analysis_node.ros.dashboard_node``, fed by ROS messages) and for batch runs
+(`RrdWriter`, fed by `Simulation` frames through ``Simulation.run(writers=[...])``).
 
 The scene is 3-D in the ROS convention (``RIGHT_HAND_Z_UP``): the tank frame ``jelly_tank``,
 origin at the south-west corner, x east, y north, metres, seen from above. Rerun's 2-D views
@@ -16,11 +16,11 @@ Entities:
 - ``/tank/tracer``: ``GridMap`` heat map of phi, 8 bit: 0..``tracer_scale`` -> 0..255, Viridis.
 - ``/tank/flow``: ``Arrows3D`` of the cell-centred flow (u, v) times ``flow_scale`` [s]
   (only cells where the flow is not zero).
-- ``/tank/sim/agents``, ``/tank/observed/agents``: ``Points3D``; colour = cluster (clusters of
-  two or more agents take a palette colour by rank, cluster 0 the largest; single agents are
-  grey), ``class_ids`` = cluster label. Observed agents with unknown (NaN) positions are not
-  drawn (the bridge reports them on /diagnostics). ``.../headings``: ``Arrows3D`` along theta
-  (only where theta is known).
+- ``/tank/sim/agents``, ``/tank/observed/agents``: ``Points3D``; colour = cluster (the
+  colours of :mod:`.palette`, as in the figures: clusters of two or more agents by label,
+  cluster 0 the largest; single agents grey), ``class_ids`` = cluster label. Observed agents
+  with unknown (NaN) positions are not drawn (the bridge reports them on /diagnostics).
+  ``.../headings``: ``Arrows3D`` along theta (only where theta is known).
 - ``/metrics/<name>/sim`` and ``/metrics/<name>/observed``: ``Scalars``, one plot per metric
   with both streams; ``/comparison/<name>``: sim-vs-observed values. NaN values are skipped.
 - ``/events``: ``TextLog`` (resets, parameter changes, warnings).
@@ -43,52 +43,25 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from jelly_analysis_node.statistics import (
+    SERIES,
+    SwarmStatistics,
+    TankGeometry,
+    cluster_labels,
+    default_cluster_radius,
+)
+from jelly_analysis_node.viz.palette import STREAM_COLOURS, cluster_colours
+
 TIMELINE = "sim_time"
 APPLICATION_ID = "jelly_twin"
 STREAMS = ("sim", "observed")
-STREAM_COLORS = {"sim": (31, 119, 180), "observed": (255, 127, 14)}
-SINGLE_AGENT_COLOR = (170, 170, 170)
-WALL_COLOR = (60, 60, 60, 255)
-# Cluster colours by rank (tab10 without the grey and the two stream colours).
-CLUSTER_PALETTE = np.array([(214, 39, 40), (44, 160, 44), (148, 103, 189), (140, 86, 75),
-                            (227, 119, 194), (188, 189, 34), (23, 190, 207), (255, 187, 120),
-                            (152, 223, 138), (197, 176, 213)], dtype=np.uint8)
+WALL_COLOUR = (60, 60, 60, 255)
 #: Metrics given their own plot in the blueprint (the rest go into tabs).
 MAIN_METRICS = ("R", "hex", "mean_cluster_size", "tracer_ratio")
+#: Every metric the analysis publishes, so that the blueprint is complete from the start.
+KNOWN_METRICS = (*MAIN_METRICS, *(k for k in SERIES if k not in MAIN_METRICS),
+                 "mean_nearest_distance", "tracer_time")
 AGENT_Z = 0.05  # [m] agents drawn just above the grid maps
-
-
-def _known_metric_names() -> list[str]:
-    """The analysis library's per-frame series (so the blueprint is complete from the start)."""
-    try:
-        from jelly_analysis_node.statistics import SERIES
-    except ImportError:  # pragma: no cover - the analysis package is part of this project
-        return list(MAIN_METRICS)
-    return [*MAIN_METRICS, *(k for k in SERIES if k not in MAIN_METRICS),
-            "mean_nearest_distance", "tracer_time"]
-
-
-def cluster_labels(positions: np.ndarray, cluster_radius: float) -> np.ndarray:
-    """(N,) cluster label per agent, 0 the largest cluster, -1 for NaN positions
-    (links shorter than ``cluster_radius`` [m], as in the analysis library)."""
-    from jelly_analysis_node.statistics import FrameNeighbours, find_clusters
-
-    neighbours = FrameNeighbours(np.asarray(positions, dtype=np.float64), k_nearest=1)
-    clusters = find_clusters(neighbours, cluster_radius)
-    return neighbours.to_agents(clusters.labels, -1)
-
-
-def cluster_colors(labels: np.ndarray) -> np.ndarray:
-    """(N, 3) uint8 colours: palette by cluster rank for clusters of >= 2 agents, grey for
-    single agents and unknown labels."""
-    labels = np.asarray(labels, dtype=np.int64)
-    colors = np.tile(np.array(SINGLE_AGENT_COLOR, dtype=np.uint8), (labels.size, 1))
-    valid = labels >= 0
-    if valid.any():
-        sizes = np.bincount(labels[valid])
-        grouped = valid & (sizes[np.where(valid, labels, 0)] >= 2)
-        colors[grouped] = CLUSTER_PALETTE[labels[grouped] % len(CLUSTER_PALETTE)]
-    return colors
 
 
 def blueprint(tank_size: float, metric_names: Iterable[str] = MAIN_METRICS) -> rrb.Blueprint:
@@ -130,7 +103,8 @@ class TwinLogger:
         tracer_scale: phi mapped to the top of the colour map (default 1, phi's upper bound).
         flow_scale: arrow length per speed [s] (default: 10 cell edges per m/s).
         cluster_radius: R_c [m] for the cluster colours when no labels are given
-            (default from the tank size, as the analysis node: 0.5 m up to 60 m, else 1 m).
+            (default :func:`~jelly_analysis_node.statistics.default_cluster_radius` of the
+            tank size, as the analysis node).
     """
 
     def __init__(self, recording: rr.RecordingStream, *, tracer_scale: float = 1.0,
@@ -147,7 +121,7 @@ class TwinLogger:
         self._geometry_key: tuple | None = None
         self._origin = (0.0, 0.0)
         self._series_named: set[str] = set()
-        self._metric_names: list[str] = _known_metric_names()
+        self._metric_names: list[str] = list(KNOWN_METRICS)
         self._blueprint_sent_for: tuple | None = None
         self.rec.log("/tank", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
 
@@ -189,7 +163,7 @@ class TwinLogger:
         self.dx = float(dx)
         self.tank_size = float(max(nx, ny) * dx)
         rgba = np.zeros((ny, nx, 4), dtype=np.uint8)
-        rgba[solid] = WALL_COLOR
+        rgba[solid] = WALL_COLOUR
         ox, oy = float(origin[0]), float(origin[1])
         self.rec.log("/tank/walls", rr.GridMap(
             data=np.flipud(rgba).tobytes(),
@@ -214,10 +188,10 @@ class TwinLogger:
             self.rec.send_blueprint(blueprint(self.tank_size, self._metric_names))
             self._blueprint_sent_for = key
 
-    def _default_cluster_radius(self) -> float:
+    def _cluster_radius(self) -> float:
         if self.cluster_radius is not None:
             return float(self.cluster_radius)
-        return 0.5 if (self.tank_size or 30.0) <= 60.0 else 1.0
+        return default_cluster_radius(self.tank_size or 30.0)
 
     def _radius(self) -> float:
         return 0.005 * (self.tank_size or 30.0)
@@ -265,19 +239,19 @@ class TwinLogger:
             raise ValueError(f"stream must be one of {STREAMS}, got {stream!r}")
         p = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
         if labels is None:
-            labels = cluster_labels(p, self._default_cluster_radius()) if len(p) else \
+            labels = cluster_labels(p, self._cluster_radius())[0] if len(p) else \
                 np.empty(0, np.int64)
         labels = np.asarray(labels, dtype=np.int64)
         ok = np.isfinite(p).all(axis=1)
-        colors = cluster_colors(labels)[ok]
+        colours = cluster_colours(labels)[ok]
         if stream == "observed":  # observed agents keep their stream colour, tinted by cluster
-            colors = ((colors.astype(np.uint16) + np.array(STREAM_COLORS["observed"])) // 2
-                      ).astype(np.uint8)
+            colours = ((colours.astype(np.uint16) + np.array(STREAM_COLOURS["observed"])) // 2
+                       ).astype(np.uint8)
         xyz = np.column_stack([p[ok], np.full(int(ok.sum()), AGENT_Z)])
         radius = self._radius()
         self._set_time(time)
         self.rec.log(f"/tank/{stream}/agents", rr.Points3D(
-            xyz, radii=radius, colors=colors, class_ids=np.maximum(labels[ok], 0)))
+            xyz, radii=radius, colors=colours, class_ids=np.maximum(labels[ok], 0)))
         th = None if theta is None else np.asarray(theta, dtype=np.float64)
         if th is not None and np.isfinite(th).any():
             head = ok & np.isfinite(th)
@@ -299,7 +273,7 @@ class TwinLogger:
         if new_names:
             self._metric_names.extend(new_names)
             self._send_blueprint()
-        self._log_scalars(f"/metrics/{{}}/{stream}", time, metrics, STREAM_COLORS[stream],
+        self._log_scalars(f"/metrics/{{}}/{stream}", time, metrics, STREAM_COLOURS[stream],
                           stream)
 
     def log_comparison(self, time: float, values: Mapping[str, float]) -> None:
@@ -369,7 +343,8 @@ class RrdWriter:
         path: the .rrd file (parents created).
         sim: the `Simulation` (for the tank geometry and the defaults).
         metrics: compute and log the swarm statistics of every frame.
-        cluster_radius: R_c [m] (default: 0.5 m up to a 60 m tank, else 1 m).
+        cluster_radius: R_c [m] (default
+            :func:`~jelly_analysis_node.statistics.default_cluster_radius` of the tank size).
         connect: also stream to a viewer at this gRPC URL ("" = default URL).
     """
 
@@ -379,7 +354,7 @@ class RrdWriter:
         self.path = Path(path)
         grid = sim.grid
         if cluster_radius is None:
-            cluster_radius = 0.5 if grid.size <= 60.0 else 1.0
+            cluster_radius = default_cluster_radius(grid.size)
         self.logger = TwinLogger.open(save=self.path, connect=connect,
                                       cluster_radius=cluster_radius, tracer_scale=tracer_scale)
         self.logger.log_tank(grid.solid, grid.dx, time=0.0)
@@ -387,8 +362,6 @@ class RrdWriter:
                                    f"config {sim.cfg.to_json()}")
         self.statistics = None
         if metrics:
-            from jelly_analysis_node.statistics import SwarmStatistics, TankGeometry
-
             self.statistics = SwarmStatistics(TankGeometry(grid.size, grid.solid),
                                               cluster_radius=cluster_radius)
         self._flow_logged = False

@@ -635,6 +635,7 @@ def run_task(task: Task) -> dict[str, Any]:
     for key, value in WORKER_ENV.items():
         os.environ.setdefault(key, value)
     from jelly_analysis_node import analyze as an
+    from jelly_analysis_node.statistics import default_cluster_radius
     from jelly_sim_node.apps.cli import run_to_file
 
     run_path, metrics_path = Path(task.run_file), Path(task.metrics_file)
@@ -656,7 +657,7 @@ def run_task(task: Task) -> dict[str, Any]:
     with an.open_run(run_path) as ds:
         cluster_radius = a["cluster_radius"]
         if cluster_radius is None:
-            cluster_radius = an.default_cluster_radius(an.run_tank(ds, str(run_path)).size)
+            cluster_radius = default_cluster_radius(an.run_tank(ds, str(run_path)).size)
         view = ds.isel(time=slice(None, None, a["stride"])) if a["stride"] > 1 else ds
         density_window = tuple(a["density_window"]) if a["density_window"] else None
         series = an.analyze_run(view, source=str(run_path), cluster_radius=cluster_radius,
@@ -780,6 +781,7 @@ def aggregate(sweep: Sweep, out: str | Path, log: Callable[[str], None] | None =
 
     from jelly_analysis_node import analyze as an
     from jelly_analysis_node import timeseries as ts
+    from jelly_analysis_node.statistics import default_cluster_radius
 
     out = Path(out).resolve()
     log = log or (lambda line: None)
@@ -800,7 +802,7 @@ def aggregate(sweep: Sweep, out: str | Path, log: Callable[[str], None] | None =
         loaded = [read_task_file(t.metrics_file) for t in ready]
         runs = [r for r, _, _ in loaded]
         attrs = [x for _, _, x in loaded]
-        r_c = cluster_radius if cluster_radius is not None else an.default_cluster_radius(
+        r_c = cluster_radius if cluster_radius is not None else default_cluster_radius(
             runs[0].tank.size)
         metrics = an.combine_runs(runs, cluster_radius=r_c, csd_window=a.csd_window,
                                   smoothing_window=a.smoothing_window,

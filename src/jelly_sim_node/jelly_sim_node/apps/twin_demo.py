@@ -223,12 +223,9 @@ def summary(monitor: Monitor, wall: float, duration: float, domain: int) -> str:
 
 def snapshot(monitor: Monitor, path: Path) -> Path | None:
     """PNG: tracer, walls, simulated agents by cluster, observed agents; metric series."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from jelly_analysis_node.viz.rerun_log import cluster_colors, cluster_labels
+    from jelly_analysis_node.figures.canvas import new_figure, save_figure
+    from jelly_analysis_node.statistics import cluster_labels, default_cluster_radius
+    from jelly_analysis_node.viz.palette import STREAM_COLOURS, as_floats, cluster_colours
 
     cv = monitor.cv
     tank_msg, tracer_msg = monitor.latest.get("tank"), monitor.latest.get("tracer")
@@ -237,8 +234,8 @@ def snapshot(monitor: Monitor, path: Path) -> Path | None:
         return None
     tank = cv.occupancy_to_tank(tank_msg)
     size = float(round(max(tank.size), 4))
-    fig, (ax, side) = plt.subplots(1, 2, figsize=(13, 6), dpi=110,
-                                   gridspec_kw={"width_ratios": [1.1, 1]})
+    fig = new_figure(13, 6, layout="tight")
+    ax, side = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.1, 1]})
     extent = (0, size, 0, size)
     if tracer_msg is not None:
         tracer = np.ma.masked_where(tank.solid, cv.image_to_grid(tracer_msg))
@@ -248,9 +245,9 @@ def snapshot(monitor: Monitor, path: Path) -> Path | None:
     ax.imshow(np.ma.masked_where(~tank.solid, np.ones(tank.solid.shape)), origin="lower",
               extent=extent, cmap="Greys", vmin=0, vmax=1.6)
     sim = cv.cloud_to_agents(sim_msg)
-    radius = 0.5 if size <= 60 else 1.0
-    colors = cluster_colors(cluster_labels(sim.positions, radius)) / 255.0
-    ax.scatter(sim.positions[:, 0], sim.positions[:, 1], s=9, c=colors, edgecolors="black",
+    labels, _ = cluster_labels(sim.positions, default_cluster_radius(size))
+    ax.scatter(sim.positions[:, 0], sim.positions[:, 1], s=9,
+               c=as_floats(cluster_colours(labels)), edgecolors="black",
                linewidths=0.3, label=f"simulated ({len(sim.ids)})")
     tick = 0.015 * size
     ax.quiver(sim.positions[:, 0], sim.positions[:, 1], np.cos(sim.theta) * tick,
@@ -259,12 +256,14 @@ def snapshot(monitor: Monitor, path: Path) -> Path | None:
         obs = cv.cloud_to_agents(obs_msg)
         ok = np.isfinite(obs.positions).all(axis=1)
         ax.scatter(obs.positions[ok, 0], obs.positions[ok, 1], s=28, marker="x",
-                   c="#ff7f0e", linewidths=1.2, label=f"observed ({int(ok.sum())})")
+                   c=[as_floats(STREAM_COLOURS["observed"])], linewidths=1.2,
+                   label=f"observed ({int(ok.sum())})")
     ax.set(xlim=(0, size), ylim=(0, size), xlabel="x [m]", ylabel="y [m]", aspect="equal",
            title=f"jelly twin at t = {cv.stamp_to_sec(sim_msg.header.stamp):.1f} s")
     ax.legend(loc="upper right", fontsize=8)
     twin = side.twinx()
-    for key, color in (("sim", "#1f77b4"), ("observed", "#ff7f0e")):
+    for key in ("sim", "observed"):
+        color = as_floats(STREAM_COLOURS[key])
         s = monitor.series[key]
         if s:
             t = [a for a, _ in s]
@@ -275,11 +274,7 @@ def snapshot(monitor: Monitor, path: Path) -> Path | None:
     twin.set_ylabel("mean cluster size <K>")
     side.legend(loc="upper left", fontsize=8)
     twin.legend(loc="upper right", fontsize=8)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=110)
 
 
 def build_parser() -> argparse.ArgumentParser:
