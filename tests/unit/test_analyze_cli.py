@@ -11,14 +11,9 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from jelly_analysis_node.analyze import (
-    PAPER_SERIES,
-    RunFileError,
-    analyze_runs,
-    main,
-    make_run_dataset,
-    register_cli,
-)
+from jelly_analysis_node.analyze import PAPER_SERIES, RunFileError, analyze_runs, make_run_dataset
+from jelly_sim_node.apps.analysis_commands import register_cli
+from jelly_sim_node.apps.cli import main
 
 SIZE, CELLS = 30.0, 41
 TIMES = np.arange(0.0, 40.0, 0.5)  # 80 frames

@@ -1,5 +1,6 @@
 """`jelly-sim figures`: every paper sweep's --quick variant runs on a loopback LocalCluster and
-its figure panels are drawn, non-empty; the panel helpers give known answers."""
+its figure panels are drawn, non-empty; the numbers the panels show give known answers, and the
+figures colour clusters as the dashboard does."""
 
 from __future__ import annotations
 
@@ -10,7 +11,11 @@ import pytest
 import xarray as xr
 from matplotlib.image import imread
 
-from jelly_analysis_node.figures import panels as fg
+from jelly_analysis_node.figures import analysis, canvas, panels, results
+from jelly_analysis_node.figures.maps import fig_clusters
+from jelly_analysis_node.statistics import cluster_labels
+from jelly_analysis_node.viz import palette
+from jelly_sim_node.apps import cli
 from jelly_sim_node.apps import sweep as sw
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -45,22 +50,23 @@ def quick_results(tmp_path_factory):
 
 def test_every_quick_variant_runs_to_complete_results(quick_results):
     assert set(quick_results) == set(EXPECTED)
-    for name, (results, report) in quick_results.items():
+    for name, (results_nc, report) in quick_results.items():
         assert report.ok, (name, report.failed)
-        with xr.open_dataset(results) as ds:
+        with xr.open_dataset(results_nc) as ds:
             assert ds["done"].values.all(), name
             assert ds.attrs["quick"] == 1
             assert np.isfinite(ds["R_min"].values).all(), name
 
 
 def test_figures_are_written_and_not_blank(quick_results, tmp_path):
-    for name, (results, _) in quick_results.items():
+    for name, (results_nc, _) in quick_results.items():
         notes: list[str] = []
-        written = fg.make_figures(results, tmp_path, log=notes.append, dpi=50)
-        panels = {p.stem.removeprefix(f"{name}_quick_") for p in written}
-        assert panels == EXPECTED[name], (name, panels, notes)
+        written = panels.make_figures(results_nc, tmp_path, log=notes.append, dpi=50)
+        drawn = {p.stem.removeprefix(f"{name}_quick_") for p in written}
+        assert drawn == EXPECTED[name], (name, drawn, notes)
         table = (tmp_path / f"{name}_quick_table.md").read_text()
-        assert table.count("\n| ") == len(xr.open_dataset(results)["point_label"].values.flat) + 1
+        points = len(xr.open_dataset(results_nc)["point_label"].values.flat)
+        assert table.count("\n| ") == points + 1
         for png in written:
             assert png.stat().st_size > 5_000, png
             image = imread(png)
@@ -69,43 +75,46 @@ def test_figures_are_written_and_not_blank(quick_results, tmp_path):
 
 
 def test_figures_cli_and_its_errors(quick_results, tmp_path, capsys):
-    results, _ = quick_results["exp1_eps_phi0"]
-    folder = Path(results).parent
-    assert fg.main([str(folder), "--out", str(tmp_path), "--panels", "summary", "csd",
-                    "--dpi", "50"]) == 0
+    results_nc, _ = quick_results["exp1_eps_phi0"]
+    folder = Path(results_nc).parent
+    assert cli.main(["figures", str(folder), "--out", str(tmp_path), "--panels", "summary",
+                     "csd", "--dpi", "50"]) == 0
     assert capsys.readouterr().out.count("wrote") == 2
-    assert fg.main([str(tmp_path / "nothing"), "--out", str(tmp_path)]) == 2
+    assert cli.main(["figures", str(tmp_path / "nothing"), "--out", str(tmp_path)]) == 2
     assert "no such results file" in capsys.readouterr().err
     flowless, _ = quick_results["exp1_sphi2_dphi"]
-    assert fg.main([str(flowless), "--out", str(tmp_path), "--panels", "flow"]) == 2
+    assert cli.main(["figures", str(flowless), "--out", str(tmp_path), "--panels",
+                     "flow"]) == 2
     assert "no flow" in capsys.readouterr().err
 
 
 def test_summary_marks_gamma_crit_and_selection_falls_back_to_the_nearest(quick_results):
-    results, _ = quick_results["exp2_gamma"]
-    ds = fg.open_results(results)
-    assert fg.hints(ds)["gamma_crit"] is True
-    fg.NOTES.clear()
-    sub = fg.select(ds, {"gamma": 0.0019})
-    assert float(sub["gamma"]) == 0.0016 and "nearest 0.0016" in fg.NOTES[0]
-    with pytest.raises(fg.FigureError, match="not in the sweep"):
-        fg.select(ds, {"gamma": 0.0019}, strict=True)
-    with pytest.raises(fg.FigureError, match="not an axis"):
-        fg.select(ds, {"eps": 1})
-    cfg = fg.point_config(ds.isel(gamma=0))
-    j = fg.tracer_rate(cfg, fg.fluid_area(ds))
+    results_nc, _ = quick_results["exp2_gamma"]
+    ds = results.open_results(results_nc)
+    assert results.hints(ds)["gamma_crit"] is True
+    notes: list[str] = []
+    sub = results.select(ds, {"gamma": 0.0019}, notes=notes)
+    assert float(sub["gamma"]) == 0.0016 and "nearest 0.0016" in notes[0]
+    with pytest.raises(results.FigureError, match="not in the sweep"):
+        results.select(ds, {"gamma": 0.0019}, strict=True)
+    with pytest.raises(results.FigureError, match="not an axis"):
+        results.select(ds, {"eps": 1})
+    cfg = results.point_config(ds.isel(gamma=0))
+    j = analysis.tracer_rate(cfg, analysis.fluid_area(ds))
     # J = C_phi N Omega / (2 pi A) on grid 2's fluid area (39 x 39 cells of 90/41 m)
     assert j == pytest.approx(0.00031 * 1024 * 7.54 / (2 * np.pi * (39 * 90 / 41) ** 2))
+    assert analysis.critical_gamma(cfg, analysis.fluid_area(ds)) == pytest.approx(
+        j / cfg["signaling"]["s_phi2"])
 
 
 def test_lognormal_fit_recovers_its_parameters():
     sizes = np.arange(1, 200)
-    rho = fg.lognormal_curve(sizes, 0.3, 0.45)
-    mu, sigma, amplitude = fg.lognormal_fit(sizes, rho)
+    rho = analysis.lognormal_curve(sizes, 0.3, 0.45)
+    mu, sigma, amplitude = analysis.lognormal_fit(sizes, rho)
     assert (mu, sigma) == pytest.approx((0.3, 0.45), rel=1e-6)
-    np.testing.assert_allclose(fg.lognormal_curve(sizes, mu, sigma, amplitude), rho,
+    np.testing.assert_allclose(analysis.lognormal_curve(sizes, mu, sigma, amplitude), rho,
                                rtol=1e-6)
-    mu, sigma, _ = fg.lognormal_fit(np.array([1, 2]), np.array([0.9, 0.1]))  # moments
+    mu, sigma, _ = analysis.lognormal_fit(np.array([1, 2]), np.array([0.9, 0.1]))  # moments
     assert mu == pytest.approx(0.1 * np.log(2)) and sigma > 0
 
 
@@ -117,7 +126,7 @@ def test_abs_vorticity_of_solid_body_rotation_is_twice_the_rate():
     u, v = -omega * (y - c), omega * (x - c)
     solid = np.zeros((n, n), dtype=bool)
     solid[0], solid[-1], solid[:, 0], solid[:, -1] = True, True, True, True
-    vort = fg.abs_vorticity(u, v, solid, dx)
+    vort = analysis.abs_vorticity(u, v, solid, dx)
     assert np.isnan(vort[solid]).all()
     np.testing.assert_allclose(vort[3:-3, 3:-3], 2 * omega)
 
@@ -125,12 +134,12 @@ def test_abs_vorticity_of_solid_body_rotation_is_twice_the_rate():
 def test_quick_time_resolved_csd_averages_to_every_windowed_csd(quick_results):
     """Fig. 3b against Fig. 3c: over the bins that tile a window (the quick runs' bins are
     single 0.5 s frames) the sample-weighted mean of csd_over_time is that window's csd."""
-    results, _ = quick_results["exp1_sphi2_dphi"]
-    ds = fg.open_results(results)
+    results_nc, _ = quick_results["exp1_sphi2_dphi"]
+    ds = results.open_results(results_nc)
     assert ds["csd_over_time"].dims == ("d_phi", "s_phi2", "csd_time", "cluster_size")
     assert ds["csd_time"].attrs["bin_width"] == pytest.approx(0.5)
     rho, samples = ds["csd_over_time"], ds["csd_time_samples"]
-    for name, (t0, t1) in fg._windows(ds).items():
+    for name, (t0, t1) in results.windows(ds).items():
         var = "csd" if name == "clustering" else f"csd_{name}"
         inside = (ds["csd_time"] >= t0) & (ds["csd_time"] <= t1)
         mean = (rho * samples).where(inside).sum("csd_time") / samples.where(inside).sum(
@@ -139,25 +148,77 @@ def test_quick_time_resolved_csd_averages_to_every_windowed_csd(quick_results):
                                    err_msg=var)
 
 
-def test_cluster_colours_follow_the_labels_of_find_clusters():
-    from jelly_analysis_node.statistics import FrameNeighbours, find_clusters
-
+def test_cluster_colours_follow_the_cluster_labels():
     frame = np.array([[10.0, 10.0], [10.3, 10.0], [10.6, 10.0],  # a cluster of 3
                       [20.0, 20.0], [20.3, 20.0],  # a pair
                       [5.0, 25.0], [np.nan, np.nan], [15.0, 15.0]])  # alone, lost, alone
-    labels, sizes = fg.cluster_labels(frame[:, 0], frame[:, 1], 0.5)
-    neighbours = FrameNeighbours(frame)
-    direct = find_clusters(neighbours, 0.5)
-    np.testing.assert_array_equal(labels, neighbours.to_agents(direct.labels, fill=-1))
-    np.testing.assert_array_equal(sizes, direct.sizes)
-    assert list(sizes) == [3, 2, 1, 1] and list(labels[:5]) == [0, 0, 0, 1, 1]
-    assert labels[6] == -1
-    colours = fg.cluster_colours(labels, sizes)
-    assert (colours[:3] == colours[0]).all() and (colours[3:5] == colours[3]).all()
-    assert not np.allclose(colours[0], colours[3])
+    labels, _ = cluster_labels(frame, 0.5)
+    colours = palette.cluster_colours(labels)
+    assert colours.dtype == np.uint8 and colours.shape == (8, 3)
+    assert (colours[:3] == palette.CLUSTER_COLOURS[0]).all()
+    assert (colours[3:5] == palette.CLUSTER_COLOURS[1]).all()
     for k in (5, 6, 7):  # solitary agents and the lost track: grey
-        np.testing.assert_allclose(colours[k], fg.SOLITARY_GREY)
-    assert not np.allclose(colours[:5], fg.SOLITARY_GREY)
+        assert tuple(colours[k]) == palette.SOLITARY_GREY
+    assert palette.in_clusters(labels).tolist() == [True] * 5 + [False] * 3
+    streams = {tuple(c) for c in palette.STREAM_COLOURS.values()}
+    assert not streams & {tuple(c) for c in palette.CLUSTER_COLOURS}  # streams stay apart
+    np.testing.assert_allclose(palette.as_floats(colours) * 255, colours)
+
+
+def test_figures_and_dashboard_give_a_cluster_the_same_colour(quick_results, tmp_path,
+                                                               monkeypatch):
+    """Fig. 3a of a quick sweep and the rerun recording of the same snapshot: every agent
+    gets the same colour from the one palette and the one labelling rule."""
+    from jelly_analysis_node.viz.rerun_log import TwinLogger, read_recording
+
+    results_nc, _ = quick_results["exp1_sphi2_dphi"]
+    ds = results.open_results(results_nc)
+    h = results.hints(ds)
+    drawn = []
+    monkeypatch.setattr(results.Drawing, "save", lambda self, fig, panel: drawn.append(fig))
+    fig_clusters(results.Drawing(ds, h, tmp_path, "t", 50))
+    _, sub, run, k = results.snapshot_of(ds, results.figure3_selection(h, "clusters"),
+                                         (h.get("clusters") or {}).get("time"), "clusters")
+    positions = np.column_stack([sub["snap_x"].values[run, k], sub["snap_y"].values[run, k]])
+    labels, sizes = cluster_labels(positions, float(ds.attrs["cluster_radius"]))
+    assert (sizes >= 2).sum() >= 2  # a frame with clusters to tell apart
+    member = palette.in_clusters(labels)
+    solitary, clustered = drawn[0].axes[0].collections[-2:]
+    figure_colours = np.concatenate([solitary.get_facecolors(), clustered.get_facecolors()])
+    figure_rgb = np.rint(figure_colours[:, :3] * 255).astype(np.uint8)
+    logger = TwinLogger.open(save=tmp_path / "clusters.rrd",
+                             cluster_radius=float(ds.attrs["cluster_radius"]))
+    logger.log_agents("sim", 0.0, positions)
+    logger.close()
+    (_, row), = [r for r in read_recording(tmp_path / "clusters.rrd")["/tank/sim/agents"]
+                 if r[0] is not None]
+    rgba = np.array(row["Points3D:colors"], dtype=np.uint32)
+    dashboard_rgb = np.stack([(rgba >> s) & 0xFF for s in (24, 16, 8)], axis=1)
+    order = np.concatenate([np.flatnonzero(~member), np.flatnonzero(member)])
+    np.testing.assert_array_equal(figure_rgb, dashboard_rgb[order])
+    np.testing.assert_array_equal(dashboard_rgb, palette.cluster_colours(labels))
+
+
+def test_a_saved_figure_has_the_resolution_it_was_given(tmp_path):
+    fig = canvas.new_figure(2.0, 1.5)
+    fig.subplots().plot([0, 1], [0, 1])
+    path = canvas.save_figure(fig, tmp_path / "sub" / "line.png", dpi=40)
+    assert imread(path).shape[:2] == (60, 80)
+
+
+def test_the_lognormal_fit_recovers_mu_and_sigma_of_sampled_cluster_sizes():
+    """rho_c(K) from 200000 cluster sizes drawn from a discrete log-normal (mu = 1.2,
+    sigma = 0.6) on K = 1..20, where every size is drawn often (at least ~80 times): the fit
+    recovers both to about one per cent. (Sizes drawn once or twice, far out in a tail,
+    weigh as much as the peak in the log-space fit and pull it.)"""
+    sizes = np.arange(1, 21)
+    p = analysis.lognormal_curve(sizes, 1.2, 0.6)
+    drawn = np.random.default_rng(11).choice(sizes, size=200_000, p=p)
+    rho = np.bincount(drawn, minlength=sizes.size + 1)[1:] / drawn.size
+    mu, sigma, amplitude = analysis.lognormal_fit(sizes, rho)
+    assert mu == pytest.approx(1.2, abs=0.02) and sigma == pytest.approx(0.6, rel=0.04)
+    np.testing.assert_allclose(analysis.lognormal_curve(sizes, mu, sigma, amplitude), rho,
+                               rtol=0.05, atol=0.002)
 
 
 def jet_fed_from_one_side(direction: float = 1.0):
@@ -177,7 +238,7 @@ def jet_fed_from_one_side(direction: float = 1.0):
 
 def test_turning_shock_is_the_inflow_edge_of_the_counter_current_region():
     centres, u, v, solid, edge = jet_fed_from_one_side()
-    shock = fg.turning_shock(centres, centres, u, v, solid, 0.03)
+    shock = analysis.turning_shock(centres, centres, u, v, solid, 0.03)
     assert len(shock) == 1
     line = shock[0]
     np.testing.assert_allclose(line[:, 0], edge, atol=0.02)  # on |U| = S_U2, inflow side
@@ -185,12 +246,12 @@ def test_turning_shock_is_the_inflow_edge_of_the_counter_current_region():
     # the same contour on the outflow side (x = 10 - edge) carries no shock
     assert not any((abs(part[:, 0] - (10 - edge)) < 0.5).any() for part in shock)
     # reversed flow: the jet is entered from the right, the shock moves there
-    reversed_shock = fg.turning_shock(centres, centres, -u, v, solid, 0.03)
+    reversed_shock = analysis.turning_shock(centres, centres, -u, v, solid, 0.03)
     assert len(reversed_shock) == 1
     np.testing.assert_allclose(reversed_shock[0][:, 0], 10 - edge, atol=0.02)
     # no counter-current region (or no flow): no contour, no shock
-    assert fg.turning_shock(centres, centres, u, v, solid, 0.5) == []
-    assert fg.turning_shock(centres, centres, 0 * u, v, solid, 0.03) == []
+    assert analysis.turning_shock(centres, centres, u, v, solid, 0.5) == []
+    assert analysis.turning_shock(centres, centres, 0 * u, v, solid, 0.03) == []
 
 
 def test_turning_shock_on_a_closed_contour_keeps_only_the_upstream_arc():
@@ -202,7 +263,7 @@ def test_turning_shock_on_a_closed_contour_keeps_only_the_upstream_arc():
     r = np.hypot(x - 7.5, y - 7.5)
     u = 0.01 + 0.09 * np.exp(-(r / 2.0) ** 2)
     solid = np.zeros((n, n), dtype=bool)
-    shock = fg.turning_shock(centres, centres, u, 0 * u, solid, 0.03)
+    shock = analysis.turning_shock(centres, centres, u, 0 * u, solid, 0.03)
     assert len(shock) == 1
     arc = shock[0]
     radius = 2.0 * np.sqrt(np.log(0.09 / 0.02))

@@ -1,9 +1,10 @@
-"""Run files in, the paper's statistics out: ``jelly-sim analyze`` and ``jelly-sim plot``.
+"""Run files in, the paper's statistics out: the library behind ``jelly-sim analyze`` and
+``jelly-sim plot`` (their command line is ``jelly_sim_node.apps.analysis_commands``).
 
-``jelly-sim analyze RUN.nc [RUN2.nc ...] --out METRICS.nc`` reads run files (the layout
-written by ``jelly-sim run``, see :func:`make_run_dataset`), computes every per-frame measure
-of :mod:`.statistics` and the over-time and over-run statistics of :mod:`.timeseries`, and
-writes one NetCDF file. ``jelly-sim plot METRICS.nc`` draws the paper-style panels to PNG.
+:func:`analyze_runs` reads run files (the layout written by ``jelly-sim run``, see
+:func:`make_run_dataset`), computes every per-frame measure of :mod:`.statistics` and the
+over-time and over-run statistics of :mod:`.timeseries`; :func:`write_metrics` writes them
+as one NetCDF file, and :func:`plot_metrics` draws its paper-style panels to PNG.
 
 METRICS.nc layout (dims ``run``, ``time``, ``cluster_size``, ``y``, ``x``), for every series
 ``q`` of ``R, R_voronoi, hex, hex_voronoi, tracer_ratio, phi_agents, phi_tank,
@@ -34,10 +35,8 @@ ensemble-averaged, ``density_run(run, y, x)``, with ``solid(y, x)``.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import json
-import sys
 import time as wallclock
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -47,12 +46,15 @@ import numpy as np
 import xarray as xr
 
 from jelly_analysis_node import timeseries as ts
+from jelly_analysis_node.figures.analysis import csd_time_edges
+from jelly_analysis_node.figures.canvas import new_figure, save_figure
 from jelly_analysis_node.statistics import (
     M_NEAREST,
     N_NEAREST,
     SERIES,
     SwarmStatistics,
     TankGeometry,
+    default_cluster_radius,
 )
 
 #: The series the paper plots; the first four are normalised by their value near t = 0.
@@ -74,6 +76,7 @@ EXTREMES = {
 WINDOWED = ("mean_cluster_size", "mean_cluster_size_per_agent", "cluster_size_p95")
 
 FRAME_CHUNK = 256  # frames read from a run file at a time
+PLOT_DPI = 110  # resolution of the plot_metrics panels [dots per inch]
 
 
 class RunFileError(ValueError):
@@ -210,12 +213,6 @@ def run_tank(ds: xr.Dataset, source: str = "run", need_solid: bool = True) -> Ta
         raise RunFileError(f"{source}: {err}") from err
 
 
-def default_cluster_radius(tank_size: float) -> float:
-    """R_c [m] when none is given: the paper's 0.5 m for its 30 m tank (grid 1) and 1 m for
-    its 90 m tank (grid 2); tanks up to 60 m get 0.5 m, larger ones 1 m."""
-    return 0.5 if tank_size <= 60.0 else 1.0
-
-
 # -- one run -------------------------------------------------------------------------------------
 
 @dataclass
@@ -245,7 +242,8 @@ def analyze_run(ds: xr.Dataset, *, source: str = "run", n_nearest: int = N_NEARE
 
     Args:
         ds: the run (from :func:`open_run`); read frame chunk by frame chunk.
-        cluster_radius: R_c [m]; default :func:`default_cluster_radius` of the tank size.
+        cluster_radius: R_c [m]; default :func:`.statistics.default_cluster_radius` of the
+            tank size.
         positions_only: no tracer measures; 'tracer' and 'solid' need not be present.
         density_window: (t0, t1) [s] of the time-averaged density map; default all frames.
     Raises:
@@ -485,7 +483,8 @@ def analyze_runs(paths: Sequence[str | Path], *, cluster_radius: float | None = 
                  log=None) -> xr.Dataset:
     """Analyse run files as one ensemble of M runs; see :func:`combine_runs`.
 
-    ``cluster_radius`` None takes :func:`default_cluster_radius` of the first run's tank.
+    ``cluster_radius`` None takes :func:`.statistics.default_cluster_radius` of the first
+    run's tank.
     ``log`` (a callable taking a line) reports progress."""
     runs = []
     for path in paths:
@@ -536,25 +535,17 @@ def _local_file_lock():
 
 # -- plots ------------------------------------------------------------------------------------------
 
-def csd_time_edges(csd_time: xr.DataArray) -> np.ndarray:
-    """(B + 1,) edges [s] of the time bins of ``csd_over_time`` from their centres."""
-    centres = np.asarray(csd_time.values, dtype=np.float64)
-    width = float(csd_time.attrs.get("bin_width", np.diff(centres[:2]).sum() or 1.0))
-    return np.concatenate([centres - width / 2, centres[-1:] + width / 2])
-
-
-def plot_metrics(metrics: xr.Dataset | str | Path, out_dir: str | Path | None = None
-                 ) -> list[Path]:
+def plot_metrics(metrics: xr.Dataset | str | Path, out_dir: str | Path | None = None,
+                 dpi: float = PLOT_DPI) -> list[Path]:
     """Draw the paper-style panels of a metrics dataset to PNG files.
 
     ``<stem>_timeseries.png``: R and Hex (normalised, nearest and Voronoi), the tracer ratio
     Phi with phi_J and phi_tank, and the cluster sizes, each the smoothed ensemble mean with
     the spread between runs and the extremes marked; ``<stem>_csd.png``: the windowed CSD on
     log axes and the CSD over time; ``<stem>_density.png``: the time-averaged density map.
-    Returns the paths written (into ``out_dir``, default the metrics file's folder)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    Returns the paths written (into ``out_dir``, default the metrics file's folder) at
+    ``dpi``."""
     from matplotlib.colors import LogNorm
-    from matplotlib.figure import Figure
 
     if isinstance(metrics, (str, Path)):
         stem_path = Path(metrics)
@@ -588,7 +579,7 @@ def plot_metrics(metrics: xr.Dataset | str | Path, out_dir: str | Path | None = 
             ax.plot([at], [value], "o", color=color,
                     label=f"{label} = {value:.3g} at {at:.4g} s")
 
-    fig = Figure(figsize=(11, 7.5), layout="constrained")
+    fig = new_figure(11, 7.5)
     axes = fig.subplots(2, 2, sharex=True)
     ax = axes[0, 0]
     band(ax, "R", "R (6 nearest)", "k")
@@ -632,9 +623,9 @@ def plot_metrics(metrics: xr.Dataset | str | Path, out_dir: str | Path | None = 
     for ax in axes[1]:
         ax.set_xlabel("time [s]")
     fig.suptitle(f"Swarm statistics, smoothed ensemble mean +- spread ({title})")
-    written.append(_save(fig, FigureCanvasAgg, out_dir / f"{stem_path.stem}_timeseries.png"))
+    written.append(save_figure(fig, out_dir / f"{stem_path.stem}_timeseries.png", dpi))
 
-    fig = Figure(figsize=(11, 4.5), layout="constrained")
+    fig = new_figure(11, 4.5)
     ax_csd, ax_time = fig.subplots(1, 2)
     sizes = ds["cluster_size"].values
     for k in range(ds.sizes["run"]):
@@ -671,9 +662,9 @@ def plot_metrics(metrics: xr.Dataset | str | Path, out_dir: str | Path | None = 
     ax_time.set_ylabel("cluster size K")
     ax_time.set_title("(b) CSD over time (ensemble mean)")
     fig.suptitle(title)
-    written.append(_save(fig, FigureCanvasAgg, out_dir / f"{stem_path.stem}_csd.png"))
+    written.append(save_figure(fig, out_dir / f"{stem_path.stem}_csd.png", dpi))
 
-    fig = Figure(figsize=(6.5, 5.5), layout="constrained")
+    fig = new_figure(6.5, 5.5)
     ax = fig.subplots()
     xc, yc = ds["x_centre"].values, ds["y_centre"].values
     dx = float(xc[1] - xc[0]) if xc.size > 1 else 1.0
@@ -686,127 +677,5 @@ def plot_metrics(metrics: xr.Dataset | str | Path, out_dir: str | Path | None = 
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title(f"time-averaged density ({title})")
-    written.append(_save(fig, FigureCanvasAgg, out_dir / f"{stem_path.stem}_density.png"))
+    written.append(save_figure(fig, out_dir / f"{stem_path.stem}_density.png", dpi))
     return written
-
-
-def _save(fig, canvas_type, path: Path) -> Path:
-    canvas_type(fig)
-    fig.savefig(path, dpi=110)
-    return path
-
-
-# -- command line -------------------------------------------------------------------------------------
-
-def cmd_analyze(args: argparse.Namespace) -> int:
-    """``jelly-sim analyze``: run files -> METRICS.nc. Returns the exit code."""
-    log = (lambda line: None) if args.quiet else (lambda line: print(line, file=sys.stderr))
-    try:
-        metrics = analyze_runs(
-            args.runs, cluster_radius=args.rc, n_nearest=args.n_nearest,
-            m_nearest=args.m_nearest, voronoi=not args.no_voronoi,
-            positions_only=args.positions_only, csd_window=tuple(args.window),
-            smoothing_window=args.smoothing, normalisation_span=args.normalisation_span,
-            density_window=tuple(args.density_window) if args.density_window else None,
-            extremes_window=tuple(args.extremes_window) if args.extremes_window else None,
-            log=log)
-        metrics.attrs["history"] = "jelly-sim analyze " + " ".join(
-            str(r) for r in args.runs)
-        write_metrics(metrics, args.out)
-    except (RunFileError, ValueError) as err:
-        print(f"jelly-sim analyze: {err}", file=sys.stderr)
-        return 2
-    if not np.isfinite(metrics["csd"].values).any():
-        print(f"jelly-sim analyze: no frame with agents in the window {args.window[0]:g}-"
-              f"{args.window[1]:g} s: the CSD and windowed cluster sizes are NaN "
-              f"(set --window)", file=sys.stderr)
-    if not args.quiet:
-        print(f"wrote {args.out}: {metrics.sizes['run']} run(s), {metrics.sizes['time']} "
-              f"frames, R_c = {metrics.attrs['cluster_radius']:g} m")
-        for value_name, time_name in (("R_min", "tau_R"), ("hex_max", "tau_hex"),
-                                      ("tracer_ratio_max", "tau_tracer_ratio")):
-            print(f"  {value_name} = {float(metrics[value_name]):.4g} at "
-                  f"{time_name} = {float(metrics[time_name]):.4g} s")
-        print(f"  mean cluster size over the window: "
-              f"{float(metrics['mean_cluster_size_window']):.4g} per cluster, "
-              f"{float(metrics['mean_cluster_size_per_agent_window']):.4g} per agent")
-    return 0
-
-
-def cmd_plot(args: argparse.Namespace) -> int:
-    """``jelly-sim plot``: METRICS.nc -> PNG panels. Returns the exit code."""
-    path = Path(args.metrics)
-    if not path.exists():
-        print(f"jelly-sim plot: {path}: no such metrics file", file=sys.stderr)
-        return 2
-    try:
-        written = plot_metrics(path, args.out_dir)
-    except (RunFileError, OSError, ValueError) as err:
-        print(f"jelly-sim plot: {err}", file=sys.stderr)
-        return 2
-    for p in written:
-        print(f"wrote {p}")
-    return 0
-
-
-def register_cli(subparsers) -> None:
-    """Add the ``analyze`` and ``plot`` subcommands to an argparse subparsers object; each
-    sets ``func`` (namespace -> exit code)."""
-    p = subparsers.add_parser(
-        "analyze", help="swarm statistics of run files -> METRICS.nc",
-        description="Compute the paper's swarm statistics (R, Hex, tracer ratio, clusters, "
-                    "density) for each frame of the run files, average them over the runs "
-                    "as one ensemble, smooth, and write METRICS.nc.")
-    p.add_argument("runs", nargs="+", metavar="RUN.nc", help="run files of one ensemble")
-    p.add_argument("--out", required=True, metavar="METRICS.nc", help="output NetCDF file")
-    p.add_argument("--rc", type=float, default=None, metavar="M",
-                   help="cluster radius R_c [m] (default 0.5 m for tanks up to 60 m, 1 m "
-                        "above: the paper's grid-1 and grid-2 values)")
-    p.add_argument("--window", nargs=2, type=float, default=list(ts.CSD_WINDOW),
-                   metavar=("T0", "T1"),
-                   help="time window [s] of the averaged cluster-size distribution and mean "
-                        "cluster sizes (default 30 200)")
-    p.add_argument("--n", dest="n_nearest", type=int, default=N_NEAREST, metavar="N",
-                   help="nearest neighbours n of R_n (default 6)")
-    p.add_argument("--m", dest="m_nearest", type=int, default=M_NEAREST, metavar="M",
-                   help="nearest neighbours m of Hex_m (default 24)")
-    p.add_argument("--smoothing", type=float, default=ts.SMOOTHING_WINDOW, metavar="S",
-                   help="Gaussian smoothing window (kernel standard deviation) [s] "
-                        "(default 20; 0 = none)")
-    p.add_argument("--normalisation-span", type=float, default=ts.NORMALISATION_SPAN,
-                   metavar="S", help="R and Hex are divided by their mean over the first S "
-                                     "seconds (default 5)")
-    p.add_argument("--density-window", nargs=2, type=float, default=None,
-                   metavar=("T0", "T1"), help="time window [s] of the density map "
-                                              "(default all frames)")
-    p.add_argument("--extremes-window", nargs=2, type=float, default=None,
-                   metavar=("T0", "T1"), help="time window [s] searched for R_min, Hex_max, "
-                                              "Phi_max and tau* (default all frames)")
-    p.add_argument("--positions-only", action="store_true",
-                   help="analyse positions alone (tracked footage): no tracer measures, "
-                        "'tracer' and 'solid' not needed")
-    p.add_argument("--no-voronoi", action="store_true",
-                   help="skip the Delaunay (Voronoi) variants of R and Hex")
-    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
-    p.set_defaults(func=cmd_analyze)
-
-    p = subparsers.add_parser(
-        "plot", help="paper-style panels of METRICS.nc -> PNG",
-        description="Draw metric-vs-time panels, the cluster-size distribution on log axes "
-                    "and the density map of a METRICS.nc written by `analyze`.")
-    p.add_argument("metrics", metavar="METRICS.nc")
-    p.add_argument("--out-dir", default=None,
-                   help="folder of the PNG files (default: beside METRICS.nc)")
-    p.set_defaults(func=cmd_plot)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Stand-alone entry with just ``analyze`` and ``plot``."""
-    parser = argparse.ArgumentParser(prog="jelly-analysis", description=__doc__.split("\n")[0])
-    register_cli(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    return args.func(args)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

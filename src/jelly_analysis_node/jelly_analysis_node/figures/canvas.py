@@ -10,8 +10,6 @@ from __future__ import annotations
 import textwrap
 from pathlib import Path
 
-DPI = 130  # the sweep panels' default resolution [dots per inch]
-
 
 def new_figure(width: float, height: float, layout: str = "constrained"):
     """A ``Figure`` of ``width`` x ``height`` inches (``layout``: matplotlib's layout engine,

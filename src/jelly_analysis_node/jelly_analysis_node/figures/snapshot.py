@@ -5,19 +5,18 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
+from jelly_analysis_node.figures.canvas import new_figure, save_figure
 from jelly_sim_node.physics.grid import Grid
 from jelly_sim_node.simulation import Frame
 
+DPI = 120  # [dots per inch]
 
-def swarm_snapshot(path: str | Path, grid: Grid, frame: Frame, title: str = "") -> Path:
+
+def swarm_snapshot(path: str | Path, grid: Grid, frame: Frame, title: str = "",
+                   dpi: float = DPI) -> Path:
     """PNG of agents (dots with heading ticks) over phi, walls in grey, at ``frame.time``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig = Figure(figsize=(7, 6), dpi=120)
-    FigureCanvasAgg(fig)
+    fig = new_figure(7, 6, layout="tight")
     ax = fig.subplots()
     extent = (0, grid.size, 0, grid.size)
     tracer = np.ma.masked_where(grid.solid, frame.tracer)
@@ -34,6 +33,4 @@ def swarm_snapshot(path: str | Path, grid: Grid, frame: Frame, title: str = "") 
     ax.set_ylabel("y [m]")
     ax.set_title(title or f"t = {frame.time:.1f} s, N = {frame.x.size}")
     ax.set_aspect("equal")
-    fig.tight_layout()
-    fig.savefig(path)
-    return path
+    return save_figure(fig, path, dpi)

@@ -8,10 +8,8 @@ import sys
 import time
 from pathlib import Path
 
-from jelly_analysis_node import analyze
-from jelly_analysis_node.figures import panels as figures
 from jelly_sim_node import params
-from jelly_sim_node.apps import flow_command, sweep
+from jelly_sim_node.apps import analysis_commands, flow_command, sweep
 
 
 def _progress(total: float, desc: str, enabled: bool):
@@ -144,9 +142,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_demo)
 
     flow_command.register_cli(sub)
-    analyze.register_cli(sub)
     sweep.register_cli(sub)
-    figures.register_cli(sub)
+    analysis_commands.register_cli(sub)
     return parser
 
 

@@ -1,0 +1,157 @@
+"""The analysis commands of ``jelly-sim``: ``analyze`` (run files -> METRICS.nc), ``plot``
+(METRICS.nc -> PNG) and ``figures`` (sweep results -> the paper's panels as PNG), over the
+library functions of ``jelly_analysis_node.analyze`` and ``jelly_analysis_node.figures``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from jelly_analysis_node import timeseries as ts
+from jelly_analysis_node.analyze import RunFileError, analyze_runs, plot_metrics, write_metrics
+from jelly_analysis_node.figures.panels import DPI, PANELS, make_figures
+from jelly_analysis_node.figures.results import FigureError
+from jelly_analysis_node.statistics import DEFAULT_CLUSTER_RADIUS_RULE, M_NEAREST, N_NEAREST
+
+
+def cmd_analyze(args: argparse.Namespace) -> int:
+    """``jelly-sim analyze``: run files -> METRICS.nc. Returns the exit code."""
+    log = (lambda line: None) if args.quiet else (lambda line: print(line, file=sys.stderr))
+    try:
+        metrics = analyze_runs(
+            args.runs, cluster_radius=args.rc, n_nearest=args.n_nearest,
+            m_nearest=args.m_nearest, voronoi=not args.no_voronoi,
+            positions_only=args.positions_only, csd_window=tuple(args.window),
+            smoothing_window=args.smoothing, normalisation_span=args.normalisation_span,
+            density_window=tuple(args.density_window) if args.density_window else None,
+            extremes_window=tuple(args.extremes_window) if args.extremes_window else None,
+            log=log)
+        metrics.attrs["history"] = "jelly-sim analyze " + " ".join(
+            str(r) for r in args.runs)
+        write_metrics(metrics, args.out)
+    except (RunFileError, ValueError) as err:
+        print(f"jelly-sim analyze: {err}", file=sys.stderr)
+        return 2
+    if not np.isfinite(metrics["csd"].values).any():
+        print(f"jelly-sim analyze: no frame with agents in the window {args.window[0]:g}-"
+              f"{args.window[1]:g} s: the CSD and windowed cluster sizes are NaN "
+              f"(set --window)", file=sys.stderr)
+    if not args.quiet:
+        print(f"wrote {args.out}: {metrics.sizes['run']} run(s), {metrics.sizes['time']} "
+              f"frames, R_c = {metrics.attrs['cluster_radius']:g} m")
+        for value_name, time_name in (("R_min", "tau_R"), ("hex_max", "tau_hex"),
+                                      ("tracer_ratio_max", "tau_tracer_ratio")):
+            print(f"  {value_name} = {float(metrics[value_name]):.4g} at "
+                  f"{time_name} = {float(metrics[time_name]):.4g} s")
+        print(f"  mean cluster size over the window: "
+              f"{float(metrics['mean_cluster_size_window']):.4g} per cluster, "
+              f"{float(metrics['mean_cluster_size_per_agent_window']):.4g} per agent")
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    """``jelly-sim plot``: METRICS.nc -> PNG panels. Returns the exit code."""
+    path = Path(args.metrics)
+    if not path.exists():
+        print(f"jelly-sim plot: {path}: no such metrics file", file=sys.stderr)
+        return 2
+    try:
+        written = plot_metrics(path, args.out_dir)
+    except (RunFileError, OSError, ValueError) as err:
+        print(f"jelly-sim plot: {err}", file=sys.stderr)
+        return 2
+    for p in written:
+        print(f"wrote {p}")
+    return 0
+
+
+def _add_analyze_and_plot(subparsers) -> None:
+    p = subparsers.add_parser(
+        "analyze", help="swarm statistics of run files -> METRICS.nc",
+        description="Compute the paper's swarm statistics (R, Hex, tracer ratio, clusters, "
+                    "density) for each frame of the run files, average them over the runs "
+                    "as one ensemble, smooth, and write METRICS.nc.")
+    p.add_argument("runs", nargs="+", metavar="RUN.nc", help="run files of one ensemble")
+    p.add_argument("--out", required=True, metavar="METRICS.nc", help="output NetCDF file")
+    p.add_argument("--rc", type=float, default=None, metavar="M",
+                   help=f"cluster radius R_c [m] (default {DEFAULT_CLUSTER_RADIUS_RULE}: the "
+                        f"paper's grid-1 and grid-2 values)")
+    p.add_argument("--window", nargs=2, type=float, default=list(ts.CSD_WINDOW),
+                   metavar=("T0", "T1"),
+                   help="time window [s] of the averaged cluster-size distribution and mean "
+                        "cluster sizes (default 30 200)")
+    p.add_argument("--n", dest="n_nearest", type=int, default=N_NEAREST, metavar="N",
+                   help="nearest neighbours n of R_n (default 6)")
+    p.add_argument("--m", dest="m_nearest", type=int, default=M_NEAREST, metavar="M",
+                   help="nearest neighbours m of Hex_m (default 24)")
+    p.add_argument("--smoothing", type=float, default=ts.SMOOTHING_WINDOW, metavar="S",
+                   help="Gaussian smoothing window (kernel standard deviation) [s] "
+                        "(default 20; 0 = none)")
+    p.add_argument("--normalisation-span", type=float, default=ts.NORMALISATION_SPAN,
+                   metavar="S", help="R and Hex are divided by their mean over the first S "
+                                     "seconds (default 5)")
+    p.add_argument("--density-window", nargs=2, type=float, default=None,
+                   metavar=("T0", "T1"), help="time window [s] of the density map "
+                                              "(default all frames)")
+    p.add_argument("--extremes-window", nargs=2, type=float, default=None,
+                   metavar=("T0", "T1"), help="time window [s] searched for R_min, Hex_max, "
+                                              "Phi_max and tau* (default all frames)")
+    p.add_argument("--positions-only", action="store_true",
+                   help="analyse positions alone (tracked footage): no tracer measures, "
+                        "'tracer' and 'solid' not needed")
+    p.add_argument("--no-voronoi", action="store_true",
+                   help="skip the Delaunay (Voronoi) variants of R and Hex")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.set_defaults(func=cmd_analyze)
+
+    p = subparsers.add_parser(
+        "plot", help="paper-style panels of METRICS.nc -> PNG",
+        description="Draw metric-vs-time panels, the cluster-size distribution on log axes "
+                    "and the density map of a METRICS.nc written by `analyze`.")
+    p.add_argument("metrics", metavar="METRICS.nc")
+    p.add_argument("--out-dir", default=None,
+                   help="folder of the PNG files (default: beside METRICS.nc)")
+    p.set_defaults(func=cmd_plot)
+
+
+def cmd_figures(args: argparse.Namespace) -> int:
+    """``jelly-sim figures``: sweep results -> PNG panels. Returns the exit code."""
+    written = []
+    try:
+        for results in args.results:
+            written += make_figures(results, args.out, args.panels,
+                                    log=lambda line: print(line, file=sys.stderr),
+                                    dpi=args.dpi)
+    except FigureError as err:
+        print(f"jelly-sim figures: {err}", file=sys.stderr)
+        return 2
+    for path in written:
+        print(f"wrote {path}")
+    return 0
+
+
+def _add_figures(subparsers) -> None:
+    p = subparsers.add_parser(
+        "figures", help="the paper's figure panels from sweep results -> PNG",
+        description="Draw the paper's figure panels (summary against the swept parameter, "
+                    "transients, clustering times, CSDs, snapshots, flow, density) from "
+                    "the results.nc of `jelly-sim sweep`.")
+    p.add_argument("results", nargs="+", metavar="RESULTS",
+                   help="sweep output folder(s) or results.nc file(s)")
+    p.add_argument("--out", required=True, metavar="DIR", help="folder of the PNG files")
+    p.add_argument("--panels", nargs="+", choices=PANELS, default=None,
+                   help="panels to draw (default: the sweep file's figures.panels, else by "
+                        "the sweep's shape)")
+    p.add_argument("--dpi", type=int, default=DPI, help=f"resolution (default {DPI})")
+    p.set_defaults(func=cmd_figures)
+
+
+def register_cli(subparsers) -> None:
+    """Add the ``analyze``, ``plot`` and ``figures`` subcommands to an argparse subparsers
+    object; each sets ``func`` (namespace -> exit code)."""
+    _add_analyze_and_plot(subparsers)
+    _add_figures(subparsers)
