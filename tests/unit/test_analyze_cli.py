@@ -11,14 +11,8 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from jelly_analysis_node.analyze import (
-    PAPER_SERIES,
-    RunFileError,
-    analyze_runs,
-    main,
-    make_run_dataset,
-    register_cli,
-)
+from jelly_analysis_node.analyze import PAPER_SERIES, analyze_runs, main, register_cli
+from jelly_sim_node.io.run_file import RunFileError, run_dataset
 
 SIZE, CELLS = 30.0, 41
 TIMES = np.arange(0.0, 40.0, 0.5)  # 80 frames
@@ -35,7 +29,7 @@ def swarm(seed, n=64, times=TIMES, contract=0.0):
 
 def write_run(path, x, y, times=TIMES, tracer=True, drop=()):
     uniform = np.full((times.size, CELLS, CELLS), 0.2, dtype=np.float32) if tracer else None
-    ds = make_run_dataset(x, y, times, size=SIZE, cells=CELLS, tracer=uniform, seed=7)
+    ds = run_dataset(x, y, times, size=SIZE, cells=CELLS, tracer=uniform, seed=7)
     ds = ds.drop_vars(list(drop))
     ds.to_netcdf(path)
     return path

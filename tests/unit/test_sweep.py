@@ -21,6 +21,7 @@ import xarray as xr
 
 from jelly_analysis_node import analyze as an
 from jelly_sim_node.apps import sweep as sw
+from jelly_sim_node.io.run_file import open_run
 
 ROOT = Path(__file__).resolve().parents[2]
 GRID1 = str(ROOT / "config" / "grid1_quiescent.yaml")
@@ -186,7 +187,7 @@ def test_results_agree_with_the_per_run_files(finished):
         assert [t.run for t in tasks] == [0, 1]
         runs = []
         for t in tasks:
-            with an.open_run(t.run_file) as ds:
+            with open_run(t.run_file) as ds:
                 assert int(ds.attrs["seed"]) == t.seed == int(point["task_seed"][t.run])
                 r = an.analyze_run(ds, source=t.run_file, cluster_radius=0.5)
                 runs.append(r)

@@ -1,7 +1,7 @@
 """Run files in, the paper's statistics out: ``jelly-sim analyze`` and ``jelly-sim plot``.
 
 ``jelly-sim analyze RUN.nc [RUN2.nc ...] --out METRICS.nc`` reads run files (the layout
-written by ``jelly-sim run``, see :func:`make_run_dataset`), computes every per-frame measure
+written by ``jelly-sim run``, see :mod:`jelly_sim_node.io.run_file`), computes every per-frame measure
 of :mod:`.statistics` and the over-time and over-run statistics of :mod:`.timeseries`, and
 writes one NetCDF file. ``jelly-sim plot METRICS.nc`` draws the paper-style panels to PNG.
 
@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import sys
 import time as wallclock
 from collections.abc import Sequence
@@ -54,6 +53,7 @@ from jelly_analysis_node.statistics import (
     SwarmStatistics,
     TankGeometry,
 )
+from jelly_sim_node.io.run_file import RunFileError, open_run, run_tank, run_times, run_variable
 
 #: The series the paper plots; the first four are normalised by their value near t = 0.
 PAPER_SERIES = ("R", "R_voronoi", "hex", "hex_voronoi", "tracer_ratio", "phi_agents",
@@ -74,140 +74,6 @@ EXTREMES = {
 WINDOWED = ("mean_cluster_size", "mean_cluster_size_per_agent", "cluster_size_p95")
 
 FRAME_CHUNK = 256  # frames read from a run file at a time
-
-
-class RunFileError(ValueError):
-    """A run file that cannot be analysed: names the file and the missing or bad variable."""
-
-
-# -- run files ---------------------------------------------------------------------------------
-
-def make_run_dataset(x: np.ndarray, y: np.ndarray, time: np.ndarray, *, size: float,
-                     cells: int = 41, solid: np.ndarray | None = None,
-                     tracer: np.ndarray | None = None, config: dict | None = None,
-                     seed: int = 0) -> xr.Dataset:
-    """A dataset in the run-file layout of ``jelly-sim run``.
-
-    For tests, and for bringing tracked footage into the analysis.
-
-    Args:
-        x, y: (T, N) agent positions [m], NaN for lost tracks.
-        time: (T,) frame times [s].
-        size: tank edge [m]; the tank spans [0, size]^2, origin south-west.
-        cells: grid cells per side (ignored if ``solid`` is given).
-        solid: (ny, nx) wall mask (1 = wall); default the outer ring of cells.
-        tracer: (T, ny, nx) tracer at the cell centres, or None (positions-only data).
-        config: parameter tree stored as the JSON attribute ``config``; default
-            ``{"tank": {"size": size, "cells": cells}}``.
-    """
-    x = np.asarray(x, dtype=np.float64)
-    y = np.asarray(y, dtype=np.float64)
-    if solid is None:
-        solid = TankGeometry.walled(size, cells).solid
-    solid = np.asarray(solid).astype(np.int8)
-    cells = solid.shape[1]
-    dx = size / cells
-    centres = (np.arange(cells) + 0.5) * dx
-    data = {
-        "x": (("time", "agent"), x, {"units": "m", "long_name": "agent x position"}),
-        "y": (("time", "agent"), y, {"units": "m", "long_name": "agent y position"}),
-        "solid": (("y", "x"), solid, {"units": "1", "long_name": "solid (wall) cell mask"}),
-    }
-    if tracer is not None:
-        data["tracer"] = (("time", "y", "x"), np.asarray(tracer, dtype=np.float32),
-                          {"units": "1", "long_name": "signalling tracer phi"})
-    coords = {
-        "time": ("time", np.asarray(time, dtype=np.float64), {"units": "s"}),
-        "x_centre": ("x", centres, {"units": "m", "long_name": "x of cell centres"}),
-        "y_centre": ("y", centres, {"units": "m", "long_name": "y of cell centres"}),
-        "agent": ("agent", np.arange(x.shape[1], dtype=np.int32)),
-    }
-    config = config if config is not None else {"tank": {"size": float(size), "cells": cells}}
-    return xr.Dataset(data, coords, attrs={"config": json.dumps(config), "seed": int(seed),
-                                           "code_version": "synthetic"})
-
-
-def open_run(path: str | Path) -> xr.Dataset:
-    """Open a run file lazily (times as plain seconds). Raises RunFileError if unreadable."""
-    path = Path(path)
-    if not path.exists():
-        raise RunFileError(f"{path}: no such run file")
-    try:
-        return xr.open_dataset(path, decode_times=False, decode_timedelta=False)
-    except (OSError, ValueError) as err:
-        raise RunFileError(f"{path}: not a readable NetCDF run file ({err})") from err
-
-
-def _require(ds: xr.Dataset, name: str, dims: tuple[str, ...], source: str, hint: str = ""):
-    if name not in ds.variables:
-        raise RunFileError(f"{source}: run file lacks the variable '{name}' {dims}{hint}")
-    if set(ds[name].dims) != set(dims):
-        raise RunFileError(f"{source}: variable '{name}' has dims {ds[name].dims}, "
-                           f"expected {dims}")
-    return ds[name].transpose(*dims)
-
-
-def run_times(ds: xr.Dataset, source: str = "run") -> np.ndarray:
-    """(T,) frame times [s] of a run dataset."""
-    if "time" not in ds.variables:
-        raise RunFileError(f"{source}: run file lacks the coordinate 'time' (time) [s]")
-    values = ds["time"].values
-    if np.issubdtype(values.dtype, np.timedelta64):
-        values = values / np.timedelta64(1, "s")
-    times = np.asarray(values, dtype=np.float64)
-    if times.size > 1 and not np.all(np.diff(times) > 0):
-        raise RunFileError(f"{source}: 'time' is not strictly increasing")
-    return times
-
-
-def run_tank(ds: xr.Dataset, source: str = "run", need_solid: bool = True) -> TankGeometry:
-    """The tank of a run: size from the ``config`` attribute (tank.size) or, failing that,
-    from the cell centres ``x_centre``; cells from ``x_centre``, ``solid`` or tank.cells;
-    wall mask from ``solid`` (all fluid if absent and ``need_solid`` is False)."""
-    size = config_cells = None
-    if "config" in ds.attrs:
-        try:
-            tank = json.loads(ds.attrs["config"])["tank"]
-            size = float(tank["size"])
-            config_cells = int(tank["cells"]) if "cells" in tank else None
-        except (ValueError, KeyError, TypeError) as err:
-            raise RunFileError(f"{source}: attribute 'config' has no readable tank.size "
-                               f"({err})") from err
-    if "solid" in ds.variables:
-        solid = _require(ds, "solid", ("y", "x"), source).values.astype(bool)
-    elif need_solid:
-        raise RunFileError(f"{source}: run file lacks the variable 'solid' ('y', 'x') "
-                           f"(pass --positions-only to analyse positions alone)")
-    else:
-        solid = None
-    if "x_centre" in ds.variables:
-        centres = np.asarray(ds["x_centre"].values, dtype=np.float64)
-        from_centres = float(centres[0] + centres[-1])  # centres at (i + 1/2) dx
-        if size is None:
-            size = from_centres
-        elif not np.isclose(size, from_centres, rtol=1e-6):
-            raise RunFileError(f"{source}: config tank.size = {size} m disagrees with the "
-                               f"cell centres 'x_centre' (spanning {from_centres} m)")
-        cells = centres.size
-    elif solid is not None:
-        cells = solid.shape[1]
-    elif config_cells is not None:
-        cells = config_cells
-    else:
-        raise RunFileError(f"{source}: run file lacks the coordinate 'x_centre' (x) and "
-                           f"the variable 'solid' (y, x): cannot tell the grid")
-    if size is None:
-        raise RunFileError(f"{source}: run file lacks the coordinate 'x_centre' (x) and the "
-                           f"attribute 'config' (tank.size): cannot tell the tank size")
-    if solid is None:
-        solid = np.zeros((cells, cells), dtype=bool)
-    if solid.shape != (cells, cells):
-        raise RunFileError(f"{source}: 'solid' has shape {solid.shape}, the grid has "
-                           f"{cells} x {cells} cells")
-    try:
-        return TankGeometry(size, solid)
-    except ValueError as err:
-        raise RunFileError(f"{source}: {err}") from err
 
 
 def default_cluster_radius(tank_size: float) -> float:
@@ -241,7 +107,7 @@ def analyze_run(ds: xr.Dataset, *, source: str = "run", n_nearest: int = N_NEARE
                 m_nearest: int = M_NEAREST, cluster_radius: float | None = None,
                 voronoi: bool = True, positions_only: bool = False,
                 density_window: tuple[float, float] | None = None) -> RunSeries:
-    """Every per-frame measure of one run dataset (see :func:`make_run_dataset`).
+    """Every per-frame measure of one run dataset (the run-file layout).
 
     Args:
         ds: the run (from :func:`open_run`); read frame chunk by frame chunk.
@@ -253,11 +119,13 @@ def analyze_run(ds: xr.Dataset, *, source: str = "run", n_nearest: int = N_NEARE
     """
     hint = " (pass --positions-only to analyse positions alone)"
     times = run_times(ds, source)
-    x = _require(ds, "x", ("time", "agent"), source)
-    y = _require(ds, "y", ("time", "agent"), source)
-    tracer = None if positions_only else _require(ds, "tracer", ("time", "y", "x"), source,
-                                                  hint)
-    tank = run_tank(ds, source, need_solid=not positions_only)
+    x = run_variable(ds, "x", source)
+    y = run_variable(ds, "y", source)
+    tracer = None if positions_only else run_variable(ds, "tracer", source, hint)
+    try:
+        tank = TankGeometry(*run_tank(ds, source, need_solid=not positions_only))
+    except ValueError as err:  # no fluid cell, a size that is not positive
+        raise RunFileError(f"{source}: {err}") from err
     if tracer is not None and tracer.shape[1:] != tank.solid.shape:
         raise RunFileError(f"{source}: 'tracer' grid {tracer.shape[1:]} != 'solid' "
                            f"{tank.solid.shape}")
@@ -492,8 +360,8 @@ def analyze_runs(paths: Sequence[str | Path], *, cluster_radius: float | None = 
         started = wallclock.perf_counter()
         with open_run(path) as ds:
             if cluster_radius is None:
-                cluster_radius = default_cluster_radius(
-                    run_tank(ds, str(path), need_solid=not positions_only).size)
+                size, _ = run_tank(ds, str(path), need_solid=not positions_only)
+                cluster_radius = default_cluster_radius(size)
             runs.append(analyze_run(ds, source=str(path), n_nearest=n_nearest,
                                     m_nearest=m_nearest, cluster_radius=cluster_radius,
                                     voronoi=voronoi, positions_only=positions_only,

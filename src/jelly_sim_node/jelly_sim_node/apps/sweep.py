@@ -636,6 +636,7 @@ def run_task(task: Task) -> dict[str, Any]:
         os.environ.setdefault(key, value)
     from jelly_analysis_node import analyze as an
     from jelly_sim_node.apps.cli import run_to_file
+    from jelly_sim_node.io.run_file import open_run, run_tank
 
     run_path, metrics_path = Path(task.run_file), Path(task.metrics_file)
     run_path.parent.mkdir(parents=True, exist_ok=True)
@@ -653,10 +654,10 @@ def run_task(task: Task) -> dict[str, Any]:
         sim_wall = wallclock.perf_counter() - started
     analysed = wallclock.perf_counter()
     a = task.analysis
-    with an.open_run(run_path) as ds:
+    with open_run(run_path) as ds:
         cluster_radius = a["cluster_radius"]
         if cluster_radius is None:
-            cluster_radius = an.default_cluster_radius(an.run_tank(ds, str(run_path)).size)
+            cluster_radius = an.default_cluster_radius(run_tank(ds, str(run_path))[0])
         view = ds.isel(time=slice(None, None, a["stride"])) if a["stride"] > 1 else ds
         density_window = tuple(a["density_window"]) if a["density_window"] else None
         series = an.analyze_run(view, source=str(run_path), cluster_radius=cluster_radius,
