@@ -12,18 +12,7 @@ from jelly_analysis_node import analyze
 from jelly_analysis_node.figures import panels as figures
 from jelly_sim_node import params
 from jelly_sim_node.apps import flow_command, sweep
-
-
-def _progress(total: float, desc: str, enabled: bool):
-    from tqdm import tqdm
-
-    bar = tqdm(total=round(total, 3), unit="s sim", desc=desc, disable=not enabled,
-               bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}]")
-
-    def update(sim):
-        bar.update(round(sim.time - bar.n, 3))  # update() honours mininterval, refresh() not
-
-    return bar, update
+from jelly_sim_node.apps.run import run_to_file
 
 
 def load_config(args) -> params.Config:
@@ -34,33 +23,6 @@ def load_config(args) -> params.Config:
     if getattr(args, "seed", None) is not None:
         cfg = cfg.updated({"run.seed": args.seed})
     return cfg
-
-
-def run_to_file(cfg: params.Config, out: Path, png: Path | None = None, progress: bool = True,
-                command: str = "", rrd: Path | None = None) -> Path:
-    """Run ``cfg`` for ``run.duration`` writing NetCDF to ``out`` (and a final PNG, and a
-    rerun recording ``rrd`` in the dashboard's layout)."""
-    from contextlib import ExitStack
-
-    from jelly_analysis_node.figures.snapshot import swarm_snapshot
-    from jelly_sim_node.io.run_file import NetCDFWriter
-    from jelly_sim_node.simulation import Simulation
-
-    sim = Simulation(cfg)
-    bar, update = _progress(cfg.run.duration, out.name, progress)
-    try:
-        with ExitStack() as stack:
-            writers = [stack.enter_context(NetCDFWriter(out, sim, command=command))]
-            if rrd is not None:
-                from jelly_analysis_node.viz.rerun_log import RrdWriter
-
-                writers.append(stack.enter_context(RrdWriter(rrd, sim)))
-            sim.run(writers=writers, callbacks=[update])
-    finally:
-        bar.close()
-    if png is not None:
-        swarm_snapshot(png, sim.grid, sim.frame())
-    return out
 
 
 def cmd_run(args) -> int:
