@@ -89,7 +89,7 @@ def _sweep_wall(client, sweep: sw.Sweep, out: Path) -> float:
 
 def speedup(workdir: Path, duration: float) -> dict:
     """The same 8-task sweep on 1 and on 2 workers (warmed up, start-up excluded)."""
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     path = SWEEPS / "exp1_eps_phi0.yaml"
     sweep = sw.load_sweep(path, quick=True, runs=4, duration=duration)
@@ -97,9 +97,7 @@ def speedup(workdir: Path, duration: float) -> dict:
     out = {}
     for n in (1, 2):
         started = time.perf_counter()
-        with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                          dashboard_address=None, env=dict(sw.WORKER_ENV), silence_logs=50,
-                          **sw.LOOPBACK_HTTP) as cluster, Client(cluster) as client:
+        with sw.local_cluster(n) as cluster, Client(cluster) as client:
             startup = time.perf_counter() - started
             _sweep_wall(client, warm, workdir / f"warm{n}")  # workers load the kernels
             wall = _sweep_wall(client, sweep, workdir / f"speedup{n}")
