@@ -1,7 +1,7 @@
 """Run files in, the paper's statistics out: ``jelly-sim analyze`` and ``jelly-sim plot``.
 
 ``jelly-sim analyze RUN.nc [RUN2.nc ...] --out METRICS.nc`` reads run files (the layout
-written by ``jelly-sim run``, see :mod:`jelly_sim_node.io.run_file`), computes every per-frame measure
+written by ``jelly-sim run``, in ``jelly_sim_node.io.run_file``), computes every per-frame measure
 of :mod:`.statistics` and the over-time and over-run statistics of :mod:`.timeseries`, and
 writes one NetCDF file. ``jelly-sim plot METRICS.nc`` draws the paper-style panels to PNG.
 

@@ -149,34 +149,35 @@ def parse_sweep(data: dict[str, Any], *, source: str | Path | None = None, quick
     a sweep that loads runs. Raises :class:`SweepError`."""
     source = Path(source) if source else None
     where = file_label(source)
-    spec = validate_file(data, source=source, quick=quick, runs=runs, duration=duration,
-                         run_files=run_files)
+    sweep_file = validate_file(data, source=source, quick=quick, runs=runs,
+                               duration=duration, run_files=run_files)
     notes: list[str] = []
-    dur = spec.duration
-    snapshots = spec.snapshots
+    dur = sweep_file.duration
+    snapshots = sweep_file.snapshots
     late = [t for t in snapshots if t > dur]
     if late:
         notes.append(f"snapshots after the end of the run ({dur:g} s) dropped: "
                      f"{', '.join(format_value(t) for t in late)} s")
         snapshots = tuple(t for t in snapshots if t <= dur)
-    for wname, (t0, _) in (("csd_window", spec.analysis.csd_window), *spec.analysis.windows):
+    analysis = sweep_file.analysis
+    for wname, (t0, _) in (("csd_window", analysis.csd_window), *analysis.windows):
         if t0 > dur:
             notes.append(f"analysis window {wname} starts after the end of the run ({dur:g} s):"
                          f" its statistics will be undefined (NaN)")
     try:
-        base = params.load(spec.base)
+        base = params.load(sweep_file.base)
     except params.ConfigError as err:
-        raise SweepError(f"base {spec.base}: {err}") from None
+        raise SweepError(f"base {sweep_file.base}: {err}") from None
     try:
-        base = base.updated({**spec.fixed, "run.duration": dur})
+        base = base.updated({**sweep_file.fixed, "run.duration": dur})
     except params.ConfigError as err:
         raise SweepError(f"set: {err}") from None
-    sweep = Sweep(name=spec.name, source=source, base_path=spec.base, base=base,
-                  fixed=spec.fixed, axes=spec.grid, runs=spec.runs, duration=dur,
-                  analysis=spec.analysis, snapshots=snapshots,
-                  snapshot_at_tau=spec.snapshot_at_tau, run_files=spec.run_files, quick=quick,
-                  description=spec.description.strip(), paper=spec.paper,
-                  figures=spec.figures, notes=tuple(notes))
+    sweep = Sweep(name=sweep_file.name, source=source, base_path=sweep_file.base, base=base,
+                  fixed=sweep_file.fixed, axes=sweep_file.grid, runs=sweep_file.runs,
+                  duration=dur, analysis=analysis, snapshots=snapshots,
+                  snapshot_at_tau=sweep_file.snapshot_at_tau, run_files=sweep_file.run_files,
+                  quick=quick, description=sweep_file.description.strip(),
+                  paper=sweep_file.paper, figures=sweep_file.figures, notes=tuple(notes))
     for point in sweep.points():  # every point must validate before anything runs
         try:
             sweep.point_config(point)

@@ -80,7 +80,7 @@ class SweepError(ValueError):
     """A sweep file or output folder that cannot be used; the message names the key."""
 
 
-# -- values ------------------------------------------------------------------------------------------
+# -- values ----------------------------------------------------------------------------------------
 
 class _Invalid(ValueError):
     """A value that does not fit its key; the message continues the key (" = 0: expected a
@@ -185,7 +185,7 @@ def _overrides(mapping: Any) -> dict[str, Any]:
         return {}
     if not isinstance(mapping, dict):
         raise _Invalid(f": expected a mapping of config keys to values, got "
-                         f"{type(mapping).__name__}")
+                       f"{type(mapping).__name__}")
     out = {}
     for key, value in mapping.items():
         try:
@@ -210,7 +210,7 @@ Text = Annotated[str, PlainValidator(_text)]
 Overrides = Annotated[dict[str, Any], PlainValidator(_overrides)]
 
 
-# -- the schema --------------------------------------------------------------------------------------
+# -- the schema ------------------------------------------------------------------------------------
 
 class _Block(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -250,7 +250,7 @@ def _variant_axis(name: str, spec: Any, not_a_key: str) -> Axis:
     if not isinstance(spec, dict) or not spec or not all(
             isinstance(v, dict) or v is None for v in spec.values()):
         raise _Invalid(f".{name}: not a config key ({not_a_key}) and not a mapping of "
-                         f"named variants (label -> overrides)")
+                       f"named variants (label -> overrides)")
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name):
         raise _Invalid(f".{name}: a variant axis name must be an identifier")
     overrides = []
@@ -268,7 +268,7 @@ def _axes(grid: Any) -> tuple[Axis, ...]:
         return ()
     if not isinstance(grid, dict):
         raise _Invalid(": expected a mapping of axes (config key -> list of values, or "
-                         "name -> mapping of named variants)")
+                       "name -> mapping of named variants)")
     axes: list[Axis] = []
     for name, spec in grid.items():
         name = str(name)
@@ -291,7 +291,7 @@ def _axes(grid: Any) -> tuple[Axis, ...]:
             shared = keys_a & {k for o in b.overrides for k in o}
             if shared:
                 raise _Invalid(f": {', '.join(sorted(shared))} is set by both axis "
-                                 f"'{a.name}' and axis '{b.name}'")
+                               f"'{a.name}' and axis '{b.name}'")
     return tuple(axes)
 
 
@@ -387,7 +387,7 @@ class SweepFile(_Block):
             shared = set(self.fixed) & {k for o in axis.overrides for k in o}
             if shared:
                 raise _Invalid(f"set: {', '.join(sorted(shared))} is also swept by grid "
-                                 f"axis '{axis.name}'; set it in one place")
+                               f"axis '{axis.name}'; set it in one place")
         return self
 
 
@@ -440,8 +440,6 @@ def _validated(model: type[BaseModel], data: dict[str, Any], where: str,
         return model.model_validate(data, context=context)
     except ValidationError as err:
         raise SweepError(_format_errors(err, where, at)) from None
-
-
 
 
 def _merged(analysis: Any, changes: Any) -> Any:
