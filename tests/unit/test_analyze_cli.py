@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from jelly_analysis_node.analyze import PAPER_SERIES, RunFileError, analyze_runs, make_run_dataset
+from jelly_analysis_node.analyze import PAPER_SERIES, analyze_runs
 from jelly_sim_node.apps.analysis_commands import register_cli
 from jelly_sim_node.apps.cli import main
+from jelly_sim_node.io.run_file import RunFileError, run_dataset
 
 SIZE, CELLS = 30.0, 41
 TIMES = np.arange(0.0, 40.0, 0.5)  # 80 frames
@@ -30,7 +31,7 @@ def swarm(seed, n=64, times=TIMES, contract=0.0):
 
 def write_run(path, x, y, times=TIMES, tracer=True, drop=()):
     uniform = np.full((times.size, CELLS, CELLS), 0.2, dtype=np.float32) if tracer else None
-    ds = make_run_dataset(x, y, times, size=SIZE, cells=CELLS, tracer=uniform, seed=7)
+    ds = run_dataset(x, y, times, size=SIZE, cells=CELLS, tracer=uniform, seed=7)
     ds = ds.drop_vars(list(drop))
     ds.to_netcdf(path)
     return path
