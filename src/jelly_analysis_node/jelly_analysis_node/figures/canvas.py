@@ -2,7 +2,8 @@
 
 No pyplot and no backend chosen, so importing or drawing leaves a notebook's matplotlib
 settings alone; the resolution is passed to every save. The sweep panels, the metrics plots
-(``analyze.plot_metrics``), the run snapshot and the twin demo's snapshot are all made here.
+(``figures.metrics.plot_metrics``), the run snapshot and the twin demo's snapshot are all
+made here.
 """
 
 from __future__ import annotations

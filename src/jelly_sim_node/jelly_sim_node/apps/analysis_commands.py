@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from jelly_analysis_node import timeseries as ts
-from jelly_analysis_node.analyze import RunFileError, analyze_runs, plot_metrics, write_metrics
+from jelly_analysis_node.analyze import RunFileError, analyze_runs, write_metrics
+from jelly_analysis_node.figures.metrics import plot_metrics
 from jelly_analysis_node.figures.panels import DPI, PANELS, make_figures
 from jelly_analysis_node.figures.results import FigureError
 from jelly_analysis_node.statistics import DEFAULT_CLUSTER_RADIUS_RULE, M_NEAREST, N_NEAREST
