@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from jelly_sim_node.physics.grid import walled_square
+
 
 @dataclass(frozen=True)
 class TankGeometry:
@@ -32,9 +34,7 @@ class TankGeometry:
     @classmethod
     def walled(cls, size: float, cells: int) -> TankGeometry:
         """A tank whose outer ring of cells is wall, as in the simulation."""
-        solid = np.zeros((cells, cells), dtype=bool)
-        solid[0, :] = solid[-1, :] = solid[:, 0] = solid[:, -1] = True
-        return cls(float(size), solid)
+        return cls(float(size), walled_square(cells))
 
     @property
     def cells(self) -> int:

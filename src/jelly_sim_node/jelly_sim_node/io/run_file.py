@@ -32,6 +32,7 @@ import numpy as np
 import xarray as xr
 
 from jelly_sim_node import __version__
+from jelly_sim_node.physics.grid import walled_square
 
 if TYPE_CHECKING:
     from jelly_sim_node.simulation import Frame, Simulation
@@ -204,8 +205,7 @@ def run_dataset(x: np.ndarray, y: np.ndarray, time: np.ndarray, *, size: float,
     x = np.asarray(x, dtype=LAYOUT["x"].dtype)
     y = np.asarray(y, dtype=LAYOUT["y"].dtype)
     if solid is None:
-        solid = np.zeros((cells, cells), dtype=bool)
-        solid[0, :] = solid[-1, :] = solid[:, 0] = solid[:, -1] = True
+        solid = walled_square(cells)
     solid = np.asarray(solid).astype(LAYOUT["solid"].dtype)
     cells = solid.shape[1]
     centres = (np.arange(cells) + 0.5) * (size / cells)

@@ -21,6 +21,13 @@ import numpy as np
 from jelly_sim_node.params import Config, Segment
 
 
+def walled_square(cells: int) -> np.ndarray:
+    """(cells, cells) bool: the tank's wall, its outer ring of cells, with no obstacle."""
+    solid = np.zeros((cells, cells), dtype=bool)
+    solid[0, :] = solid[-1, :] = solid[:, 0] = solid[:, -1] = True
+    return solid
+
+
 @dataclass(frozen=True)
 class Grid:
     """Square tank of edge ``size`` [m] with ``cells`` x ``cells`` cells and a solid mask."""
@@ -37,8 +44,7 @@ class Grid:
     @classmethod
     def from_config(cls, cfg: Config) -> Grid:
         n, size = cfg.tank.cells, cfg.tank.size
-        solid = np.zeros((n, n), dtype=bool)
-        solid[0, :] = solid[-1, :] = solid[:, 0] = solid[:, -1] = True
+        solid = walled_square(n)
         dx = size / n
         centres = (np.arange(n) + 0.5) * dx
         for x0, y0, x1, y1 in cfg.tank.obstacles:
