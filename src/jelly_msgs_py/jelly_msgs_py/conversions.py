@@ -458,6 +458,13 @@ class TankMap(NamedTuple):
         """(width, height) [m] = (nx dx, ny dx)."""
         return self.solid.shape[1] * self.dx, self.solid.shape[0] * self.dx
 
+    @property
+    def edge(self) -> float:
+        """The longer side [m], rounded to 0.1 mm: dx travels as float32 (relative error
+        6e-8), and a real tank's edge is a whole number of tenths of a millimetre (exact for
+        tanks up to ~800 m)."""
+        return float(round(max(self.size), 4))
+
 
 def tank_to_occupancy(solid: Any, dx: float, *, origin: tuple[float, float] = (0.0, 0.0),
                       stamp: Time | float | None = None,

@@ -171,11 +171,7 @@ class AnalysisNode(Node):
             return
         try:
             geo = cv.occupancy_to_tank(msg)
-            nx = geo.solid.shape[1]
-            # info.resolution is float32 on the wire (relative error 6e-8); a tank edge is
-            # a whole number of tenths of a millimetre in any real set-up, so it is rounded
-            # to that (exact for tanks up to ~800 m).
-            tank = TankGeometry(round(nx * geo.dx, 4), geo.solid)
+            tank = TankGeometry(geo.edge, geo.solid)
         except ValueError as err:
             self.get_logger().error(f"{topics.TANK}: {err}")
             self.tank_source = f"invalid {topics.TANK}: {err}"

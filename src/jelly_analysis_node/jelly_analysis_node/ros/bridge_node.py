@@ -280,7 +280,7 @@ class BridgeNode(Node):
             return
         self.tank_geometry = geo
         if self.tank_size is None:
-            self.tank_size = float(round(max(geo.size), 4))  # float32 resolution
+            self.tank_size = geo.edge
             if self.tracks is not None:
                 self.tracks.qa.outside_tank = count_outside(self.tracks.positions,
                                                             self.tank_size)

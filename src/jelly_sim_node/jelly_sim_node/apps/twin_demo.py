@@ -66,7 +66,8 @@ class Child:
         return rc
 
     def tail(self, lines: int = 15) -> str:
-        self.log.flush()
+        if not self.log.closed:  # a failed run reports the log of a child already stopped
+            self.log.flush()
         text = self.log_path.read_text(errors="replace").splitlines()
         return "\n".join(f"    {line}" for line in text[-lines:])
 
@@ -232,7 +233,7 @@ def snapshot(monitor: Monitor, path: Path) -> Path | None:
     if tank_msg is None or sim_msg is None:
         return None
     tank = cv.occupancy_to_tank(tank_msg)
-    size = float(round(max(tank.size), 4))
+    size = tank.edge
     fig = new_figure(13, 6, layout="tight")
     ax, side = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.1, 1]})
     extent = (0, size, 0, size)
