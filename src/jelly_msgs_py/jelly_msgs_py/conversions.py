@@ -271,14 +271,8 @@ def _cloud_records(msg: PointCloud2) -> tuple[np.ndarray, dict[str, str]]:
     dt = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": step})
     if n_pts == 0:
         return np.empty(0, dtype=dt), {nm: dt.fields[nm][0].kind for nm in names}
-    raw = np.frombuffer(msg.data, dtype=np.uint8)
-    need_row = msg.width * step
-    if msg.row_step < need_row:
-        raise ValueError(f"PointCloud2 row_step {msg.row_step} < width * point_step {need_row}")
-    if raw.size < msg.row_step * msg.height:
-        raise ValueError(f"PointCloud2 data has {raw.size} bytes, expected row_step * height = "
-                         f"{msg.row_step} * {msg.height}")
-    rows = raw[:msg.row_step * msg.height].reshape(msg.height, msg.row_step)[:, :need_row]
+    rows = _packed_rows(msg.data, msg.row_step, msg.height, msg.width * step, "PointCloud2",
+                        "row_step", "width * point_step")
     rec = np.ascontiguousarray(rows).reshape(-1).view(dt)
     kinds = {nm: dt.fields[nm][0].kind for nm in names}
     return rec, kinds
@@ -402,6 +396,19 @@ _FLOAT_ENCODINGS = {"32FC1": ("f4", 1), "32FC2": ("f4", 2), "64FC1": ("f8", 1),
                     "64FC2": ("f8", 2)}
 
 
+def _packed_rows(data: Any, row_step: int, height: int, row_bytes: int, what: str,
+                 step_name: str, row_name: str) -> np.ndarray:
+    """The (height, row_bytes) uint8 payload of a message whose rows are ``row_step`` bytes
+    apart (padding after each row dropped); a short buffer or step is a ValueError."""
+    raw = np.frombuffer(data, dtype=np.uint8)
+    if row_step < row_bytes:
+        raise ValueError(f"{what} {step_name} {row_step} < {row_name} {row_bytes}")
+    if raw.size < row_step * height:
+        raise ValueError(f"{what} data has {raw.size} bytes, expected {step_name} * height = "
+                         f"{row_step * height}")
+    return raw[:row_step * height].reshape(height, row_step)[:, :row_bytes]
+
+
 def _image_array(msg: Image, channels: int) -> np.ndarray:
     if msg.encoding not in _FLOAT_ENCODINGS or _FLOAT_ENCODINGS[msg.encoding][1] != channels:
         want = "32FC1" if channels == 1 else "32FC2"
@@ -409,13 +416,8 @@ def _image_array(msg: Image, channels: int) -> np.ndarray:
     kind, _ = _FLOAT_ENCODINGS[msg.encoding]
     dt = np.dtype((">" if msg.is_bigendian else "<") + kind)
     row = msg.width * channels * dt.itemsize
-    raw = np.frombuffer(msg.data, dtype=np.uint8)
-    if msg.step < row:
-        raise ValueError(f"Image step {msg.step} < width * pixel size {row}")
-    if raw.size < msg.step * msg.height:
-        raise ValueError(f"Image data has {raw.size} bytes, expected step * height = "
-                         f"{msg.step * msg.height}")
-    rows = raw[:msg.step * msg.height].reshape(msg.height, msg.step)[:, :row]
+    rows = _packed_rows(msg.data, msg.step, msg.height, row, "Image", "step",
+                        "width * pixel size")
     a = np.ascontiguousarray(rows).view(dt).reshape(msg.height, msg.width, channels)
     return a.astype(dt.newbyteorder("="))
 
