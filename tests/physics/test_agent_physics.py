@@ -125,7 +125,7 @@ def test_verlet_list_holds_every_pair_within_its_radius_once(n, spread, size):
                                  c.sorted_y, c.bucket_of, nl.pairs, nl.count, nl.members,
                                  nl.member_of, nl.ref_x, nl.ref_y)
     while needed > nl.capacity:
-        nl.grow(needed)
+        nl = nl.grow(needed)
         needed = build_neighbor_list(pos[:, 0], pos[:, 1], nl.radius, nl.cell_size,
                                      nl.cells_x, c.table_size, c.bucket_start, c.cursor, c.order,
                                      c.sorted_x, c.sorted_y, c.bucket_of, nl.pairs, nl.count,

@@ -223,7 +223,7 @@ class NumpyStepper:
         s, g, cfg = self.sim, self.sim.grid, self.sim.cfg
         dt, p, tr = s.dt, s.params, cfg.tracer
         state = s.state
-        dw = (heading_noise(s._noise_key, s.step_count, state.shape[1])
+        dw = (heading_noise(s.coefficients.noise_key, s.step_count, state.shape[1])
               * np.sqrt(2 * cfg.noise.d_theta * dt))
         f0 = drift(state, p, g.solid, g.dx, s.tracer, s.tracer_gx, s.tracer_gy)
         pred = state + f0 * dt

@@ -193,7 +193,7 @@ def test_a_run_cut_into_calls_of_any_length_is_bit_identical():
     for steps in (1, 7, 50, 13, 129, 500):
         pieces.advance(steps)
     assert whole.counters[2] > 3 * stepper.SORT_EVERY  # sorted a few times on the way
-    assert not np.array_equal(whole._slot_agent, np.arange(400))
+    assert not np.array_equal(whole.swarm.slot_agent, np.arange(400))
     assert np.array_equal(whole.state, pieces.state)
     assert np.array_equal(whole.tracer, pieces.tracer)
     assert np.array_equal(whole.counters, pieces.counters)

@@ -15,9 +15,8 @@ import numpy as np
 
 from jelly_sim_node.flow.sources import flow_source
 from jelly_sim_node.params import Config
-from jelly_sim_node.physics import model, philox, stepper
+from jelly_sim_node.physics import kernel_cache, model, stepper
 from jelly_sim_node.physics.grid import Grid, gradient
-from jelly_sim_node.physics.integrator import noise_rows
 from jelly_sim_node.physics.neighbors import NeighborList
 
 #: Config sections a running simulation can take over (`Simulation.update_config`): the model
@@ -56,17 +55,25 @@ class Simulation:
     ``seed`` defaults to ``cfg.run.seed``. The initial state is drawn from numpy's SFC64
     generator of the seed; the heading noise is counter-based (Philox4x32-10 keyed by the
     seed: philox.py), a function of the seed, the agent and the step alone. A config and a
-    seed give bit-identical output whatever the number of threads (all kernels are serial)."""
+    seed give bit-identical output whatever the number of threads and however a run is cut
+    into calls. ``flow`` replaces the flow the config asks for (`flow_source`).
+
+    The compiled step's state is held as the stepper's named tuples (stepper.py):
+    ``coefficients``, ``tank``, ``swarm``, ``fields``, ``neighbors`` (the Verlet list) and
+    ``scratch``; ``counters`` (3,) int64 counts [bell closures, wall resets, list builds].
+
+    Building one starts a run: cached kernels of other source versions unused for a week
+    are removed (`kernel_cache.remove_stale`)."""
 
     def __init__(self, cfg: Config, seed: int | None = None, flow=None):
+        kernel_cache.remove_stale()
         self.cfg = cfg
         self.seed = cfg.run.seed if seed is None else int(seed)
         self.grid = Grid.from_config(cfg)
         self._given_flow = flow
-        self.params = model.pack(cfg)
-        self.affine = model.affine(self.params)
-        self.diffusion = model.diffusion(cfg)
         self.dt = cfg.run.dt
+        self.coefficients = stepper.coefficients(cfg, self.seed)
+        self.tank = stepper.tank(self.grid)
         self.steps_per_output = _steps_per(cfg.output.interval, self.dt, "output.interval")
         self.reset()
 
@@ -85,38 +92,10 @@ class Simulation:
             if g.in_solid(state[model.X], state[model.Y]).any():
                 raise ValueError("state puts agents in solid cells or outside the tank")
             init = np.array(state, dtype=np.float64)
-        self.state = np.ascontiguousarray(init)
-        n = self.state.shape[1]
-        self.tracer = np.zeros((g.ny, g.nx))
-        self.tracer_gx = np.zeros_like(self.tracer)
-        self.tracer_gy = np.zeros_like(self.tracer)
+        self.swarm, self.fields, self.neighbors, self.scratch = stepper.allocate(
+            init, g, self.coefficients)
         self.step_count = 0
         self.counters = np.zeros(3, np.int64)
-        self.neighbors = NeighborList.allocate(n, g.size, self.cfg.repulsion.interaction_radius)
-        self._noise_rows, self._noise_amplitude = noise_rows(self.diffusion, self.dt)
-        self._noise_key = philox.key(self.seed)
-        self._increments = np.zeros((2 * self._noise_rows.size, n))  # and the next step's
-        self._slots = np.zeros_like(self.state)  # the agents as stepped (stepper.advance)
-        self._slot_agent = np.arange(n, dtype=np.int64)
-        self._agent_slot = np.zeros(n, np.int64)
-        self._predicted = np.zeros_like(self.state)
-        self._drift0 = np.zeros((model.N_DRIFT_ROWS, n))
-        self._drift1 = np.zeros((model.N_DRIFT_ROWS, n))
-        self._pulse = np.zeros(n)
-        self._pulse_next = np.zeros(n)
-        self._work = np.zeros((model.REPULSION_ROWS, n))
-        self._chunk_counts = np.zeros((3, stepper.chunk_count(n)), np.int64)
-        self._source = np.zeros_like(self.tracer)
-        self._kernel_x = np.zeros(g.nx)
-        self._kernel_y = np.zeros(g.ny)
-        self._u_mix = np.zeros((g.ny, g.nx + 1))
-        self._v_mix = np.zeros((g.ny + 1, g.nx))
-        self._absc_mix = np.zeros((g.ny, g.nx))
-        self._gcx_mix = np.zeros((g.ny, g.nx))
-        self._gcy_mix = np.zeros((g.ny, g.nx))
-        self._flux_x = np.zeros((g.ny, g.nx + 1))
-        self._flux_y = np.zeros((g.ny + 1, g.nx))
-        self._sort_count = np.zeros(g.nx * g.ny + 1, np.int64)
 
     def update_config(self, cfg: Config) -> None:
         """Take over new model coefficients (the sections in `LIVE_SECTIONS`) from the next
@@ -131,11 +110,9 @@ class Simulation:
                              "(build a new Simulation)")
         radius = cfg.repulsion.interaction_radius
         self.cfg = cfg
-        self.params = model.pack(cfg)
-        self.affine = model.affine(self.params)
-        self.diffusion = model.diffusion(cfg)
-        self._noise_rows, self._noise_amplitude = noise_rows(self.diffusion, self.dt)
-        self._increments = np.zeros((2 * self._noise_rows.size, self.n_agents))
+        self.coefficients = stepper.coefficients(cfg, self.seed)
+        self.scratch = stepper.allocate_scratch(self.n_agents, self.grid,
+                                                self.coefficients.noise_rows.size)
         if radius != old["repulsion.interaction_radius"]:  # the Verlet list is sized by R_i
             self.neighbors = NeighborList.allocate(self.n_agents, self.grid.size, radius)
 
@@ -146,6 +123,33 @@ class Simulation:
     @property
     def n_agents(self) -> int:
         return self.state.shape[1]
+
+    @property
+    def state(self) -> np.ndarray:
+        """The agents (5, N), rows `model.X` ... `model.BELL`, in agent order."""
+        return self.swarm.agents
+
+    @property
+    def tracer(self) -> np.ndarray:
+        """phi (ny, nx) at the cell centres."""
+        return self.fields.tracer
+
+    @property
+    def tracer_gx(self) -> np.ndarray:
+        return self.fields.gradient_x
+
+    @property
+    def tracer_gy(self) -> np.ndarray:
+        return self.fields.gradient_y
+
+    @property
+    def params(self) -> np.ndarray:
+        """The packed model parameters (`model.pack`)."""
+        return self.coefficients.params
+
+    @property
+    def affine(self) -> np.ndarray:
+        return self.coefficients.affine
 
     def set_tracer(self, tracer: np.ndarray) -> None:
         """Replace phi (ny, nx); values in solid cells are dropped."""
@@ -167,37 +171,18 @@ class Simulation:
             done += chunk
 
     def _advance_compiled(self, n_steps: int, a, b) -> None:
-        g, nl = self.grid, self.neighbors
-        c = nl.cells
-        tr = self.cfg.tracer
         advance = stepper.advance_for(self.n_agents)
+        flow = stepper.flow_pair(self.flow.moving, a, b)
         done = 0
         while done < n_steps:
-            steps, needed = advance(
-                n_steps - done, self.dt, self.time, self.step_count, self._noise_key,
-                self._noise_rows,
-                self._noise_amplitude, self._increments, self.state, self._slots,
-                self._slot_agent, self._agent_slot,
-                self.params, self.affine, g.dx, g.size, g.solid, g.interior, g.corner_masks,
-                g.stencil, self.tracer,
-                self.tracer_gx,
-                self.tracer_gy, tr.r_s, tr.c_phi, tr.d_phi, tr.gamma,
-                self.flow.moving, a.time, b.time, a.u, a.v, b.u, b.v,
-                a.abs_vorticity, b.abs_vorticity,
-                a.grad_abs_vorticity_x, a.grad_abs_vorticity_y,
-                b.grad_abs_vorticity_x, b.grad_abs_vorticity_y,
-                nl.search, c.table_size, c.bucket_start,
-                c.cursor, c.order, self._sort_count, c.sorted_x, c.sorted_y, c.bucket_of,
-                nl.pairs, nl.count, nl.members, nl.member_of, nl.ref_x, nl.ref_y,
-                self._predicted, self._drift0, self._drift1, self._pulse,
-                self._pulse_next, self._work, self._source, self._kernel_x,
-                self._kernel_y, self._u_mix, self._v_mix,
-                self._absc_mix, self._gcx_mix, self._gcy_mix, self._flux_x, self._flux_y,
-                self.counters, self._chunk_counts)
+            state = stepper.plain_tuples(self.coefficients, self.tank, self.swarm,
+                                         self.fields, flow, self.neighbors, self.scratch)
+            steps, needed = advance(n_steps - done, self.dt, self.time, self.step_count,
+                                    *state, self.counters)
             done += steps
             self.step_count += steps
             if needed:
-                nl.grow(needed)
+                self.neighbors = self.neighbors.grow(needed)
 
     def check_finite(self) -> None:
         if not (np.isfinite(self.state).all() and np.isfinite(self.tracer).all()):

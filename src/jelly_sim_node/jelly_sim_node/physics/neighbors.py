@@ -20,14 +20,13 @@ sums over them run in a fixed order (bit-reproducible runs).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
 
 
-@dataclass
-class CellList:
+class CellList(NamedTuple):
     """Preallocated buffers of a cell list for N agents (the cell edge is the search's)."""
 
     table_size: int
@@ -208,8 +207,7 @@ def retune(search, listed, n_agents, interaction_radius, size):
     set_skin(search, interaction_radius, choice, size)
 
 
-@dataclass
-class NeighborList:
+class NeighborList(NamedTuple):
     """Verlet list as pairs of members: pair k < ``count[0]`` joins members ``pairs[0, k]``
     and ``pairs[1, k]``; member m < ``count[1]`` is agent ``members[m]``. The members are the
     agents with a listed neighbour, numbered in cell order, so the repulsion works on
@@ -217,7 +215,8 @@ class NeighborList:
     than half the agents have one, every agent is a member, numbered as stored
     (``count[1]`` = N), and the repulsion needs no copies.
     ``search`` holds the current list's radius, half skin, cell edge, cells per row and the
-    steps it has served (`retune` picks the skin at each build)."""
+    steps it has served (`retune` picks the skin at each build). A named tuple of arrays,
+    as the compiled step takes it (`stepper.advance`)."""
 
     cells: CellList
     search: np.ndarray  # (5,) float64, indexed by RADIUS ... SERVED
@@ -254,10 +253,12 @@ class NeighborList:
     def capacity(self) -> int:
         return self.pairs.shape[1]
 
-    def grow(self, needed: int) -> None:
+    def grow(self, needed: int) -> NeighborList:
+        """This list with room for at least ``needed`` pairs, to be built anew at the next
+        check (the other arrays are shared with this one)."""
         capacity = max(2 * needed, 2 * self.capacity)
-        self.pairs = np.zeros((2, capacity), np.uint32)
         self.ref_x[:] = np.inf
+        return self._replace(pairs=np.zeros((2, capacity), np.uint32))
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")

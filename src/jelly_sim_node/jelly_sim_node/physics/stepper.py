@@ -10,18 +10,31 @@ transported over dt and its gradient refreshed. The chunks keep a stage's rows i
 what threads share out (`advance_threaded`), with the same bits as one core.
 Only this module knows the order of the stages; the physics is in model.py and tracer.py, the
 scheme in integrator.py and the walls in grid.py.
+
+The step's state is a few named tuples of arrays (JAX-MD style), built here: `Coefficients`
+(`coefficients`), `Tank` (`tank`), `Swarm`, `TracerFields`, the Verlet list (`NeighborList`)
+and `Scratch` (`allocate`), and the flow between two snapshots (`FlowPair`, `flow_pair`).
 """
 
 from __future__ import annotations
 
 import math
 import types
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
 
-from jelly_sim_node.physics.grid import blend, gradient, in_open_interior, reset_into_fluid
-from jelly_sim_node.physics.integrator import correct, draw_increments, predict
+from jelly_sim_node.params import Config
+from jelly_sim_node.physics import model, philox
+from jelly_sim_node.physics.grid import (
+    Grid,
+    blend,
+    gradient,
+    in_open_interior,
+    reset_into_fluid,
+)
+from jelly_sim_node.physics.integrator import correct, draw_increments, noise_rows, predict
 from jelly_sim_node.physics.model import (
     BELL,
     BLOCK_SIZE,
@@ -41,6 +54,7 @@ from jelly_sim_node.physics.neighbors import (
     HALF_SKIN,
     RADIUS,
     SERVED,
+    NeighborList,
     build_cell_list,
     build_neighbor_list,
     field_cell_order,
@@ -80,46 +94,195 @@ def chunk_count(n_agents: int) -> int:
     return max(1, -(-n_agents // CHUNK))
 
 
-def _advance(n_steps, dt, t0, step0, key, noise_rows, noise_amplitude, increments, agents,
-             state, slot_agent, agent_slot, p, affine, dx, size, solid, interior, corner_masks,
-             stencil, tracer, tracer_gx, tracer_gy, r_s, c_phi, d_phi, gamma,
-             has_flow, t_a, t_b, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b,
-             gcy_b, search, table_size, bucket_start, cursor, order, sort_count,
-             sorted_x, sorted_y, bucket_of, nbr_pairs, nbr_count, nbr_members, member_of,
-             ref_x, ref_y, predicted, drift0, drift1, pulse, pulse_next, work, source,
-             kernel_x, kernel_y, u_mix, v_mix, absc_mix, gcx_mix, gcy_mix, flux_x, flux_y,
-             counters, chunk_counts):
-    """Advance ``agents`` (5, N) and ``tracer`` (ny, nx) in place by ``n_steps`` steps from t0.
+class Coefficients(NamedTuple):
+    """What the step takes from the config and the seed (`coefficients`)."""
 
-    The agents are stepped in ``state`` (5, N), their storage: slot s holds agent
+    params: np.ndarray  # (model.N_PARAMS,) `model.pack`
+    affine: np.ndarray  # (2, 5) the affine rows' drift, `model.affine`
+    noise_rows: np.ndarray  # (k,) int64: the state rows with noise
+    noise_amplitude: np.ndarray  # (k,) their g sqrt(dt)
+    noise_key: np.ndarray  # (2,) uint64: the Philox key of the seed
+    source_radius: float  # R_s [m]
+    mixing_factor: float  # C_phi: tracer per bell closure
+    tracer_diffusivity: float  # D_phi [m^2/s]
+    tracer_decay_rate: float  # Gamma [1/s]
+
+
+class Tank(NamedTuple):
+    """The grid's arrays the step reads (`tank`)."""
+
+    dx: float  # cell edge [m]
+    size: float  # tank edge [m]
+    solid: np.ndarray  # (ny, nx) bool
+    interior: np.ndarray  # `Grid.interior`: the walls' fast test
+    corner_masks: np.ndarray  # `Grid.corner_masks`
+    stencil: np.ndarray  # `Grid.stencil`: the tracer gradient's
+
+
+class Swarm(NamedTuple):
+    """The agents, in agent order and as stored while stepped; kept from call to call."""
+
+    agents: np.ndarray  # (5, N) in agent order: the state callers read
+    slots: np.ndarray  # (5, N) the same agents in storage order
+    slot_agent: np.ndarray  # (N,) int64: slot s holds agent slot_agent[s]
+    agent_slot: np.ndarray  # (N,) int64 scratch: the inverse
+
+
+class TracerFields(NamedTuple):
+    """phi and its gradient at the cell centres, (ny, nx) each."""
+
+    tracer: np.ndarray
+    gradient_x: np.ndarray
+    gradient_y: np.ndarray
+
+
+class FlowPair(NamedTuple):
+    """The flow between snapshots a and b (`flow_pair`): MAC velocities, |omega| and its
+    gradient at times ``time_a`` <= ``time_b``; ``moving`` is False for still water."""
+
+    moving: bool
+    time_a: float
+    time_b: float
+    u_a: np.ndarray  # (ny, nx + 1)
+    v_a: np.ndarray  # (ny + 1, nx)
+    u_b: np.ndarray
+    v_b: np.ndarray
+    abs_vorticity_a: np.ndarray  # (ny, nx)
+    abs_vorticity_b: np.ndarray
+    grad_abs_vorticity_x_a: np.ndarray  # (ny, nx)
+    grad_abs_vorticity_y_a: np.ndarray
+    grad_abs_vorticity_x_b: np.ndarray
+    grad_abs_vorticity_y_b: np.ndarray
+
+
+class Scratch(NamedTuple):
+    """Work arrays of the step (`allocate_scratch`); nothing in them carries from call to call."""
+
+    increments: np.ndarray  # (2k, N): a step's g dW and the next one's
+    predicted: np.ndarray  # (5, N) the Heun predictor X~, then the corrector
+    drift0: np.ndarray  # (model.N_DRIFT_ROWS, N) at the state
+    drift1: np.ndarray  # ... and at X~
+    pulse: np.ndarray  # (N,) bell pulses at the state
+    pulse_next: np.ndarray  # ... and at X~
+    repulsion: np.ndarray  # (model.REPULSION_ROWS, N)
+    chunk_counts: np.ndarray  # (3, chunk_count(N)) int64: each chunk's report
+    source: np.ndarray  # (ny, nx) a step's deposits
+    kernel_x: np.ndarray  # (nx,) the deposit kernel's factors
+    kernel_y: np.ndarray  # (ny,)
+    u_mix: np.ndarray  # (ny, nx + 1) the flow blended in time
+    v_mix: np.ndarray  # (ny + 1, nx)
+    abs_vorticity_mix: np.ndarray  # (ny, nx)
+    grad_abs_vorticity_x_mix: np.ndarray
+    grad_abs_vorticity_y_mix: np.ndarray
+    flux_x: np.ndarray  # (ny, nx + 1) the tracer's face fluxes
+    flux_y: np.ndarray  # (ny + 1, nx)
+    field_cell_count: np.ndarray  # (nx ny + 1,) int64: `field_cell_order`'s
+
+
+def coefficients(cfg: Config, seed: int) -> Coefficients:
+    """The step's coefficients of a config and a seed."""
+    p = model.pack(cfg)
+    rows, amplitude = noise_rows(model.diffusion(cfg), cfg.run.dt)
+    tr = cfg.tracer
+    return Coefficients(p, model.affine(p), rows, amplitude, philox.key(seed), tr.r_s,
+                        tr.c_phi, tr.d_phi, tr.gamma)
+
+
+def tank(grid: Grid) -> Tank:
+    return Tank(grid.dx, grid.size, grid.solid, grid.interior, grid.corner_masks, grid.stencil)
+
+
+def allocate(agents: np.ndarray, grid: Grid, coefficients: Coefficients
+             ) -> tuple[Swarm, TracerFields, NeighborList, Scratch]:
+    """Everything `advance` keeps for the agents ``agents`` (5, N) (taken, not copied, if
+    C-contiguous float64) in ``grid``: the swarm, phi = 0, an empty Verlet list and the
+    scratch."""
+    agents = np.ascontiguousarray(agents, dtype=np.float64)
+    n = agents.shape[1]
+    swarm = Swarm(agents, np.zeros_like(agents), np.arange(n, dtype=np.int64),
+                  np.zeros(n, np.int64))
+    fields = TracerFields(*(np.zeros((grid.ny, grid.nx)) for _ in range(3)))
+    lists = NeighborList.allocate(n, grid.size, float(coefficients.params[P_RI]))
+    return swarm, fields, lists, allocate_scratch(n, grid, coefficients.noise_rows.size)
+
+
+def allocate_scratch(n_agents: int, grid: Grid, n_noise_rows: int) -> Scratch:
+    """The scratch of N agents in ``grid`` with k = ``n_noise_rows`` noisy rows."""
+    n, nx, ny = n_agents, grid.nx, grid.ny
+    return Scratch(
+        np.zeros((2 * n_noise_rows, n)), np.zeros((model.N_VARS, n)),
+        np.zeros((model.N_DRIFT_ROWS, n)), np.zeros((model.N_DRIFT_ROWS, n)), np.zeros(n),
+        np.zeros(n), np.zeros((model.REPULSION_ROWS, n)),
+        np.zeros((3, chunk_count(n)), np.int64), np.zeros((ny, nx)), np.zeros(nx),
+        np.zeros(ny), np.zeros((ny, nx + 1)), np.zeros((ny + 1, nx)), np.zeros((ny, nx)),
+        np.zeros((ny, nx)), np.zeros((ny, nx)), np.zeros((ny, nx + 1)), np.zeros((ny + 1, nx)),
+        np.zeros(nx * ny + 1, np.int64))
+
+
+def plain_tuples(coefficients: Coefficients, tank: Tank, swarm: Swarm, fields: TracerFields,
+                 flow: FlowPair, lists: NeighborList, scratch: Scratch) -> tuple[tuple, ...]:
+    """`advance`'s tuple arguments as plain tuples, as `Simulation` passes them: numba's
+    dispatcher types a named tuple several times slower than a plain one, at every call."""
+    return (tuple(coefficients), tuple(tank), tuple(swarm), tuple(fields), tuple(flow),
+            (tuple(lists.cells), *lists[1:]), tuple(scratch))
+
+
+def flow_pair(moving: bool, a, b) -> FlowPair:
+    """The `FlowPair` of two flow snapshots (``time``, ``u``, ``v``, ``abs_vorticity``,
+    ``grad_abs_vorticity_x``, ``grad_abs_vorticity_y``)."""
+    return FlowPair(moving, a.time, b.time, a.u, a.v, b.u, b.v, a.abs_vorticity,
+                    b.abs_vorticity, a.grad_abs_vorticity_x, a.grad_abs_vorticity_y,
+                    b.grad_abs_vorticity_x, b.grad_abs_vorticity_y)
+
+
+def _advance(n_steps, dt, t0, step0, coefficients, tank, swarm, fields, flow, lists, scratch,
+             counters):
+    """Advance ``swarm.agents`` (5, N) and ``fields`` in place by ``n_steps`` steps of ``dt``
+    from time ``t0`` (step number ``step0``), with the ``coefficients``, in the ``tank``, in
+    the ``flow`` (a `FlowPair`), with the Verlet list ``lists`` (a `NeighborList`) and the
+    ``scratch``. ``counters`` (3,) int64 accumulates [bell closures, wall resets,
+    neighbour-list builds].
+
+    The agents are stepped in ``swarm.slots``, their storage: slot s holds agent
     ``slot_agent[s]`` (``agent_slot`` is scratch for the inverse). Now and then, at a list
     build that starts a step, the slots are put in spatial order (HOOMD's spatial sorting:
     by field-grid cell, then cell-list cell, `field_cell_order`), so that the neighbour
     search, the repulsion and the field lookups walk memory in order (field cells first: a
-    large tank's hashed buckets interleave distant regions). The order persists from call to call
-    (the caller keeps ``slot_agent``), so results do not depend on how a run is cut into
+    large tank's hashed buckets interleave distant regions). The order persists from call to
+    call (the caller keeps the swarm), so results do not depend on how a run is cut into
     calls, and each agent draws the same noise wherever it is stored.
 
     Each Heun stage is the repulsion over the whole swarm, then the rest of the stage chunk
     by chunk of slots (`_predictor_chunk`, `_corrector_chunk`): each agent's terms are its
     own, so the result does not depend on the chunks, nor on the threads that share them out
-    in `advance_threaded`. ``chunk_counts`` (3, chunk_count(N)) int64 is what each chunk
-    reports.
+    in `advance_threaded`.
 
     Each step draws its Wiener increments g dW of the ``noise_rows`` (k,) into the first k
-    rows of ``increments`` (2k, N), with g sqrt(dt) = ``noise_amplitude`` (k,), counter-based
-    under the noise ``key`` (2,) by the step's number (``step0`` is that of the first step;
-    `draw_increments`, which at even steps leaves the next step's in the last k rows).
+    rows of ``scratch.increments`` (2k, N), with g sqrt(dt) = ``noise_amplitude`` (k,),
+    counter-based under the ``noise_key`` by the step's number (`draw_increments`, which at
+    even steps leaves the next step's in the last k rows).
 
-    ``p`` holds the packed parameters and ``affine`` the drift of the affine rows
-    (`model.affine`); ``interior`` is the grid's `open_interior` (the walls' fast test). The
-    flow is linear in time between snapshots a (t_a) and b (t_b); outside [t_a, t_b] it is
-    held at the nearer one. ``counters`` (3,) int64 accumulates [bell closures, wall resets,
-    neighbour-list builds]. All other arrays are preallocated scratch.
+    The flow is linear in time between snapshots a and b; outside [time_a, time_b] it is
+    held at the nearer one.
 
-    Returns (steps done, pairs needed): when the Verlet list outgrows ``nbr_pairs`` the
-    loop stops before the step and reports the size needed; the caller grows the buffer and
-    calls again (nothing of the unfinished step has been applied)."""
+    Returns (steps done, pairs needed): when the Verlet list outgrows ``lists.pairs`` the
+    loop stops before the step and reports the size needed; the caller grows the list
+    (`NeighborList.grow`) and calls again (nothing of the unfinished step has been
+    applied).
+
+    The tuples are unpacked by position, so plain tuples in the fields' order do as well
+    (`plain_tuples`)."""
+    p, affine, noise_rows, noise_amplitude, key, r_s, c_phi, d_phi, gamma = coefficients
+    dx, size, solid, interior, corner_masks, stencil = tank
+    agents, state, slot_agent, agent_slot = swarm
+    tracer, tracer_gx, tracer_gy = fields
+    (has_flow, t_a, t_b, u_a, v_a, u_b, v_b, absc_a, absc_b, gcx_a, gcy_a, gcx_b,
+     gcy_b) = flow
+    cells, search, nbr_pairs, nbr_count, nbr_members, member_of, ref_x, ref_y = lists
+    table_size, bucket_start, cursor, order, sorted_x, sorted_y, bucket_of = cells
+    (increments, predicted, drift0, drift1, pulse, pulse_next, work, chunk_counts, source,
+     kernel_x, kernel_y, u_mix, v_mix, absc_mix, gcx_mix, gcy_mix, flux_x, flux_y,
+     sort_count) = scratch
     n = state.shape[1]
     n_chunks = chunk_counts.shape[1]
     ny = tracer.shape[0]
