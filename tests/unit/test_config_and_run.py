@@ -299,3 +299,72 @@ def test_every_compiled_kernel_names_its_floating_point_flags():
                         unflagged.append(f"{info.name}.{name}")
     assert kernels > 40
     assert not unflagged, f"kernels without explicit fastmath: {unflagged}"
+
+
+def test_writers_and_callbacks_fire_on_their_own_schedules_in_order():
+    from jelly_sim_node.simulation import IterationInterval, Simulation, TimeInterval
+
+    sim = Simulation(params.Config().updated({"agents.n": 32}))
+    fired = []
+
+    class Writer:
+        def write(self, frame):
+            fired.append(("frames", round(frame.time, 9)))
+
+    sim.add_writer(Writer(), name="frames")  # default: output.interval, 0.5 s
+    sim.add_callback(lambda s: fired.append(("fast", round(s.time, 9))), TimeInterval(0.2),
+                     name="fast")
+    sim.add_callback(lambda s: fired.append(("steps", round(s.time, 9))),
+                     IterationInterval(30), name="steps")
+    sim.run_until(1.0)
+    assert fired == [("frames", 0.0), ("fast", 0.0), ("steps", 0.0), ("fast", 0.2),
+                     ("steps", 0.3), ("fast", 0.4), ("frames", 0.5), ("fast", 0.6),
+                     ("steps", 0.6), ("fast", 0.8), ("steps", 0.9), ("frames", 1.0),
+                     ("fast", 1.0)]
+    assert sim.step_count == 100
+    fired.clear()
+    sim.run_until(1.0)  # nothing left to do, nothing fired twice
+    assert fired == []
+    sim.reset()  # a new episode: everything is due again at t = 0
+    sim.run(0.2, callbacks=[lambda s: fired.append(("once", round(s.time, 9)))])
+    assert fired == [("frames", 0.0), ("fast", 0.0), ("steps", 0.0), ("once", 0.0),
+                     ("fast", 0.2)]
+
+
+def test_a_run_cut_into_run_until_pieces_is_bit_identical_to_one_run():
+    from jelly_sim_node.simulation import Simulation, TimeInterval
+
+    cfg = params.Config().updated({"agents.n": 200, "agents.init_box": 5.0,
+                                   "tracer.c_phi": 0.02})
+    runs = []
+    for ends in ([6.0], [0.37, 0.37, 1.0, 2.93, 2.94, 6.0]):
+        sim = Simulation(cfg)
+        times = []
+        sim.add_callback(lambda s, times=times: times.append(s.step_count), TimeInterval(0.7))
+        for end in ends:
+            sim.run_until(end)
+        runs.append((sim, times))
+    (whole, whole_times), (pieces, pieces_times) = runs
+    assert whole_times == pieces_times == list(range(0, 600, 70))
+    assert np.array_equal(whole.state, pieces.state)
+    assert np.array_equal(whole.tracer, pieces.tracer)
+    assert np.array_equal(whole.counters, pieces.counters)
+
+
+def test_a_schedule_off_the_time_step_is_an_error_naming_it():
+    import math
+
+    from jelly_sim_node.simulation import IterationInterval, Simulation, TimeInterval
+
+    sim = Simulation(params.Config().updated({"agents.n": 8}))
+    with pytest.raises(ValueError, match=r"callback 'publish'.* = 0\.015 s must be a whole "
+                                         r"number of run\.dt = 0\.01 s"):
+        sim.add_callback(print, TimeInterval(0.015), name="publish")
+    with pytest.raises(ValueError, match=r"writer 'Writer'.* = 0\.5 steps must be a whole"):
+        sim.add_writer(type("Writer", (), {"write": print})(), IterationInterval(0.5))
+    with pytest.raises(ValueError, match="output.interval"):
+        Simulation(params.Config().updated({"agents.n": 8, "output.interval": 0.255}))
+    with pytest.raises(ValueError, match="wall_time_limit"):
+        sim.run_until(math.inf)
+    sim.run_until(math.inf, wall_time_limit=0.0)  # returns at the first due time
+    assert sim.time == pytest.approx(0.5)

@@ -1,15 +1,19 @@
-"""`Simulation`: the model state and the only time loop, with writers on a schedule.
+"""`Simulation`: the model state and the only time loop, with writers and callbacks on schedules.
 
-`Simulation.advance(n)` is the physics (compiled, stepper.py); `Simulation.run()` is the loop
-that calls writers and callbacks every ``output.interval`` (NetCDF, progress bar, rerun, ROS
-publishing all plug in here, none lives inside the loop).
+`Simulation.advance(n)` is the physics (compiled, physics/stepper.py); `Simulation.run_until(t)`
+and `Simulation.run(duration)` are the loop: they advance to the next time any schedule is due
+and fire what is due there. NetCDF and rerun output, the progress bar and ROS publishing plug
+in as writers and callbacks (`add_writer`, `add_callback`), each with its own schedule
+(`TimeInterval`, `IterationInterval`); none lives inside the loop.
 """
 
 from __future__ import annotations
 
 import math
+import time as wall_clock
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -46,7 +50,50 @@ class Frame:
     wall_resets: int
 
 
+class Writer(Protocol):
+    def write(self, frame: Frame) -> None: ...
+
+
 Callback = Callable[["Simulation"], None]
+
+
+@dataclass(frozen=True)
+class TimeInterval:
+    """Due at t = 0 and every ``interval`` s of simulated time (a whole number of run.dt)."""
+
+    interval: float
+
+    def steps(self, dt: float, name: str) -> int:
+        return _steps_per(self.interval, dt, name)
+
+
+@dataclass(frozen=True)
+class IterationInterval:
+    """Due at t = 0 and every ``interval`` steps."""
+
+    interval: int
+
+    def steps(self, dt: float, name: str) -> int:
+        if int(self.interval) != self.interval or self.interval < 1:
+            raise ValueError(f"{name} = {self.interval} steps must be a whole number >= 1")
+        return int(self.interval)
+
+
+Schedule = TimeInterval | IterationInterval
+
+
+@dataclass(eq=False)
+class Scheduled:
+    """A writer or a callback with its schedule, as `Simulation.writers` and `.callbacks` hold
+    them."""
+
+    action: Any  # a `Writer` or a `Callback`
+    schedule: Schedule
+    steps: int  # the schedule's interval in steps of run.dt
+    last_step: int = -1  # the step it last fired at; -1: not yet in this episode
+
+    def due(self, step: int) -> bool:
+        return step % self.steps == 0 and step != self.last_step
 
 
 class Simulation:
@@ -74,12 +121,18 @@ class Simulation:
         self.dt = cfg.run.dt
         self.coefficients = stepper.coefficients(cfg, self.seed)
         self.tank = stepper.tank(self.grid)
-        self.steps_per_output = _steps_per(cfg.output.interval, self.dt, "output.interval")
+        #: Writers and callbacks by name, each fired in this order when its schedule is due.
+        self.writers: dict[str, Scheduled] = {}
+        self.callbacks: dict[str, Scheduled] = {}
+        self.output_schedule = TimeInterval(cfg.output.interval)
+        self._nan_check = Scheduled(self.check_finite, self.output_schedule,
+                                    self.output_schedule.steps(self.dt, "output.interval"))
         self.reset()
 
     def reset(self, state: np.ndarray | None = None) -> None:
         """Back to t = 0 with a fresh random state (or the given (5, N) agent state), phi = 0,
-        and the flow from its start (a flow passed to the constructor is kept as it is)."""
+        and the flow from its start (a flow passed to the constructor is kept as it is).
+        Writers and callbacks stay and fire again at the new t = 0."""
         g = self.grid
         self.flow = self._given_flow if self._given_flow is not None else flow_source(self.cfg, g)
         self.rng = np.random.Generator(np.random.SFC64(self.seed))
@@ -96,6 +149,8 @@ class Simulation:
             init, g, self.coefficients)
         self.step_count = 0
         self.counters = np.zeros(3, np.int64)
+        for entry in (self._nan_check, *self.writers.values(), *self.callbacks.values()):
+            entry.last_step = -1
 
     def update_config(self, cfg: Config) -> None:
         """Take over new model coefficients (the sections in `LIVE_SECTIONS`) from the next
@@ -160,7 +215,8 @@ class Simulation:
                  self.grid.ny)
 
     def advance(self, n_steps: int) -> None:
-        """Advance agents and tracer by ``n_steps`` steps of dt (the flow, if any, along)."""
+        """Advance agents and tracer by ``n_steps`` steps of dt (the flow, if any, along); the
+        physics alone: writers and callbacks are left to `run_until`."""
         done = 0
         while done < n_steps:
             a, b = self.flow.bracket(self.time)
@@ -201,31 +257,109 @@ class Simulation:
                      s[model.BELL].copy(), self.tracer.copy(), (1 - w) * ua + w * ub,
                      (1 - w) * va + w * vb, int(self.counters[0]), int(self.counters[1]))
 
-    def run(self, duration: float | None = None, writers: Iterable = (),
+    # -- the loop ---------------------------------------------------------------------------
+    def add_writer(self, writer: Writer, schedule: Schedule | None = None,
+                   name: str | None = None) -> None:
+        """Call ``writer.write(frame)`` on ``schedule`` (default every ``output.interval``)
+        in every later `run_until` and `run`. ``name`` (default the writer's class name)
+        keys `writers`: a writer added under a name already there replaces it (in its
+        place in the order).
+
+        Raises ValueError, naming it, if the schedule is not a whole number of steps."""
+        name = name or type(writer).__name__
+        self._add(self.writers, name, writer, schedule, f"writer {name!r}")
+
+    def add_callback(self, callback: Callback, schedule: Schedule | None = None,
+                     name: str | None = None) -> None:
+        """Call ``callback(simulation)`` on ``schedule`` (default every ``output.interval``)
+        in every later `run_until` and `run`. ``name`` (default the function's name) keys
+        `callbacks`: a callback added under a name already there replaces it (in its place
+        in the order).
+
+        Raises ValueError, naming it, if the schedule is not a whole number of steps."""
+        name = name or getattr(callback, "__name__", type(callback).__name__)
+        self._add(self.callbacks, name, callback, schedule, f"callback {name!r}")
+
+    def _add(self, entries: dict[str, Scheduled], name: str, action: Any,
+             schedule: Schedule | None, what: str) -> None:
+        schedule = self.output_schedule if schedule is None else schedule
+        entry = Scheduled(action, schedule, schedule.steps(self.dt, f"the interval of {what}"))
+        if name in entries:  # not fired again at a time the one replaced was
+            entry.last_step = entries[name].last_step
+        entries[name] = entry
+
+    def run_until(self, time: float, wall_time_limit: float | None = None) -> None:
+        """Advance to simulated ``time`` [s] (rounded to a whole step; `math.inf`: on until
+        the wall-time limit), firing every writer and callback whose schedule is due on the
+        way. With ``wall_time_limit`` [s] it returns early, at the first due time after that
+        much wall time. In order::
+
+            if at t = 0: fire what is due (the start of an episode: everything)
+            while time < the end (and within the wall-time limit):
+                advance to the next time any schedule is due (or the end)
+                at each due time, in this order:
+                    the NaN check (every output.interval): SimulationError if any agent
+                        or the tracer is not finite
+                    each due writer, in the order added: writer.write(frame)
+                    each due callback, in the order added: callback(simulation)
+
+        A schedule is due at every multiple of its interval in the episode's time (t = 0
+        after construction or `reset`), once. The bits do not depend on how a run is cut
+        into calls."""
+        if math.isinf(time) and wall_time_limit is None:
+            raise ValueError("run_until(inf) needs a wall_time_limit")
+        end = None if math.isinf(time) else round(time / self.dt)
+        self._loop(end, wall_time_limit, list(self.writers.values()),
+                   list(self.callbacks.values()))
+
+    def run(self, duration: float | None = None, writers: Iterable[Writer] = (),
             callbacks: Iterable[Callback] = ()) -> None:
-        """Run for ``duration`` s (default ``run.duration``), calling every writer's
-        ``write(frame)`` and every callback at t = 0 and every ``output.interval``.
+        """`run_until` ``duration`` s later (default ``run.duration``; rounded to a whole
+        step), with ``writers`` and ``callbacks`` too, for this call only, after those added:
+        a writer's ``write(frame)`` and a callback at t = 0 (if the run starts there) and at
+        every multiple of ``output.interval``.
 
-        The NaN check is a callback too: on a non-finite state the run stops with
-        `SimulationError` after the last good frame was written."""
+        On a non-finite state the run stops with `SimulationError` after the last good frame
+        was written."""
         duration = self.cfg.run.duration if duration is None else duration
-        n_outputs = round(duration / (self.steps_per_output * self.dt))
-        writers = list(writers)
-        callbacks = list(callbacks)
+        end = self.step_count + round(duration / self.dt)
+        every = self._nan_check.steps
+        self._loop(end, None,
+                   [*self.writers.values(),
+                    *(Scheduled(w, self.output_schedule, every) for w in writers)],
+                   [*self.callbacks.values(),
+                    *(Scheduled(c, self.output_schedule, every) for c in callbacks)])
 
-        def emit():
-            self.check_finite()
-            frame = self.frame()
-            for w in writers:
-                w.write(frame)
-            for cb in callbacks:
-                cb(self)
-
+    def _loop(self, end: int | None, wall_time_limit: float | None,
+              writers: list[Scheduled], callbacks: list[Scheduled]) -> None:
+        deadline = math.inf if wall_time_limit is None else (
+            wall_clock.monotonic() + wall_time_limit)
+        entries = [self._nan_check, *writers, *callbacks]
         if self.step_count == 0:
-            emit()
-        for _ in range(n_outputs):
-            self.advance(self.steps_per_output)
-            emit()
+            self._fire(writers, callbacks)
+        while end is None or self.step_count < end:
+            step = self.step_count
+            due = min((step // e.steps + 1) * e.steps for e in entries)
+            self.advance((due if end is None else min(due, end)) - step)
+            self._fire(writers, callbacks)
+            if wall_clock.monotonic() >= deadline:
+                break
+
+    def _fire(self, writers: list[Scheduled], callbacks: list[Scheduled]) -> None:
+        step = self.step_count
+        if self._nan_check.due(step):
+            self._nan_check.last_step = step
+            self.check_finite()
+        due = [w for w in writers if w.due(step)]
+        if due:
+            frame = self.frame()
+            for w in due:
+                w.last_step = step
+                w.action.write(frame)
+        for c in callbacks:
+            if c.due(step):
+                c.last_step = step
+                c.action(self)
 
 
 def _steps_per(interval: float, dt: float, name: str) -> int:

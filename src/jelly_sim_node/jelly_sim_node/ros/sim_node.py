@@ -1,9 +1,10 @@
 """`jelly-sim-node`: the simulation as a ROS 2 node, the physics half of the twin.
 
-The node is an adapter: ROS parameters -> `params.Config` -> `Simulation`; simulation state ->
-standard messages (``jelly_msgs_py.conversions``). A steady-clock timer steps the simulation in
-chunks so that simulated time follows wall time times ``real_time_factor``, and publishes on
-sim-time boundaries.
+The node is an adapter: ROS parameters -> `params.Config` -> `Simulation` (the bridge is
+``ros/parameters.py``); simulation state -> standard messages (``jelly_msgs_py.conversions``).
+The publishers are callbacks of the simulation, each on its own sim-time schedule
+(`Simulation.add_callback`); a steady-clock timer only paces `Simulation.run_until` so that
+simulated time follows wall time times ``real_time_factor``.
 
 Run::
 
@@ -29,9 +30,9 @@ Parameters
 
     Node parameters: ``real_time_factor`` (1.0; 0 = as fast as possible), ``publish_rate``
     (agents and poses, Hz of sim time, 10), ``grid_rate`` (tracer and flow, Hz of sim time,
-    2), ``publish_poses`` (true), ``stop_time`` (pause when /clock reaches it [s]; 0 = never),
-    ``start_paused`` (false), ``clock_rate`` (loop and /clock rate, Hz of wall time, 100,
-    read-only), ``config_file`` (read-only).
+    2; both to the nearest whole number of steps), ``publish_poses`` (true), ``stop_time``
+    (pause when /clock reaches it [s]; 0 = never), ``start_paused`` (false), ``clock_rate``
+    (loop and /clock rate, Hz of wall time, 100, read-only), ``config_file`` (read-only).
 
 Topics (``jelly_msgs_py.topics``; every stamp is sim time)
     /clock, /jelly/sim/agents (PointCloud2: x, y, theta in (-pi, pi], bell_phase in
@@ -54,31 +55,17 @@ Services
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 import time
-import typing
 from typing import Any
 
 import numpy as np
-import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
 from nav_msgs.msg import OccupancyGrid
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    ParameterType,
-    SetParametersResult,
-)
+from rcl_interfaces.msg import ParameterType, SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import (
-    InvalidParameterTypeException,
-    InvalidParameterValueException,
-    ParameterException,
-)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -91,107 +78,13 @@ from jelly_msgs_py.parameters import descriptor
 from jelly_msgs_py.spin import spin_until_shutdown
 from jelly_sim_node import params
 from jelly_sim_node.physics import model
-from jelly_sim_node.simulation import Simulation, SimulationError
+from jelly_sim_node.ros.parameters import ModelParameters, StartupError, is_live
+from jelly_sim_node.simulation import IterationInterval, Simulation, SimulationError
 
 NODE_NAME = "jelly_sim_node"
-#: Sections whose keys apply to the running simulation; all others need ``~/reset``.
-LIVE_SECTIONS = ("bell", "swimming", "repulsion", "noise", "counter_current", "turbulence",
-                 "signaling", "tracer")
 TICK_BUDGET = 0.05  # [s] of wall time per timer tick, so services stay responsive
 MAX_LAG = 0.5  # [s] of wall time behind schedule before the schedule is re-anchored
 _FLOAT_MAX = sys.float_info.max
-_INT_MAX = 2**63 - 1
-
-
-class StartupError(RuntimeError):
-    """The node cannot start (invalid configuration); the message says why."""
-
-
-def is_live(key: str) -> bool:
-    """True if a change of ``key`` applies to the running simulation."""
-    return key.split(".")[0] in LIVE_SECTIONS
-
-
-# -- model parameters <-> ROS parameters -----------------------------------------------------
-
-def _kind(annotation: Any) -> str:
-    """'int', 'float', 'str', 'choice', 'pair' (2 floats) or 'yaml' for a config field."""
-    if annotation is int:
-        return "int"
-    if annotation is float:
-        return "float"
-    if annotation is str:
-        return "str"
-    origin = typing.get_origin(annotation)
-    if origin is typing.Literal:
-        return "choice"
-    if origin is tuple and typing.get_args(annotation) == (float, float):
-        return "pair"
-    return "yaml"
-
-
-_ROS_TYPES = {"int": ParameterType.PARAMETER_INTEGER, "float": ParameterType.PARAMETER_DOUBLE,
-              "str": ParameterType.PARAMETER_STRING, "choice": ParameterType.PARAMETER_STRING,
-              "pair": ParameterType.PARAMETER_DOUBLE_ARRAY,
-              "yaml": ParameterType.PARAMETER_STRING}
-
-
-def to_ros_value(kind: str, value: Any) -> Any:
-    """A config value (``Config.flat()`` form) as a ROS parameter value."""
-    if kind == "int":
-        return int(value)
-    if kind == "float":
-        return float(value)
-    if kind == "pair":
-        return [float(v) for v in value]
-    if kind == "yaml":
-        return json.dumps(value)
-    return str(value)
-
-
-def from_ros_value(kind: str, key: str, value: Any) -> Any:
-    """A ROS parameter value as a config value; ValueError if a YAML string does not parse."""
-    if kind == "pair":
-        return [float(v) for v in value]
-    if kind == "yaml":
-        try:
-            return yaml.safe_load(value) if value.strip() else []
-        except yaml.YAMLError as exc:
-            raise ValueError(f"{key} = {value!r}: not valid YAML ({exc})") from None
-    return value
-
-
-def model_descriptor(key: str, meta: dict[str, Any]) -> ParameterDescriptor:
-    """Descriptor of one model parameter: doc, unit, symbol, when it applies, range."""
-    kind = _kind(meta["type"])
-    unit = f" [{meta['unit']}]" if meta["unit"] and meta["unit"] != "1" else ""
-    symbol = f" ({meta['symbol']})" if meta["symbol"] else ""
-    when = "applies live" if is_live(key) else "takes effect at ~/reset"
-    d = ParameterDescriptor(name=key, type=_ROS_TYPES[kind],
-                            description=f"{meta['doc']}{unit}{symbol}; {when}")
-    b = meta["bounds"]
-    constraints = []
-    for name, op in (("ge", ">="), ("gt", ">"), ("le", "<="), ("lt", "<")):
-        if name in b:
-            constraints.append(f"{op} {b[name]}")
-    if kind == "choice":
-        constraints.append("one of " + ", ".join(map(str, typing.get_args(meta["type"]))))
-    if kind == "yaml":
-        constraints.append("a YAML/JSON list")
-    d.additional_constraints = ", ".join(constraints)
-    lo = b.get("ge", b.get("gt"))
-    hi = b.get("le", b.get("lt"))
-    if kind == "float" and (lo is not None or hi is not None):
-        # ROS ranges are closed; an open bound (gt/lt) is enforced by the config check.
-        d.floating_point_range = [FloatingPointRange(
-            from_value=float(lo) if lo is not None else -_FLOAT_MAX,
-            to_value=float(hi) if hi is not None else _FLOAT_MAX, step=0.0)]
-    elif kind == "int" and (lo is not None or hi is not None):
-        d.integer_range = [IntegerRange(
-            from_value=int(b["ge"] if "ge" in b else b["gt"] + 1) if lo is not None else -_INT_MAX,
-            to_value=int(b["le"] if "le" in b else b["lt"] - 1) if hi is not None else _INT_MAX,
-            step=0)]
-    return d
 
 
 def wrap_angle(a: np.ndarray) -> np.ndarray:
@@ -199,20 +92,16 @@ def wrap_angle(a: np.ndarray) -> np.ndarray:
     return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
 
 
-# -- the node ---------------------------------------------------------------------------------
-
 class SimNode(Node):
     """The simulation node (see module doc)."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        self._table = params.parameter_table()
-        self._kinds = {k: _kind(m["type"]) for k, m in self._table.items()}
-        self.cfg = self._declare_model_parameters()
+        self._model_parameters = ModelParameters()
+        self.cfg = self._model_parameters.declare(self)
         self.pending_cfg = self.cfg
         self._declare_node_parameters()
 
-        self.sim = Simulation(self.cfg)
         self.time_offset = 0.0  # /clock time at the start of the episode
         self.episodes = 1
         self.paused = bool(self.get_parameter("start_paused").value)
@@ -221,10 +110,8 @@ class SimNode(Node):
         self._observed: PointCloud2 | None = None
         self._overruns = 0
         self._last_clock_wall = -math.inf
-        self._stats_wall, self._stats_sim = time.monotonic(), self.clock_time
-        self._achieved_rtf = math.nan
-        self._last_publish_cost = 0.0
-        self._reset_schedule()
+        self._last_clock_time = -math.inf
+        self._publish_cost = (0, -1, 0.0)  # (episode, step, wall time [s]) of the last frame
 
         self.pub_clock = self.create_publisher(ClockMsg, topics.CLOCK, qos.CLOCK_QOS)
         self.pub_agents = self.create_publisher(PointCloud2, topics.SIM_AGENTS, qos.SENSOR_QOS)
@@ -240,6 +127,12 @@ class SimNode(Node):
         self.create_service(SetBool, "~/pause", self._srv_pause)
         self.create_service(Trigger, "~/reset_from_observed", self._srv_reset_from_observed)
 
+        self.sim = Simulation(self.cfg)
+        self._schedule_publishers()
+        self._reanchor()
+        self._stats_wall, self._stats_sim = time.monotonic(), self.clock_time
+        self._achieved_rtf = math.nan
+
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         clock_rate = float(self.get_parameter("clock_rate").value)
         self.create_timer(1.0 / clock_rate, self._tick, clock=steady)
@@ -248,7 +141,7 @@ class SimNode(Node):
         self.add_post_set_parameters_callback(self._apply_parameters)
 
         self._publish_tank()
-        self._publish_due(force=True)
+        self.sim.run_until(0.0)  # the first frame (the publishers are due at t = 0)
         g = self.sim.grid
         self.get_logger().info(
             f"N = {self.sim.n_agents} agents in a {g.size:g} m tank ({g.cells} cells), "
@@ -257,36 +150,6 @@ class SimNode(Node):
             f"{', paused' if self.paused else ''}")
 
     # -- parameters -------------------------------------------------------------------------
-    def _declare_model_parameters(self) -> params.Config:
-        self.declare_parameter("config_file", "", descriptor(
-            "jelly-sim config YAML read before the ROS parameters ('' = embedded grid-1 "
-            "defaults)", ParameterType.PARAMETER_STRING, read_only=True))
-        path = self.get_parameter("config_file").value or None
-        try:
-            base = params.load(path)
-        except (params.ConfigError, OSError) as err:
-            raise StartupError(f"config_file {path}: {err}") from None
-        defaults = base.flat()
-        values: dict[str, Any] = {}
-        for key, meta in self._table.items():
-            kind = self._kinds[key]
-            override = self._parameter_overrides.get(key)
-            if (kind == "float" and override is not None
-                    and override.type_ == Parameter.Type.INTEGER):
-                self._parameter_overrides[key] = Parameter(key, Parameter.Type.DOUBLE,
-                                                           float(override.value))
-            try:
-                p = self.declare_parameter(key, to_ros_value(kind, defaults[key]),
-                                           model_descriptor(key, meta))
-            except (InvalidParameterTypeException, InvalidParameterValueException,
-                    ParameterException) as err:
-                raise StartupError(f"parameter {key}: {err}") from None
-            values[key] = from_ros_value(kind, key, p.value)
-        try:
-            return base.updated(values)
-        except (params.ConfigError, ValueError) as err:
-            raise StartupError(str(err)) from None
-
     def _declare_node_parameters(self) -> None:
         dbl, boolean = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_BOOL
         self.declare_parameter("real_time_factor", 1.0, descriptor(
@@ -313,13 +176,9 @@ class SimNode(Node):
         self.publish_poses = bool(get("publish_poses"))
         self.stop_time = float(get("stop_time"))
 
-    def _model_updates(self, parameters: list[Parameter]) -> dict[str, Any]:
-        return {p.name: from_ros_value(self._kinds[p.name], p.name, p.value)
-                for p in parameters if p.name in self._table}
-
     def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         try:
-            updates = self._model_updates(parameters)
+            updates = self._model_parameters.updates(parameters)
             if updates:
                 self.pending_cfg.updated(updates)
                 live = {k: v for k, v in updates.items() if is_live(k)}
@@ -330,34 +189,21 @@ class SimNode(Node):
         return SetParametersResult(successful=True)
 
     def _apply_parameters(self, parameters: list[Parameter]) -> None:
-        updates = self._model_updates(parameters)
+        updates = self._model_parameters.updates(parameters)
         if updates:
             self.pending_cfg = self.pending_cfg.updated(updates)
             live = {k: v for k, v in updates.items() if is_live(k)}
             if live:
-                self._apply_live(self.cfg.updated(live))
+                cfg = self.cfg.updated(live)
+                self.sim.update_config(cfg)
+                self.cfg = cfg
             later = [k for k in sorted(updates) if not is_live(k) and k in self.pending_keys]
             if later:
                 self.get_logger().info(f"{', '.join(later)} take effect at the next ~/reset")
-        if any(p.name not in self._table for p in parameters):
+        if any(p.name not in self._model_parameters for p in parameters):
             self._read_node_parameters()
-            self._reset_schedule()
-
-    def _apply_live(self, cfg: params.Config) -> None:
-        sim = self.sim
-        if hasattr(sim, "update_config"):
-            sim.update_config(cfg)
-        else:  # until Simulation.update_config exists: the same steps, here
-            from jelly_sim_node.physics.neighbors import NeighborList
-
-            radius = cfg.repulsion.interaction_radius
-            radius_changed = radius != sim.cfg.repulsion.interaction_radius
-            sim.cfg = cfg
-            sim.params = model.pack(cfg)
-            sim.diffusion = model.diffusion(cfg)
-            if radius_changed:  # the Verlet list and its cells are sized by R_i
-                sim.neighbors = NeighborList.allocate(sim.n_agents, sim.grid.size, radius)
-        self.cfg = cfg
+            self._schedule_publishers()
+            self._reanchor()
 
     @property
     def pending_keys(self) -> list[str]:
@@ -369,18 +215,17 @@ class SimNode(Node):
     def clock_time(self) -> float:
         return self.time_offset + self.sim.time
 
-    def _steps_every(self, rate: float) -> int:
-        return max(1, round(1.0 / (rate * self.sim.dt)))
+    def _schedule_publishers(self) -> None:
+        """The publishers as callbacks of the simulation, every whole number of steps nearest
+        to their rates (grids first where both are due)."""
+        every = lambda rate: IterationInterval(max(1, round(1.0 / (rate * self.sim.dt))))
+        self.sim.add_callback(self._publish_grids, every(self.grid_rate), name="grids")
+        self.sim.add_callback(self._publish_agents, every(self.publish_rate), name="agents")
 
-    def _reset_schedule(self) -> None:
-        """Re-anchor the real-time schedule and the publication boundaries at 'now'."""
+    def _reanchor(self) -> None:
+        """Re-anchor the real-time schedule at 'now'."""
         self._anchor_wall = time.monotonic()
         self._anchor_step = self.sim.step_count
-        step = self.sim.step_count
-        self._pub_every = self._steps_every(self.publish_rate)
-        self._grid_every = self._steps_every(self.grid_rate)
-        self._next_pub = (step // self._pub_every + 1) * self._pub_every
-        self._next_grid = (step // self._grid_every + 1) * self._grid_every
 
     def _stop_step(self) -> int | None:
         if self.stop_time <= 0:
@@ -388,74 +233,76 @@ class SimNode(Node):
         return max(0, math.ceil((self.stop_time - self.time_offset) / self.sim.dt - 1e-9))
 
     def _tick(self) -> None:
+        """Run the simulation on to where wall time says (as far as TICK_BUDGET allows at
+        real_time_factor 0), or to stop_time; /clock at least every 0.1 s of wall time."""
         now = time.monotonic()
         if self.paused or self.stopped or self.error:
             if now - self._last_clock_wall > 0.1:
                 self._publish_clock()
             return
         sim = self.sim
-        target = None
+        start = sim.step_count
+        end = math.inf
         if self.rtf > 0:
             target = self._anchor_step + int((now - self._anchor_wall) * self.rtf / sim.dt)
-            if (target - sim.step_count) * sim.dt / self.rtf > MAX_LAG:
+            if (target - start) * sim.dt / self.rtf > MAX_LAG:
                 self._overruns += 1  # cannot keep up: drop the debt instead of racing it
-                self._anchor_wall, self._anchor_step = now, sim.step_count
-                target = sim.step_count + max(1, int(TICK_BUDGET * self.rtf / sim.dt))
+                self._anchor_wall, self._anchor_step = now, start
+                target = start + max(1, int(TICK_BUDGET * self.rtf / sim.dt))
+            end = target
         stop = self._stop_step()
-        deadline = now + TICK_BUDGET
-        stepped = False
+        if stop is not None:
+            end = min(end, stop)
         try:
-            while True:
-                step = sim.step_count
-                if stop is not None and step >= stop:
-                    self.stopped = True
-                    self.get_logger().info(f"stop_time {self.stop_time:g} s reached: paused")
-                    break
-                if target is not None and step >= target:
-                    break
-                # The next publication boundaries always lie ahead of the current step.
-                limit = min(x for x in (self._next_pub, self._next_grid, target, stop)
-                            if x is not None)
-                sim.advance(limit - step)
-                stepped = True
-                self._publish_due()
-                if time.monotonic() >= deadline:
-                    break
+            if end > start:
+                sim.run_until(end * sim.dt, wall_time_limit=TICK_BUDGET)
         except SimulationError as err:
             self.error = str(err)
             self.get_logger().error(f"simulation stopped: {err}")
-        if stepped or now - self._last_clock_wall > 0.1:
+        if stop is not None and sim.step_count >= stop and not self.error:
+            self.stopped = True
+            self.get_logger().info(f"stop_time {self.stop_time:g} s reached: paused")
+        if sim.step_count != start or now - self._last_clock_wall > 0.1:
             self._publish_clock()
 
-    def _publish_due(self, force: bool = False) -> None:
-        step = self.sim.step_count
-        grids = force or step >= self._next_grid
-        agents = force or step >= self._next_pub
-        if not (grids or agents):
-            return
-        self._publish_clock()
-        t0 = time.perf_counter()
+    def _publish_grids(self, sim: Simulation) -> None:
+        t0 = self._before_publishing()
+        sim.check_finite()
+        frame = sim.frame()
         stamp = cv.to_stamp(self.clock_time)
-        if grids:
-            self.sim.check_finite()
-            frame = self.sim.frame()
-            self.pub_tracer.publish(cv.grid_to_image(frame.tracer, stamp=stamp))
-            self.pub_flow.publish(cv.flow_to_image(frame.u, frame.v, stamp=stamp))
-            self._next_grid = (step // self._grid_every + 1) * self._grid_every
-        if agents:
-            s = self.sim.state
-            positions = s[model.X:model.Y + 1].T
-            theta = wrap_angle(s[model.THETA])
-            self.pub_agents.publish(cv.agents_to_cloud(
-                positions, theta, np.mod(s[model.BELL], 2.0 * np.pi), stamp=stamp))
-            if self.publish_poses:
-                self.pub_poses.publish(cv.agents_to_posearray(positions, theta, stamp=stamp))
-            self._next_pub = (step // self._pub_every + 1) * self._pub_every
-        self._last_publish_cost = time.perf_counter() - t0
+        self.pub_tracer.publish(cv.grid_to_image(frame.tracer, stamp=stamp))
+        self.pub_flow.publish(cv.flow_to_image(frame.u, frame.v, stamp=stamp))
+        self._published(t0)
+
+    def _publish_agents(self, sim: Simulation) -> None:
+        t0 = self._before_publishing()
+        stamp = cv.to_stamp(self.clock_time)
+        s = sim.state
+        positions = s[model.X:model.Y + 1].T
+        theta = wrap_angle(s[model.THETA])
+        self.pub_agents.publish(cv.agents_to_cloud(
+            positions, theta, np.mod(s[model.BELL], 2.0 * np.pi), stamp=stamp))
+        if self.publish_poses:
+            self.pub_poses.publish(cv.agents_to_posearray(positions, theta, stamp=stamp))
+        self._published(t0)
+
+    def _before_publishing(self) -> float:
+        """/clock first (once per sim time), then the wall time the publication starts at."""
+        if self._last_clock_time != self.clock_time:
+            self._publish_clock()
+        return time.perf_counter()
+
+    def _published(self, t0: float) -> None:
+        """Add a publication's wall time to the frame's (`publish_cost_ms`)."""
+        episode, step, cost = self._publish_cost
+        here = (self.episodes, self.sim.step_count)
+        cost = (cost if (episode, step) == here else 0.0) + time.perf_counter() - t0
+        self._publish_cost = (*here, cost)
 
     def _publish_clock(self) -> None:
         self.pub_clock.publish(ClockMsg(clock=cv.to_stamp(self.clock_time)))
         self._last_clock_wall = time.monotonic()
+        self._last_clock_time = self.clock_time
 
     def _publish_tank(self) -> None:
         g = self.sim.grid
@@ -468,19 +315,20 @@ class SimNode(Node):
         self.time_offset = self.clock_time
         same = cfg == self.sim.cfg and cfg.flow.kind in ("none", "uniform")
         if same:
-            self.sim.reset(state)
+            self.sim.reset(state)  # the publishers stay, due again at t = 0
         else:
             sim = Simulation(cfg)
             if state is not None:
                 sim.reset(state)
             self.sim = sim
+            self._schedule_publishers()
         self.cfg = self.pending_cfg = cfg
         self.episodes += 1
         self.stopped = False
         self.error = ""
-        self._reset_schedule()
+        self._reanchor()
         self._publish_tank()
-        self._publish_due(force=True)
+        self.sim.run_until(0.0)  # the episode's first frame
 
     def _srv_reset(self, request: Trigger.Request, response: Trigger.Response):
         changed = self.pending_keys
@@ -500,7 +348,7 @@ class SimNode(Node):
         was = self.paused
         self.paused = bool(request.data)
         if was and not self.paused:
-            self._reset_schedule()
+            self._reanchor()
             self.stopped = False
         response.success = True
         response.message = (f"{'paused' if self.paused else 'running'} at "
@@ -589,7 +437,7 @@ class SimNode(Node):
             "overruns": self._overruns, "paused": self.paused, "stopped": self.stopped,
             "bell_closures": int(self.sim.counters[0]), "wall_resets": int(self.sim.counters[1]),
             "tracer_mean": float(tracer.mean()) if tracer.size else math.nan,
-            "publish_cost_ms": 1e3 * self._last_publish_cost,
+            "publish_cost_ms": 1e3 * self._publish_cost[2],
             "pending_reset": ", ".join(pending),
             # Subscriptions this node's publishers have matched: discovery is pairwise, so a
             # subscriber that others see may not hear this node yet (the twin demo waits).
