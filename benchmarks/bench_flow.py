@@ -39,7 +39,7 @@ def _best_ms(fn, repeats: int, rounds: int = 5) -> float:
 
 
 def bench_grid(cells: int, spinup: float = 600.0) -> dict:
-    cfg = params.load(CONFIG, {"tank.cells": cells})
+    cfg = params.load_config(CONFIG, {"tank.cells": cells})
     grid = Grid.from_config(cfg)
     start = time.perf_counter()
     solver = NavierStokes(grid, cfg.flow)

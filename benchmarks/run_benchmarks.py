@@ -48,7 +48,7 @@ def grid2_config(n: int) -> params.Config:
     """Grid 2 with every agent term on: tracer response active from the start (phi inside the
     window), counter-current and turbulence coefficients at their defaults."""
     box = 72.0 if n <= 4096 else 80.0
-    return params.load(GRID2, {"agents.n": n, "agents.init_box": box})
+    return params.load_config(GRID2, {"agents.n": n, "agents.init_box": box})
 
 
 def prime_tracer(sim: Simulation) -> None:
@@ -117,13 +117,13 @@ def fixed_density_config(n: int) -> params.Config:
     sqrt(N): what N alone costs, without the neighbours that crowding one tank adds."""
     cells = round(41 * math.sqrt(n / 1024)) | 1
     size = 90.0 * cells / 41
-    return params.load(GRID2, {"agents.n": n, "agents.init_box": 72.0 * cells / 41,
+    return params.load_config(GRID2, {"agents.n": n, "agents.init_box": 72.0 * cells / 41,
                                "tank.size": size, "tank.cells": cells})
 
 
 def sink_run_wall_time(quick: bool) -> dict:
     duration = 600.0 if quick else 7200.0
-    cfg = params.load(GRID2, {"run.duration": duration})
+    cfg = params.load_config(GRID2, {"run.duration": duration})
     sim = Simulation(cfg)
     sim.advance(1)
     t0 = time.perf_counter()
@@ -139,7 +139,7 @@ def flow_overhead(quick: bool) -> dict:
     duration = 50.0 if quick else 200.0
     out = {}
     for name, path in (("quiescent", GRID2), ("inflow", ROOT / "config" / "grid2_flow.yaml")):
-        sim = Simulation(params.load(path, {"run.duration": duration}))
+        sim = Simulation(params.load_config(path, {"run.duration": duration}))
         sim.advance(1)
         t0 = time.perf_counter()
         sim.advance(round(duration / sim.dt))

@@ -106,7 +106,7 @@ def test_tracer_blob_moves_with_the_flow_and_leaves_through_the_outlet():
 def test_passive_agents_stay_in_fluid_and_pile_up_in_front_of_the_outlet(config_dir):
     # The paper's inflow tank in a developed flow, agents with no preference and no speed
     # response; v0 = 0 makes them purely advected, the clearest case of the outlet trap.
-    flow_cfg = params.load(
+    flow_cfg = params.load_config(
         config_dir / "grid2_flow.yaml",
         {"agents.n": 300, "signaling.eps_phi0": 0.0, "counter_current.eps_u0": 0.0,
          "turbulence.eps_c0": 0.0, "swimming.v1": 0.0, "swimming.v0": 0.0,

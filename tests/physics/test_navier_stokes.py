@@ -53,7 +53,7 @@ GHIA_TOLERANCE = {100: 0.012, 1000: 0.025}
 
 
 def tank_config(**flow) -> params.Config:
-    return params.load(CONFIG / "grid2_flow.yaml").updated(
+    return params.load_config(CONFIG / "grid2_flow.yaml").updated(
         {f"flow.{k}": v for k, v in flow.items()})
 
 
@@ -75,7 +75,7 @@ def centre_lines(u_face: np.ndarray, v_face: np.ndarray, grid: Grid):
 def test_lid_driven_cavity_matches_ghia_ghia_shin_1982(re_number, tmp_path):
     """`jelly-sim flow config/cavity_re*.yaml` reproduces Ghia et al.'s centre-line profiles."""
     path = CONFIG / f"cavity_re{re_number}.yaml"
-    cfg = params.load(path)
+    cfg = params.load_config(path)
     grid = Grid.from_config(cfg)
     fluid_edge = (grid.cells - 2) * grid.dx
     assert cfg.flow.rho * cfg.flow.lid_speed * fluid_edge / cfg.flow.mu == pytest.approx(
@@ -222,7 +222,7 @@ def test_time_step_is_the_documented_explicit_stability_limit():
 def test_default_inlet_gives_the_papers_flow_features():
     """At 4800 s (paper Fig. 10): a jet from the inlet splitting the tank, a small clockwise
     vortex left of it, a large counter-clockwise vortex right of it, a quiescent upper right."""
-    cfg = params.load(CONFIG / "grid2_flow.yaml")
+    cfg = params.load_config(CONFIG / "grid2_flow.yaml")
     grid = Grid.from_config(cfg)
     solver = NavierStokes(grid, cfg.flow)
     solver.advance(4800.0)
@@ -250,7 +250,7 @@ def test_default_inlet_gives_the_papers_flow_features():
 
 def test_behaviour_presets_in_grid2_flow_yaml_are_valid_set_lines():
     text = (CONFIG / "grid2_flow.yaml").read_text()
-    base = params.load(CONFIG / "grid2_flow.yaml")
+    base = params.load_config(CONFIG / "grid2_flow.yaml")
     lines = [ln for ln in text.splitlines() if re.match(r"#\s+--set ", ln)]
     presets = [params.parse_set(re.findall(r"--set (\S+=\S+)", ln)) for ln in lines]
     assert len(presets) == 3  # the fourth behaviour is the file as it is

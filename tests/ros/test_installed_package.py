@@ -112,8 +112,8 @@ def test_the_fresh_venv_imports_the_installed_copy_with_its_data(installed):
     assert sample == installed.site / "jelly_analysis_node" / "data" / "trex_demo"
     assert len(list(sample.glob("*.npz"))) == 40 and (sample / "ATTRIBUTION.md").is_file()
     assert calibration == sample.parent / "calibration_trex_demo.yaml" and calibration.is_file()
-    repo = REPO.resolve()
-    assert not [p for p in found["path"] if p and Path(p).resolve().is_relative_to(repo)]
+    sources = (REPO / "src").resolve()  # the shared dependencies may sit in the checkout's .venv
+    assert not [p for p in found["path"] if p and Path(p).resolve().is_relative_to(sources)]
     assert not found["editable"]  # the checkout's editable finder was not installed
 
 

@@ -62,7 +62,7 @@ def test_agents_and_poses_round_trip_exactly_against_a_replica(twin):
     t = stamp(cloud)
     steps = round(t / 0.01)
     assert abs(steps * 0.01 - t) < 1e-9 and steps % 10 == 0  # on a 10 Hz sim-time boundary
-    replica = Simulation(params.load(PARAMS_FILE))
+    replica = Simulation(params.load_config(PARAMS_FILE))
     replica.advance(steps)
     s = replica.state
     got = cv.cloud_to_array(cloud)

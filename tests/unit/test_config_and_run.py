@@ -23,7 +23,7 @@ CONFIGS = sorted((ROOT / "config").glob("grid*.yaml"))
 
 @pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.name)
 def test_shipped_configs_load(path):
-    cfg = params.load(path)
+    cfg = params.load_config(path)
     assert cfg.tank.cells == 41
 
 
@@ -55,7 +55,7 @@ def test_unknown_key_is_rejected_with_its_name(tmp_path):
     path = tmp_path / "bad.yaml"
     path.write_text("signaling:\n  eps_phi: 0.3\n")
     with pytest.raises(params.ConfigError, match=r"signaling\.eps_phi.*did you mean 'eps_phi0'"):
-        params.load(path)
+        params.load_config(path)
     with pytest.raises(params.ConfigError, match="unknown config key 'bogus'"):
         params.parse_set(["bogus=1"])
 
@@ -83,7 +83,7 @@ def test_ros_parameter_file_form_is_accepted(tmp_path):
     path = tmp_path / "node.yaml"
     path.write_text("jelly_sim:\n  ros__parameters:\n    signaling.eps_phi0: 0.5\n"
                     "    agents:\n      n: 100\n")
-    cfg = params.load(path)
+    cfg = params.load_config(path)
     assert cfg.signaling.eps_phi0 == 0.5 and cfg.agents.n == 100
 
 

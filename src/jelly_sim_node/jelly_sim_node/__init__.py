@@ -13,26 +13,12 @@ Subpackages by layer (each imports only those before it): ``physics`` (compiled 
 package loads nothing heavy: the names below are imported on first use.
 """
 
-from __future__ import annotations
-
-import importlib
+import lazy_loader
 
 __version__ = "0.1.0"
 
-_EXPORTS = {
-    "Simulation": ("jelly_sim_node.simulation", "Simulation"),
-    "SimulationError": ("jelly_sim_node.simulation", "SimulationError"),
-    "Config": ("jelly_sim_node.params", "Config"),
-    "ConfigError": ("jelly_sim_node.params", "ConfigError"),
-    "load_config": ("jelly_sim_node.params", "load"),
-}
-__all__ = ["Config", "ConfigError", "Simulation", "SimulationError", "__version__", "load_config"]
-
-
-def __getattr__(name: str):
-    if name not in _EXPORTS:
-        raise AttributeError(f"module 'jelly_sim_node' has no attribute {name!r}")
-    module, attr = _EXPORTS[name]
-    value = getattr(importlib.import_module(module), attr)
-    globals()[name] = value
-    return value
+__getattr__, __dir__, __all__ = lazy_loader.attach(__name__, submod_attrs={
+    "params": ["Config", "ConfigError", "load_config"],
+    "simulation": ["Simulation", "SimulationError", "TimeInterval", "IterationInterval"],
+})
+__all__ += ["__version__"]

@@ -281,7 +281,8 @@ def from_dict(data: dict[str, Any]) -> Config:
         raise ConfigError(_format_error(err)) from None
 
 
-def load(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> Config:
+def load_config(path: str | Path | None = None,
+                overrides: dict[str, Any] | None = None) -> Config:
     """Load a YAML config (or the defaults when ``path`` is None) and apply ``overrides``."""
     data: dict[str, Any] = {}
     if path is not None:

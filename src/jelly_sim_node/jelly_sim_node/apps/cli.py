@@ -13,9 +13,9 @@ from jelly_sim_node.apps import analysis_commands, flow_command, sweep
 from jelly_sim_node.apps.run import run_to_file
 
 
-def load_config(args) -> params.Config:
+def config_from_args(args) -> params.Config:
     overrides = params.parse_set(args.set or [])
-    cfg = params.load(args.config, overrides)
+    cfg = params.load_config(args.config, overrides)
     if getattr(args, "duration", None) is not None:
         cfg = cfg.updated({"run.duration": args.duration})
     if getattr(args, "seed", None) is not None:
@@ -24,7 +24,7 @@ def load_config(args) -> params.Config:
 
 
 def cmd_run(args) -> int:
-    cfg = load_config(args)
+    cfg = config_from_args(args)
     t0 = time.perf_counter()
     run_to_file(cfg, Path(args.out), Path(args.png) if args.png else None,
                 progress=not args.quiet, command=shlex.join(sys.argv),
@@ -36,7 +36,7 @@ def cmd_run(args) -> int:
 
 
 def cmd_config(args) -> int:
-    cfg = load_config(args)
+    cfg = config_from_args(args)
     table = params.parameter_table()
     for key, value in cfg.flat().items():
         meta = table[key]

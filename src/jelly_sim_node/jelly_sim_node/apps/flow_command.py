@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
     from jelly_sim_node.flow.providers import SolverFlow
 
     try:
-        cfg = params.load(args.config, params.parse_set(args.overrides))
+        cfg = params.load_config(args.config, params.parse_set(args.overrides))
     except (params.ConfigError, OSError) as exc:
         print(f"jelly-sim flow: {exc}", file=sys.stderr)
         return 2

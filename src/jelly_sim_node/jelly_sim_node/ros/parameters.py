@@ -144,7 +144,7 @@ class ModelParameters:
             "defaults)", ParameterType.PARAMETER_STRING, read_only=True))
         path = node.get_parameter("config_file").value or None
         try:
-            base = params.load(path)
+            base = params.load_config(path)
         except (params.ConfigError, OSError) as err:
             raise StartupError(f"config_file {path}: {err}") from None
         defaults = base.flat()

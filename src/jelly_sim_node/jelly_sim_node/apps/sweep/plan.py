@@ -165,7 +165,7 @@ def parse_sweep(data: dict[str, Any], *, source: str | Path | None = None, quick
             notes.append(f"analysis window {wname} starts after the end of the run ({dur:g} s):"
                          f" its statistics will be undefined (NaN)")
     try:
-        base = params.load(sweep_file.base)
+        base = params.load_config(sweep_file.base)
     except params.ConfigError as err:
         raise SweepError(f"base {sweep_file.base}: {err}") from None
     try:
