@@ -12,11 +12,12 @@ from pathlib import Path
 import numpy as np
 
 from jelly_analysis_node import timeseries as ts
-from jelly_analysis_node.analyze import RunFileError, analyze_runs, write_metrics
+from jelly_analysis_node.analyze import analyze_runs, write_metrics
 from jelly_analysis_node.figures.metrics import plot_metrics
 from jelly_analysis_node.figures.panels import DPI, PANELS, make_figures
 from jelly_analysis_node.figures.results import FigureError
 from jelly_analysis_node.statistics import DEFAULT_CLUSTER_RADIUS_RULE, M_NEAREST, N_NEAREST
+from jelly_sim_node.io.run_file import RunFileError
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
@@ -60,13 +61,20 @@ def cmd_plot(args: argparse.Namespace) -> int:
     if not path.exists():
         print(f"jelly-sim plot: {path}: no such metrics file", file=sys.stderr)
         return 2
+    return _report_pictures("plot", lambda: plot_metrics(path, args.out_dir),
+                            (RunFileError, OSError, ValueError))
+
+
+def _report_pictures(command: str, draw, errors) -> int:
+    """Print the paths ``draw()`` wrote; one of ``errors`` is the command's one-line message
+    and exit code 2."""
     try:
-        written = plot_metrics(path, args.out_dir)
-    except (RunFileError, OSError, ValueError) as err:
-        print(f"jelly-sim plot: {err}", file=sys.stderr)
+        written = draw()
+    except errors as err:
+        print(f"jelly-sim {command}: {err}", file=sys.stderr)
         return 2
-    for p in written:
-        print(f"wrote {p}")
+    for path in written:
+        print(f"wrote {path}")
     return 0
 
 
@@ -121,18 +129,12 @@ def _add_analyze_and_plot(subparsers) -> None:
 
 def cmd_figures(args: argparse.Namespace) -> int:
     """``jelly-sim figures``: sweep results -> PNG panels. Returns the exit code."""
-    written = []
-    try:
-        for results in args.results:
-            written += make_figures(results, args.out, args.panels,
-                                    log=lambda line: print(line, file=sys.stderr),
-                                    dpi=args.dpi)
-    except FigureError as err:
-        print(f"jelly-sim figures: {err}", file=sys.stderr)
-        return 2
-    for path in written:
-        print(f"wrote {path}")
-    return 0
+    def draw():
+        return [path for results in args.results
+                for path in make_figures(results, args.out, args.panels, dpi=args.dpi,
+                                         log=lambda line: print(line, file=sys.stderr))]
+
+    return _report_pictures("figures", draw, FigureError)
 
 
 def _add_figures(subparsers) -> None:
