@@ -457,5 +457,6 @@ def main(args: list[str] | None = None) -> int:
         return 2
     return 0
 
+
 if __name__ == "__main__":
     sys.exit(main())
