@@ -19,7 +19,7 @@ setup(
     zip_safe=True,
     maintainer="jelly-twin maintainers",
     maintainer_email="maintainers@users.noreply.jellytwin.example",
-    description="Swarm statistics, tracking-file readers, analysis and bridge nodes",
+    description="Swarm statistics, tracking-file readers, figures, analysis, bridge and dashboard nodes",
     license="MIT",
     entry_points={
         "console_scripts": [

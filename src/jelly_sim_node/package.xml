@@ -3,7 +3,7 @@
 <package format="3">
   <name>jelly_sim_node</name>
   <version>0.1.0</version>
-  <description>Jelly twin: the ABP-jellyfish swarm model (ROS-free numerics: grid, model, stochastic Heun, tracer, flow), the simulation node, the rerun dashboard node and the launch-free twin demo.</description>
+  <description>Jelly twin: the ABP-jellyfish swarm model (ROS-free numerics: grid, model, stochastic Heun, tracer, flow), its simulation loop and run files, the simulation node, the jelly-sim command line (runs, flows, sweeps, analysis, figures) and the launch-free twin demo.</description>
   <maintainer email="maintainers@users.noreply.jellytwin.example">jelly-twin maintainers</maintainer>
   <license>MIT</license>
 

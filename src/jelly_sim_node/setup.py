@@ -20,7 +20,7 @@ setup(
     zip_safe=True,
     maintainer="jelly-twin maintainers",
     maintainer_email="maintainers@users.noreply.jellytwin.example",
-    description="ABP-jellyfish swarm model, simulation node, rerun dashboard and twin demo",
+    description="ABP-jellyfish swarm model, simulation node, jelly-sim command line and twin demo",
     license="MIT",
     entry_points={
         "console_scripts": [

@@ -12,9 +12,9 @@ import pytest
 import xarray as xr
 
 from jelly_analysis_node.analyze import PAPER_SERIES, analyze_runs
+from jelly_analysis_node.run_files import RunFileError, run_dataset
 from jelly_sim_node.apps.analysis_commands import register_cli
 from jelly_sim_node.apps.cli import main
-from jelly_sim_node.io.run_file import RunFileError, run_dataset
 
 SIZE, CELLS = 30.0, 41
 TIMES = np.arange(0.0, 40.0, 0.5)  # 80 frames

@@ -7,11 +7,15 @@ Layers, low to high:
   0 ROS-free names: jelly_sim_node.params, the jelly_sim_node package, jelly_msgs_py.topics
   1 jelly_sim_node.physics        2 jelly_sim_node.flow
   3 the simulation loop: jelly_sim_node.simulation and any other top-level jelly_sim_node module
-  4 jelly_sim_node.io             5 the analysis library: jelly_analysis_node (but .ros)
+  4 the analysis library: jelly_analysis_node (but .ros)
+  5 jelly_sim_node.io (writes the run-file layout the analysis defines and reads)
   6 ROS adapters: jelly_msgs_py, jelly_sim_node.ros, jelly_analysis_node.ros
   7 apps: jelly_sim_node.apps
-Only import statements count: names looked up from a string table (the packages' lazy
-``_EXPORTS``) are not imports."""
+Across packages: jelly_msgs_py imports neither of the others, and jelly_analysis_node does
+not import jelly_sim_node (the analysis of tracked animals needs no simulator; the ROS
+packages' dependencies have no cycle).
+Only import statements count: the names a package hands to ``lazy_loader.attach`` (its
+public API, imported on first use) are not imports."""
 
 from __future__ import annotations
 
@@ -24,8 +28,8 @@ import pytest
 MAX_LINES = 600
 PACKAGES = ("jelly_sim_node", "jelly_analysis_node", "jelly_msgs_py")
 ROS_LAYER, APPS_LAYER = 6, 7
-LAYER_NAMES = {0: "ROS-free names", 1: "physics", 2: "flow", 3: "simulation loop", 4: "io",
-               5: "analysis library", 6: "ROS adapters", 7: "apps"}
+LAYER_NAMES = {0: "ROS-free names", 1: "physics", 2: "flow", 3: "simulation loop",
+               4: "analysis library", 5: "io", 6: "ROS adapters", 7: "apps"}
 # ROS 2 client libraries and message packages (message packages by their name's ending).
 ROS_PACKAGES = {"rclpy", "rcl_interfaces", "builtin_interfaces", "rosidl_runtime_py",
                 "rosidl_parser", "ament_index_python", "launch", "launch_ros",
@@ -40,9 +44,9 @@ def layer(module: str) -> int:
     if top == "jelly_sim_node":
         if sub in (None, "params"):
             return 0
-        return {"physics": 1, "flow": 2, "io": 4, "ros": 6, "apps": 7}.get(sub, 3)
+        return {"physics": 1, "flow": 2, "io": 5, "ros": 6, "apps": 7}.get(sub, 3)
     if top == "jelly_analysis_node":
-        return 6 if sub == "ros" else 5
+        return 6 if sub == "ros" else 4
     if top == "jelly_msgs_py":
         return 0 if sub == "topics" else 6
     raise ValueError(f"{module}: no layer for this package")
@@ -197,6 +201,10 @@ def upward_imports(imports: list[Import]) -> list[str]:
         elif i.source.split(".")[0] == "jelly_msgs_py" != i.target.split(".")[0]:
             problems.append(f"{i.where()}: {i.source} imports {i.target}: the message "
                             "helpers import neither the simulation nor the analysis")
+        elif (i.source.split(".")[0], i.target.split(".")[0]) == ("jelly_analysis_node",
+                                                                  "jelly_sim_node"):
+            problems.append(f"{i.where()}: {i.source} imports {i.target}: the analysis "
+                            "needs no simulator")
     return problems
 
 
@@ -299,11 +307,13 @@ def test_the_checks_catch_planted_circles_upward_and_ros_imports(tmp_path):
     circles = [[i.source for i in c] for c in cycles(modules, imports)]
     assert circles == [["jelly_sim_node.flow.a", "jelly_sim_node.flow.b"]]
     upward = upward_imports(imports)
-    assert len(upward) == 2
+    assert len(upward) == 3
     assert any("params.py:1: jelly_sim_node.params (layer 0, ROS-free names) imports "
                "jelly_sim_node.physics.grid (layer 1, physics)" in u for u in upward)
     assert any("conversions.py:1: jelly_msgs_py.conversions imports "
                "jelly_analysis_node.statistics" in u for u in upward)
+    assert any("statistics.py:1: jelly_analysis_node.statistics imports "
+               "jelly_sim_node.simulation: the analysis needs no simulator" in u for u in upward)
     ros = ros_imports(imports)
     assert len(ros) == 1 and "jelly_sim_node.flow.b (layer 2, flow) imports rclpy" in ros[0]
     (tmp_path / "jelly_sim_node/jelly_sim_node/flow/b.py").write_text("x = 1\n" * 601)

@@ -21,7 +21,7 @@ def test_the_layout_names_every_module(repo_root):
 
 def test_the_python_example_runs(repo_root, tmp_path):
     layout = _section((repo_root / "README.md").read_text(), "Layout")
-    example = re.search(r"```python\n(.*?)```", layout, re.S).group(1)
+    example = re.search(r"```python\n(.*?)```", layout, re.DOTALL).group(1)
     done = subprocess.run([sys.executable, "-c", example], cwd=repo_root, capture_output=True,
                           text=True, timeout=600, check=False)
     assert done.returncode == 0, done.stderr

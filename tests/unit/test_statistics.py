@@ -432,3 +432,16 @@ def test_the_analysis_library_does_not_import_rclpy():
             "jelly_analysis_node.analyze\n"
             "assert 'rclpy' not in [m for m in sys.modules if sys.modules[m] is not None]")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+def test_the_analysis_states_the_simulators_tank_convention():
+    # The analysis restates the walls (the outer ring of cells) to need no simulator.
+    from jelly_sim_node import load_config
+    from jelly_sim_node.physics.grid import Grid
+
+    for size, cells in ((30.0, 41), (90.0, 41), (12.0, 7)):
+        grid = Grid.from_config(load_config(overrides={"tank.size": size, "tank.cells": cells,
+                                                       "agents.init_box": size / 2}))
+        tank = TankGeometry.walled(size, cells)
+        np.testing.assert_array_equal(tank.solid, grid.solid)
+        assert tank.dx == grid.dx

@@ -20,8 +20,8 @@ import pytest
 import xarray as xr
 
 from jelly_analysis_node import analyze as an
+from jelly_analysis_node.run_files import open_run
 from jelly_sim_node.apps import sweep as sw
-from jelly_sim_node.io.run_file import open_run
 
 ROOT = Path(__file__).resolve().parents[2]
 GRID1 = str(ROOT / "config" / "grid1_quiescent.yaml")

@@ -45,6 +45,7 @@ import numpy as np
 import xarray as xr
 
 from jelly_analysis_node import timeseries as ts
+from jelly_analysis_node.run_files import RunFileError, open_run, run_tank, run_times, run_variable
 from jelly_analysis_node.statistics import (
     M_NEAREST,
     N_NEAREST,
@@ -53,7 +54,6 @@ from jelly_analysis_node.statistics import (
     TankGeometry,
     default_cluster_radius,
 )
-from jelly_sim_node.io.run_file import RunFileError, open_run, run_tank, run_times, run_variable
 
 #: The series the paper plots; the first four are normalised by their value near t = 0.
 PAPER_SERIES = ("R", "R_voronoi", "hex", "hex_voronoi", "tracer_ratio", "phi_agents",

@@ -11,8 +11,8 @@ import xarray as xr
 from jelly_analysis_node import timeseries as ts
 from jelly_analysis_node.figures.analysis import csd_time_edges
 from jelly_analysis_node.figures.canvas import new_figure, save_figure
+from jelly_analysis_node.run_files import RunFileError
 from jelly_analysis_node.statistics import M_NEAREST
-from jelly_sim_node.io.run_file import RunFileError
 
 PLOT_DPI = 110  # resolution of the plot_metrics panels [dots per inch]
 

@@ -6,15 +6,22 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from jelly_sim_node.physics.grid import walled_square
+
+def walled_square(cells: int) -> np.ndarray:
+    """(cells, cells) bool: a tank whose outer ring of cells is wall, the simulator's convention
+    (``jelly_sim_node.physics.grid``), restated so that the analysis needs no simulator; a test
+    checks that the two agree."""
+    solid = np.zeros((cells, cells), dtype=bool)
+    solid[0, :] = solid[-1, :] = solid[:, 0] = solid[:, -1] = True
+    return solid
 
 
 @dataclass(frozen=True)
 class TankGeometry:
     """Square tank of edge ``size`` [m] on a grid of ``solid.shape`` cells.
 
-    Same conventions as ``jelly_sim_node.physics.grid.Grid`` (which can be passed wherever a tank is
-    taken): cell (j, i) is row j from the south, column i from the west, its centre at
+    Same conventions as ``jelly_sim_node.physics.grid.Grid`` (which can be passed wherever a
+    tank is taken): cell (j, i) is row j from the south, column i from the west, its centre at
     ((i + 1/2) dx, (j + 1/2) dx); ``solid`` (ny, nx) is True in wall cells.
     """
 

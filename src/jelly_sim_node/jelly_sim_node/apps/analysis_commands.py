@@ -16,8 +16,8 @@ from jelly_analysis_node.analyze import analyze_runs, write_metrics
 from jelly_analysis_node.figures.metrics import plot_metrics
 from jelly_analysis_node.figures.panels import DPI, PANELS, make_figures
 from jelly_analysis_node.figures.results import FigureError
+from jelly_analysis_node.run_files import RunFileError
 from jelly_analysis_node.statistics import DEFAULT_CLUSTER_RADIUS_RULE, M_NEAREST, N_NEAREST
-from jelly_sim_node.io.run_file import RunFileError
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:

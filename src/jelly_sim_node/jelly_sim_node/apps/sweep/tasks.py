@@ -120,9 +120,9 @@ def run_task(task: Task) -> dict[str, Any]:
     for key, value in WORKER_ENV.items():
         os.environ.setdefault(key, value)
     from jelly_analysis_node import analyze as an
+    from jelly_analysis_node.run_files import open_run, run_tank
     from jelly_analysis_node.statistics import default_cluster_radius
     from jelly_sim_node.apps.run import run_to_file
-    from jelly_sim_node.io.run_file import open_run, run_tank
 
     run_path, metrics_path = Path(task.run_file), Path(task.metrics_file)
     run_path.parent.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,207 @@
+"""The run file: the NetCDF layout the simulation writes (``jelly_sim_node.io.run_file``)
+and the analysis reads, its readers, and `run_dataset` for positions from elsewhere.
+
+Layout (dims ``time``, ``agent``, ``y``, ``x``; names, types, units and long names in
+:data:`LAYOUT`): agent variables x, y, theta, bell_phase (time, agent); fields tracer, u, v
+(time, y, x) at cell centres; solid (y, x); bell_closures, wall_resets, tracer_mean (time).
+Coordinates: time [s], x_centre (x), y_centre (y) [m] (named apart from the agent positions
+x, y), agent. Attributes: ``config`` (the full resolved config as JSON, also one
+``param.<key>`` attribute per key), ``seed``, ``code_version``.
+
+The layout lives here, with its reader, so that the analysis reads simulated and tracked
+swarms without the simulator installed. :func:`run_dataset` builds the layout in memory (for
+tests, and for tracked footage brought into the analysis); :func:`open_run`,
+:func:`run_variable`, :func:`run_times` and :func:`run_tank` read any file in the layout and
+name what is missing or malformed (:class:`RunFileError`).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from jelly_analysis_node.statistics.tank import walled_square
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One variable of the run file."""
+
+    dtype: str  # NetCDF / numpy type code
+    dims: tuple[str, ...]
+    units: str
+    long_name: str
+
+
+AGENT_DIMS = ("time", "agent")
+FIELD_DIMS = ("time", "y", "x")
+#: Every variable and coordinate of a run file, in the order the writer creates them.
+LAYOUT: dict[str, Variable] = {
+    "time": Variable("f8", ("time",), "s", "simulated time"),
+    "x_centre": Variable("f8", ("x",), "m", "x of cell centres"),
+    "y_centre": Variable("f8", ("y",), "m", "y of cell centres"),
+    "agent": Variable("i4", ("agent",), "1", "agent index"),
+    "solid": Variable("i1", ("y", "x"), "1", "solid (wall) cell mask"),
+    "x": Variable("f8", AGENT_DIMS, "m", "agent x position"),
+    "y": Variable("f8", AGENT_DIMS, "m", "agent y position"),
+    "theta": Variable("f8", AGENT_DIMS, "rad", "heading"),
+    "bell_phase": Variable("f8", AGENT_DIMS, "rad", "bell phase (0 = closed bell)"),
+    "tracer": Variable("f4", FIELD_DIMS, "1", "signalling tracer phi"),
+    "u": Variable("f4", FIELD_DIMS, "m s-1", "flow x velocity at cell centres"),
+    "v": Variable("f4", FIELD_DIMS, "m s-1", "flow y velocity at cell centres"),
+    "bell_closures": Variable("i8", ("time",), "1", "bell closures so far"),
+    "wall_resets": Variable("i8", ("time",), "1", "wall resets so far"),
+    "tracer_mean": Variable("f8", ("time",), "1", "fluid-cell mean of phi"),
+}
+
+
+class RunFileError(ValueError):
+    """A run file that cannot be analysed: names the file and the missing or bad variable."""
+
+
+def variable_attrs(name: str) -> dict[str, str]:
+    """The units and long name of a variable of :data:`LAYOUT`, as NetCDF attributes."""
+    spec = LAYOUT[name]
+    return {"units": spec.units, "long_name": spec.long_name}
+
+
+def run_dataset(x: np.ndarray, y: np.ndarray, time: np.ndarray, *, size: float,
+                cells: int = 41, solid: np.ndarray | None = None,
+                tracer: np.ndarray | None = None, config: dict | None = None,
+                seed: int = 0) -> xr.Dataset:
+    """A dataset in the run-file layout, from agent positions (and optionally the tracer).
+
+    For tests, and for bringing tracked footage into the analysis.
+
+    Args:
+        x, y: (T, N) agent positions [m], NaN for lost tracks.
+        time: (T,) frame times [s].
+        size: tank edge [m]; the tank spans [0, size]^2, origin south-west.
+        cells: grid cells per side (ignored if ``solid`` is given).
+        solid: (ny, nx) wall mask (1 = wall); default the outer ring of cells.
+        tracer: (T, ny, nx) tracer at the cell centres, or None (positions-only data).
+        config: parameter tree stored as the JSON attribute ``config``; default
+            ``{"tank": {"size": size, "cells": cells}}``.
+        seed: stored as the attribute ``seed``.
+    """
+    x = np.asarray(x, dtype=LAYOUT["x"].dtype)
+    y = np.asarray(y, dtype=LAYOUT["y"].dtype)
+    if solid is None:
+        solid = walled_square(cells)
+    solid = np.asarray(solid).astype(LAYOUT["solid"].dtype)
+    cells = solid.shape[1]
+    centres = (np.arange(cells) + 0.5) * (size / cells)
+    data = {
+        "x": (LAYOUT["x"].dims, x, variable_attrs("x")),
+        "y": (LAYOUT["y"].dims, y, variable_attrs("y")),
+        "solid": (LAYOUT["solid"].dims, solid, variable_attrs("solid")),
+    }
+    if tracer is not None:
+        data["tracer"] = (LAYOUT["tracer"].dims, np.asarray(tracer, dtype=LAYOUT["tracer"].dtype),
+                          variable_attrs("tracer"))
+    coords = {
+        "time": ("time", np.asarray(time, dtype=LAYOUT["time"].dtype),
+                 variable_attrs("time")),
+        "x_centre": ("x", centres, variable_attrs("x_centre")),
+        "y_centre": ("y", centres, variable_attrs("y_centre")),
+        "agent": ("agent", np.arange(x.shape[1], dtype=LAYOUT["agent"].dtype),
+                  variable_attrs("agent")),
+    }
+    config = config if config is not None else {"tank": {"size": float(size), "cells": cells}}
+    return xr.Dataset(data, coords, attrs={"config": json.dumps(config), "seed": int(seed),
+                                           "code_version": "synthetic"})
+
+
+# -- reading ---------------------------------------------------------------------------------------
+
+def open_run(path: str | Path) -> xr.Dataset:
+    """Open a run file lazily (times as plain seconds). Raises RunFileError if unreadable."""
+    path = Path(path)
+    if not path.exists():
+        raise RunFileError(f"{path}: no such run file")
+    try:
+        return xr.open_dataset(path, decode_times=False, decode_timedelta=False)
+    except (OSError, ValueError) as err:
+        raise RunFileError(f"{path}: not a readable NetCDF run file ({err})") from err
+
+
+def run_variable(ds: xr.Dataset, name: str, source: str = "run", hint: str = ""
+                 ) -> xr.DataArray:
+    """The variable ``name`` of a run dataset, with its dims in the layout's order.
+
+    Raises RunFileError (naming ``source``, the variable and its dims, then ``hint``) if the
+    variable is absent or has other dims."""
+    dims = LAYOUT[name].dims
+    if name not in ds.variables:
+        raise RunFileError(f"{source}: run file lacks the variable '{name}' {dims}{hint}")
+    if set(ds[name].dims) != set(dims):
+        raise RunFileError(f"{source}: variable '{name}' has dims {ds[name].dims}, "
+                           f"expected {dims}")
+    return ds[name].transpose(*dims)
+
+
+def run_times(ds: xr.Dataset, source: str = "run") -> np.ndarray:
+    """(T,) frame times [s] of a run dataset."""
+    if "time" not in ds.variables:
+        raise RunFileError(f"{source}: run file lacks the coordinate 'time' (time) [s]")
+    values = ds["time"].values
+    if np.issubdtype(values.dtype, np.timedelta64):
+        values = values / np.timedelta64(1, "s")
+    times = np.asarray(values, dtype=np.float64)
+    if times.size > 1 and not np.all(np.diff(times) > 0):
+        raise RunFileError(f"{source}: 'time' is not strictly increasing")
+    return times
+
+
+def run_tank(ds: xr.Dataset, source: str = "run", need_solid: bool = True
+             ) -> tuple[float, np.ndarray]:
+    """The tank of a run: (size [m], solid (cells, cells) bool wall mask).
+
+    The size comes from the ``config`` attribute (tank.size) or, failing that, from the cell
+    centres ``x_centre``; the cells from ``x_centre``, ``solid`` or tank.cells; the wall mask
+    from ``solid`` (all fluid if absent and ``need_solid`` is False)."""
+    size = config_cells = None
+    if "config" in ds.attrs:
+        try:
+            tank = json.loads(ds.attrs["config"])["tank"]
+            size = float(tank["size"])
+            config_cells = int(tank["cells"]) if "cells" in tank else None
+        except (ValueError, KeyError, TypeError) as err:
+            raise RunFileError(f"{source}: attribute 'config' has no readable tank.size "
+                               f"({err})") from err
+    if "solid" in ds.variables:
+        solid = run_variable(ds, "solid", source).values.astype(bool)
+    elif need_solid:
+        raise RunFileError(f"{source}: run file lacks the variable 'solid' ('y', 'x') "
+                           f"(pass --positions-only to analyse positions alone)")
+    else:
+        solid = None
+    if "x_centre" in ds.variables:
+        centres = np.asarray(ds["x_centre"].values, dtype=np.float64)
+        from_centres = float(centres[0] + centres[-1])  # centres at (i + 1/2) dx
+        if size is None:
+            size = from_centres
+        elif not np.isclose(size, from_centres, rtol=1e-6):
+            raise RunFileError(f"{source}: config tank.size = {size} m disagrees with the "
+                               f"cell centres 'x_centre' (spanning {from_centres} m)")
+        cells = centres.size
+    elif solid is not None:
+        cells = solid.shape[1]
+    elif config_cells is not None:
+        cells = config_cells
+    else:
+        raise RunFileError(f"{source}: run file lacks the coordinate 'x_centre' (x) and "
+                           f"the variable 'solid' (y, x): cannot tell the grid")
+    if size is None:
+        raise RunFileError(f"{source}: run file lacks the coordinate 'x_centre' (x) and the "
+                           f"attribute 'config' (tank.size): cannot tell the tank size")
+    if solid is None:
+        solid = np.zeros((cells, cells), dtype=bool)
+    if solid.shape != (cells, cells):
+        raise RunFileError(f"{source}: 'solid' has shape {solid.shape}, the grid has "
+                           f"{cells} x {cells} cells")
+    return size, solid
