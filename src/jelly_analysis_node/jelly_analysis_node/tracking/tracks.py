@@ -301,6 +301,36 @@ def _table_from_rows(path: Any, frame: np.ndarray, ids: np.ndarray, xy: np.ndarr
     return frames, uid, pos
 
 
+def consecutive_steps(frames: np.ndarray, positions: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Every pair of consecutive observations of one id: (k, i, elapsed, step), each (m,):
+    the later one's frame index ``k`` and id index ``i``, the frames between the two
+    (1 = adjacent frames) and the step length between them. ``positions`` (n_frames,
+    n_ids, 2), NaN = missing; ``frames`` (n_frames,)."""
+    n_f, n_i = positions.shape[:2]
+    fin = np.isfinite(positions[..., 0])
+    idx = np.where(fin, np.arange(n_f, dtype=np.int32)[:, None], np.int32(-1))
+    last = np.maximum.accumulate(idx, axis=0)
+    prev = np.vstack([np.full((1, n_i), -1, np.int32), last[:-1]])
+    k_i, i_i = np.nonzero(fin & (prev >= 0))
+    p_i = prev[k_i, i_i]
+    elapsed = (frames[k_i] - frames[p_i]).astype(np.float64)
+    step = np.hypot(*(positions[k_i, i_i] - positions[p_i, i_i]).T)
+    return k_i, i_i, elapsed, step
+
+
+def median_step(elapsed: np.ndarray, step: np.ndarray) -> float:
+    """The median of the non-zero one-frame steps (NaN if there are none)."""
+    one = step[(elapsed == 1) & (step > 0)]
+    return float(np.median(one)) if one.size else math.nan
+
+
+def suspected_switches(elapsed: np.ndarray, step: np.ndarray,
+                       threshold: float) -> np.ndarray:
+    """The id-switch heuristic (module doc): a step longer than ``threshold`` per frame
+    elapsed."""
+    return step > threshold * elapsed
+
+
 def _time_from_fps(frames: np.ndarray, fps: float | None) -> np.ndarray:
     if fps is None:
         return np.full(frames.shape, np.nan)
@@ -336,23 +366,16 @@ def _finish(path: Any, fmt: str, frames: np.ndarray, ids: np.ndarray, positions:
     qa.observed_points = int(fin.sum())
     qa.missing_points = int(fin.size - qa.observed_points)
     if n_f and n_i:
-        idx = np.where(fin, np.arange(n_f, dtype=np.int32)[:, None], np.int32(-1))
-        last = np.maximum.accumulate(idx, axis=0)
-        prev = np.vstack([np.full((1, n_i), -1, np.int32), last[:-1]])
-        k_i, i_i = np.nonzero(fin & (prev >= 0))
-        p_i = prev[k_i, i_i]
-        elapsed = (frames[k_i] - frames[p_i]).astype(np.float64)
-        step = np.hypot(*(positions[k_i, i_i] - positions[p_i, i_i]).T)
+        k_i, i_i, elapsed, step = consecutive_steps(frames, positions)
         gap = elapsed > 1
         qa.gaps = int(gap.sum())
         qa.max_gap_frames = int(elapsed[gap].max() - 1) if qa.gaps else 0
-        one = step[(elapsed == 1) & (step > 0)]
-        qa.median_step = float(np.median(one)) if one.size else math.nan
+        qa.median_step = median_step(elapsed, step)
         thr = (float(jump_threshold) if jump_threshold is not None
                else jump_factor * qa.median_step)
         qa.jump_threshold = thr
         if math.isfinite(thr):
-            flag = step > thr * elapsed
+            flag = suspected_switches(elapsed, step, thr)
             qa.id_switches = int(flag.sum())
             sel = np.nonzero(flag)[0][:MAX_EXAMPLES]
             qa.id_switch_examples = [(int(frames[k_i[s]]), int(ids[i_i[s]]), float(step[s]),

@@ -1,0 +1,8 @@
+"""Kinematics of tracked animals: the model's individual parameters estimated from
+``tracking.Tracks`` (ROS-free; no simulator needed).
+
+- ``segments``: per-animal segments between long gaps and suspected id switches, and the
+  ``DataUsed`` summary of how much of a recording an estimate used;
+- ``heading``: ``HeadingDynamics``, mean speed, V0 and the heading noise (lambda_theta,
+  D_theta, tau_p) by maximum likelihood of a state-space model, with bootstrap intervals.
+"""
