@@ -1,7 +1,9 @@
 """Swimming speed and heading dynamics of tracked animals by maximum likelihood of a
 state-space model (``HeadingDynamics``), per animal, pooled, with a bootstrap over animals.
 
-The model (MODEL.md, "Agents", away from walls and others in still water, no tracer)::
+The model (MODEL.md, "Agents", away from walls and others in still water, no tracer; frames
+near walls and contacts must be cut out first, the repulsion's sideways jumps are not in
+it and a single one pulls lambda_theta up)::
 
     dx/dt = V e(theta),  dtheta/dt = L,  dL = -lambda L dt + sqrt(2 D_theta) dW
     observed x_k = x(t_k) + N(0, sigma^2 I)   (the tracker's position noise)
