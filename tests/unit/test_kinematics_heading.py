@@ -102,10 +102,10 @@ def fits(tracks):
 
 
 @pytest.mark.xfail(strict=False, reason=(
-    "known shortfall, cause not yet found: on the simulator's tracks D_theta comes out "
-    "10-60 % high and tau_p about 10 % short, as much as the bootstrap's sampling error for "
-    "24 animals over 5 min, so intervals miss the truth in some cases (the same filter "
-    "recovers tracks drawn from the model's equations, pulse included)"))
+    "known shortfall: the estimator is biased by about as much as its bootstrap interval "
+    "is wide for 24 animals over 5 min (tau_p about 10 % short, D_theta 10-60 % high at 1 cm "
+    "noise; the bias shrinks with the noise and shows on tracks drawn from the model's own "
+    "equations too), so the intervals miss the truth in some cases"))
 @pytest.mark.parametrize("name", CASES)
 def test_heading_noise_intervals_hold_the_truth(fits, name):
     _, lam, d, _, _ = CASES[name]

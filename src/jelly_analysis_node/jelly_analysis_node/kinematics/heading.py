@@ -30,6 +30,11 @@ Intervals (95 %): a bootstrap over animals (resample animals with replacement, r
 pooled likelihood from the pooled estimate), the interval in log space as estimate +- t
 quantile x bootstrap standard deviation (few replicates give a stable spread where their
 percentiles would not).
+
+Known limitation: at 1 cm noise and 0.07 m/s the fit is biased by about as much as the
+bootstrap interval of 24 animals over 5 min is wide (tau_p some 10 % short, D_theta high,
+lambda_theta less so), the bias shrinking with the noise; the intervals hold sampling error
+only.
 """
 
 from __future__ import annotations
