@@ -1,0 +1,1 @@
+"""Kinematics of tracked animals: the model parameters a recording identifies."""

@@ -1,0 +1,202 @@
+"""Wall turning from tracked animals: how far from a wall animals start turning away, and how
+fast they turn there (paper Appendix A; MODEL.md "Agents", wall turning).
+
+Model: near a wall the heading obeys d theta/dt = kappa sin(theta - delta_n), delta_n the
+direction toward the wall and kappa = pi rad/s in the paper, which turns an animal to
+delta_n + pi; far from walls kappa = 0. In the simulator "near" means a solid cell among
+the four nearest cell centres, which is a distance below dx/2 from a straight wall; this
+estimator does not assume it.
+
+Estimator (:class:`WallTurning`): per animal segment (`pulse.animal_segments`), the heading
+theta_k is the direction of the displacement over ``heading_window`` around frame k (short
+gaps bridged linearly), the turning rate omega_k the change of heading between the windows
+just before and just after it, delta_n the direction from the animal to the nearest point of
+a solid cell and d_k that distance. The onset distance d* and kappa are the step model
+omega = kappa sin(theta - delta_n) [d < d*], 0 beyond, fitted by least squares: for each d*
+on a grid kappa is the regression through the origin of omega on sin(theta - delta_n) over
+the samples closer than d*, and d* is where that fit explains most.
+
+Intervals: 95 %, percentile bootstrap over animals; the interval of d* is widened on both
+sides by the distance an animal swims in half a heading window (the heading's position is
+known no better than that).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from jelly_analysis_node.kinematics.pulse import CONFIDENCE, animal_segments, check_tracks
+from jelly_analysis_node.statistics import TankGeometry
+from jelly_analysis_node.tracking import Tracks
+
+#: Fewest samples closer than the onset distance for an estimate.
+MIN_NEAR_SAMPLES = 100
+
+
+@dataclass(frozen=True)
+class WallTurningEstimate:
+    """Onset distance and turning rate fitted to a recording; NaN when not identified."""
+
+    onset_distance: float  # d* [m], from the face of the nearest solid cell
+    onset_interval: tuple[float, float]
+    turning_rate: float  # kappa [rad/s], pi in the paper
+    turning_interval: tuple[float, float]
+    identified: bool
+    mean_speed: float  # [m/s], over the samples used
+    resolution: float  # the widening of the onset interval [m]
+    n_animals: int
+    n_segments: int
+    n_samples: int  # (heading, turning rate) samples
+    n_near: int  # of them closer than d*
+    reason: str = ""
+
+
+def wall_distances(points: np.ndarray, tank: TankGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """(distance [m], direction delta_n [rad]) from each of ``points`` (n, 2) to the nearest
+    point of a solid cell; distance 0 inside one."""
+    dx = tank.dx
+    j, i = np.nonzero(tank.solid)
+    centres = np.column_stack([(i + 0.5) * dx, (j + 0.5) * dx])
+    k = min(9, centres.shape[0])
+    _, near = cKDTree(centres).query(points, k=k)
+    near = near.reshape(points.shape[0], k)
+    c = centres[near]  # (n, k, 2)
+    nearest = np.clip(points[:, None, :], c - dx / 2, c + dx / 2)
+    offset = nearest - points[:, None, :]
+    dist = np.hypot(offset[..., 0], offset[..., 1])
+    best = np.argmin(dist, axis=1)
+    rows = np.arange(points.shape[0])
+    off = offset[rows, best]
+    return dist[rows, best], np.arctan2(off[:, 1], off[:, 0])
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+class WallTurning:
+    """Wall-turning onset distance and rate from tracks (see the module doc).
+
+    Args:
+        tank: the tank geometry (size and solid mask), positions in its frame [m].
+        heading_window: span of the displacement that gives a heading [s] (default 0.6).
+        max_distance: largest onset distance searched [m] (default 2).
+        distance_step: grid of the search [m] (default 0.01).
+        max_gap: longest run of missing frames inside a segment [s] (default 1).
+        n_bootstrap: bootstrap resamples over animals (default 300).
+        seed: of the bootstrap.
+    """
+
+    def __init__(self, tank: TankGeometry, *, heading_window: float = 0.6,
+                 max_distance: float = 2.0, distance_step: float = 0.01, max_gap: float = 1.0,
+                 n_bootstrap: int = 300, seed: int = 0) -> None:
+        if not (heading_window > 0 and max_distance > distance_step > 0 and max_gap >= 0):
+            raise ValueError("heading_window and distance_step must be positive, "
+                             "max_distance above distance_step, max_gap >= 0")
+        self.tank = tank
+        self.heading_window = float(heading_window)
+        self.max_distance = float(max_distance)
+        self.distance_step = float(distance_step)
+        self.max_gap = float(max_gap)
+        self.n_bootstrap = int(n_bootstrap)
+        self.seed = int(seed)
+        self._result: WallTurningEstimate | None = None
+
+    @property
+    def result(self) -> WallTurningEstimate:
+        if self._result is None:
+            raise RuntimeError("WallTurning: call compute(tracks) first")
+        return self._result
+
+    def compute(self, tracks: Tracks) -> WallTurning:
+        """Fits the wall turning to ``tracks`` (calibrated to metres, with a frame rate)."""
+        dt = 1.0 / float(tracks.fps) if tracks.fps else math.nan
+        half = max(1, round(self.heading_window / 2.0 / dt)) if math.isfinite(dt) else 1
+        min_frames = 4 * half + 1
+        check_tracks(tracks, "the wall-turning fit", min_frames)
+        segments = animal_segments(tracks, max(0, round(self.max_gap / dt)), min_frames)
+        animal, dist, sine, rate, speed = [], [], [], [], []
+        for seg in segments:
+            p = tracks.positions[seg.start:seg.stop, seg.animal]
+            n = p.shape[0]
+            ok = np.isfinite(p[:, 0])
+            k = np.arange(n)
+            p = np.column_stack([np.interp(k, k[ok], p[ok, c]) for c in range(2)])
+            centre = np.arange(2 * half, n - 2 * half)
+            centre = centre[ok[centre]]
+            if centre.size == 0:
+                continue
+            shift = p[centre + half] - p[centre - half]
+            heading = np.arctan2(shift[:, 1], shift[:, 0])
+            after = p[centre + 2 * half] - p[centre]
+            before = p[centre] - p[centre - 2 * half]
+            turn = _wrap(np.arctan2(after[:, 1], after[:, 0])
+                         - np.arctan2(before[:, 1], before[:, 0])) / (2 * half * dt)
+            d, delta_n = wall_distances(p[centre], self.tank)
+            animal.append(np.full(centre.size, seg.animal))
+            dist.append(d)
+            sine.append(np.sin(heading - delta_n))
+            rate.append(turn)
+            speed.append(np.hypot(shift[:, 0], shift[:, 1]) / (2 * half * dt))
+        nan2 = (math.nan, math.nan)
+        if not animal:
+            self._result = WallTurningEstimate(
+                math.nan, nan2, math.nan, nan2, False, math.nan, math.nan, 0,
+                len(segments), 0, 0, "no segment long enough for a heading window")
+            return self
+        animal, dist, sine, rate, speed = map(np.concatenate, (animal, dist, sine, rate, speed))
+        grid = np.arange(self.distance_step, self.max_distance + self.distance_step / 2,
+                         self.distance_step)
+        order = np.argsort(dist)
+        mean_speed = float(np.mean(speed))
+        resolution = mean_speed * self.heading_window / 2.0
+        onset, kappa, n_near = _step_fit(dist[order], sine[order], rate[order], grid,
+                                         resolution)
+        ids = np.unique(animal)
+        members = [np.nonzero(animal == a)[0] for a in ids]
+        rng = np.random.default_rng(self.seed)
+        boot = np.empty((self.n_bootstrap, 2))
+        for b in range(self.n_bootstrap):
+            sel = np.concatenate([members[q] for q in rng.integers(0, ids.size, ids.size)])
+            o = np.argsort(dist[sel])
+            boot[b] = _step_fit(dist[sel][o], sine[sel][o], rate[sel][o], grid,
+                                resolution)[:2]
+        a = (1.0 - CONFIDENCE) / 2.0
+        lo, hi = np.quantile(boot, [a, 1 - a], axis=0)
+        reason = ""
+        if n_near < MIN_NEAR_SAMPLES:
+            reason = (f"only {n_near} samples within the onset distance (need "
+                      f"{MIN_NEAR_SAMPLES}): too few wall encounters")
+        elif not lo[1] > 0:
+            reason = "no turning away from walls: the turning rate's interval reaches 0"
+        identified = not reason
+        self._result = WallTurningEstimate(
+            onset_distance=onset if identified else math.nan,
+            onset_interval=(float(lo[0] - resolution), float(hi[0] + resolution))
+            if identified else nan2,
+            turning_rate=kappa if identified else math.nan,
+            turning_interval=(float(lo[1]), float(hi[1])) if identified else nan2,
+            identified=identified, mean_speed=mean_speed, resolution=resolution,
+            n_animals=int(ids.size), n_segments=len(segments), n_samples=int(dist.size),
+            n_near=int(n_near), reason=reason)
+        return self
+
+
+def _step_fit(dist: np.ndarray, sine: np.ndarray, rate: np.ndarray, grid: np.ndarray,
+              margin: float) -> tuple[float, float, int]:
+    """(d*, kappa, samples closer than d*) of the step model, samples sorted by distance;
+    kappa from the samples closer than d* - margin, whose heading windows lie in the zone."""
+    sxy = np.concatenate([[0.0], np.cumsum(sine * rate)])
+    sxx = np.concatenate([[0.0], np.cumsum(sine * sine)])
+    count = np.searchsorted(dist, grid)
+    explained = np.where(sxx[count] > 0, sxy[count] ** 2 / np.maximum(sxx[count], 1e-300), 0)
+    explained = np.where(sxy[count] < 0, 0.0, explained)  # turning away, not toward
+    best = int(np.argmax(explained))
+    c = count[best]
+    inner = int(np.searchsorted(dist, grid[best] - margin))
+    kappa = float(sxy[inner] / sxx[inner]) if sxx[inner] > 0 else math.nan
+    return float(grid[best]), kappa, int(c)
