@@ -76,12 +76,7 @@ def test_pulse_frequency_and_shape_are_recovered(pulse_tracks):
     print(f"fps {pulse_tracks.fps}: {result}")
     assert result.omega_identified and result.jv_identified
     assert inside(result.omega_interval, 5.0)
-    if pulse_tracks.fps == 40:
-        # Known open problem: at 40 fps J_v comes out about 2 % low (1.46, interval 1.42 to
-        # 1.49), a bias the bootstrap does not cover; at 10 fps the interval holds 1.5.
-        assert result.jv == pytest.approx(1.5, rel=0.05)
-    else:
-        assert inside(result.jv_interval, 1.5)
+    assert inside(result.jv_interval, 1.5)
     assert result.n_animals == 40 and result.n_windows > 100
 
 

@@ -25,9 +25,10 @@ Estimator (:class:`BellPulse`):
    of independent frequencies scanned, and MIN_PEAK_TO_BACKGROUND. Otherwise nothing is identified (a fish's constant
    speed, or a pulse faster than the frame rate resolves).
 5. Omega = 2 pi f at the refined peak. J_v from rho = |a1| / (mean sinc(Omega dt / 2)),
-   pooled over windows as sqrt(sum n_w (|a1_w|^2 - noise_w) / sum n_w mean_w^2), where noise_w
-   is the window's periodogram level beside the peak (removing the noise bias of |a1|^2);
-   J_v solves 2 I1(J_v) / I0(J_v) = rho. Not identified when the second harmonic would lie
+   pooled over windows as sqrt(sum n_w Re(a1_w' a1_w''*) / sum n_w mean_w' mean_w''), where
+   ' and '' are the window's two halves fitted apart with one time origin: their noise is
+   independent, so the cross products carry no noise bias (|a1|^2 of one fit would), and a
+   heading error that shrinks the speed along it shrinks mean and a1 alike. J_v solves 2 I1(J_v) / I0(J_v) = rho. Not identified when the second harmonic would lie
    above the Nyquist frequency or rho is outside (0, 2).
 
 Intervals: 95 %, percentile bootstrap over animals (all windows of an animal resampled
@@ -247,7 +248,7 @@ class BellPulse:
         # The scan reaches below the searched band, so the background at its low end is
         # fitted on both sides.
         freqs = np.arange(self.min_frequency / 2, f_max + step / 2, step)
-        power, amplitude2 = _periodograms(windows, freqs)  # (W, F) each
+        power = _periodograms(windows, freqs)  # (W, F)
         total = power.sum(axis=0)
         ratio = total / _local_background(freqs, total, exclude=3.0 / self.window)
         ratio[freqs < self.min_frequency] = np.nan
@@ -273,24 +274,18 @@ class BellPulse:
                 f"{threshold:.3g}): no pulse the frame rate resolves", **used)
             return self
         fine = np.linspace(freqs[peak] - 2 * step, freqs[peak] + 2 * step, 41)
-        fine_power, _ = _periodograms(windows, fine)
-        beside = (np.abs(freqs - freqs[peak]) > 3.0 / self.window) & \
-            (freqs > 0.7 * freqs[peak]) & (freqs < 1.4 * freqs[peak])
-        # A median, robust to the peak's side lobes; |a|^2 of noise is exponential, whose
-        # mean is its median / ln 2.
-        noise = (np.median(amplitude2[:, beside], axis=1) / math.log(2.0) if beside.any()
-                 else np.zeros(n_windows))
+        fine_power = _periodograms(windows, fine)
         rng = np.random.default_rng(self.seed)
         ids = np.unique(animals)
         member = [np.nonzero(animals == a)[0] for a in ids]
 
         def estimate(sel: np.ndarray) -> tuple[float, float]:
             f = _parabolic_peak(fine, fine_power[sel].sum(axis=0))
-            return f, self._ratio(windows, sel, 2 * math.pi * f0, dt, noise)
+            return f, self._ratio(windows, sel, 2 * math.pi * f0, dt)
 
         f0 = _parabolic_peak(fine, fine_power.sum(axis=0))
         everything = np.arange(n_windows)
-        rho = self._ratio(windows, everything, 2 * math.pi * f0, dt, noise)
+        rho = self._ratio(windows, everything, 2 * math.pi * f0, dt)
         boot = np.empty((self.n_bootstrap, 2))
         for b in range(self.n_bootstrap):
             pick = rng.integers(0, ids.size, ids.size)
@@ -347,30 +342,36 @@ class BellPulse:
                     out.append(_Window(seg.animal, time[sel], speed[sel]))
         return out
 
-    def _ratio(self, windows: list[_Window], sel: np.ndarray, omega: float, dt: float,
-               noise: np.ndarray) -> float:
-        """rho pooled over the windows ``sel`` (repeats allowed) at ``omega``."""
+    def _ratio(self, windows: list[_Window], sel: np.ndarray, omega: float,
+               dt: float) -> float:
+        """rho pooled over the windows ``sel`` (repeats allowed) at ``omega``: |a1|^2 and
+        the mean^2 as cross products of the window's two halves, fitted apart with one time
+        origin, so that their independent noise adds nothing on average."""
         num = den = 0.0
         for w in sel:
             win = windows[w]
             t = win.time - win.time[0]
-            design = np.column_stack([np.ones_like(t), np.cos(omega * t), np.sin(omega * t),
-                                      np.cos(2 * omega * t), np.sin(2 * omega * t)])
-            coef = np.linalg.lstsq(design, win.speed, rcond=None)[0]
+            halves = t < 0.5 * (t[-1] + dt)
+            fits = []
+            for half in (halves, ~halves):
+                th = t[half]
+                design = np.column_stack([np.ones_like(th), np.cos(omega * th),
+                                          np.sin(omega * th), np.cos(2 * omega * th),
+                                          np.sin(2 * omega * th)])
+                fits.append(np.linalg.lstsq(design, win.speed[half], rcond=None)[0])
+            (a, b) = fits
             n = t.size
-            num += n * (coef[1] ** 2 + coef[2] ** 2 - noise[w])
-            den += n * coef[0] ** 2
+            num += n * (a[1] * b[1] + a[2] * b[2])
+            den += n * a[0] * b[0]
         if den <= 0:
             return math.nan
         return math.sqrt(max(num, 0.0) / den) / _sinc(omega * dt / 2.0)
 
 
-def _periodograms(windows: list[_Window], freqs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per window and frequency: the variance explained by a sinusoid beyond the mean
-    (the sum of squares it explains, about n |a|^2 / 2 for a fitted amplitude a) and
-    |a|^2 itself."""
+def _periodograms(windows: list[_Window], freqs: np.ndarray) -> np.ndarray:
+    """(W, F): per window and frequency, the sum of squares a sinusoid explains beyond
+    the window's mean (about n |a|^2 / 2 for a fitted amplitude a)."""
     power = np.empty((len(windows), freqs.size))
-    amp2 = np.empty_like(power)
     for w, win in enumerate(windows):
         t = win.time - win.time.mean()
         y = win.speed - win.speed.mean()
@@ -385,8 +386,7 @@ def _periodograms(windows: list[_Window], freqs: np.ndarray) -> tuple[np.ndarray
             a = (ss * yc - cs * ys) / det
             b = (cc * ys - cs * yc) / det
             power[w, lo:lo + 256] = a * yc + b * ys
-            amp2[w, lo:lo + 256] = a * a + b * b
-    return power, amp2
+    return power
 
 
 def _local_background(freqs: np.ndarray, values: np.ndarray, exclude: float) -> np.ndarray:
