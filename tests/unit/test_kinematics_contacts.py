@@ -166,6 +166,5 @@ def test_wall_turning_onset_is_recovered(small_tank):
     # The simulator turns an agent when a solid cell is among its four nearest cell
     # centres: closer than dx / 2 to a straight wall.
     assert inside(result.onset_interval, tank.dx / 2)
-    # The turning rate is found but underestimated (the heading windows smooth the turn):
-    # the paper's pi rad/s is not inside its interval; see the module doc.
-    assert 0.5 * math.pi < result.turning_rate < 1.2 * math.pi
+    assert inside(result.turning_interval, math.pi)  # the paper's pi rad/s
+    assert result.n_passages > 100

@@ -7,14 +7,25 @@ delta_n + pi; far from walls kappa = 0. In the simulator "near" means a solid ce
 the four nearest cell centres, which is a distance below dx/2 from a straight wall; this
 estimator does not assume it.
 
-Estimator (:class:`WallTurning`): per animal segment (`pulse.animal_segments`), the heading
-theta_k is the direction of the displacement over ``heading_window`` around frame k (short
-gaps bridged linearly), the turning rate omega_k the change of heading between the windows
-just before and just after it, delta_n the direction from the animal to the nearest point of
-a solid cell and d_k that distance. The onset distance d* and kappa are the step model
-omega = kappa sin(theta - delta_n) [d < d*], 0 beyond, fitted by least squares: for each d*
-on a grid kappa is the regression through the origin of omega on sin(theta - delta_n) over
-the samples closer than d*, and d* is where that fit explains most.
+Estimator (:class:`WallTurning`), in two steps:
+
+1. The onset distance d*. Per animal segment (`pulse.animal_segments`; short gaps bridged
+   linearly), the heading theta_k is the direction of the displacement over
+   ``heading_window`` around frame k, the turning rate omega_k the change of heading
+   between the windows just before and just after it (no position shared with theta_k, so
+   their noise is independent), delta_n the direction from the animal to the nearest point
+   of a solid cell and d_k that distance. The step model omega = c sin(theta - delta_n)
+   [d < d*], 0 beyond, is fitted by least squares: for each d* on a grid, c is the
+   regression through the origin over the samples closer than d*, and d* is where that fit
+   explains most. (c itself is not the turning rate: the windows smooth a turn that lasts
+   about as long, and straddle the zone's edge.)
+2. The turning rate kappa, from passages through the zone along one wall. Along a straight
+   wall the model integrates exactly: psi = theta - delta_n obeys tan(|psi|/2) growing as
+   e^(kappa t). So each passage, timed by where the (smoothed) distance crosses d*, gives
+   kappa = (log tan(|psi_out|/2) - log tan(|psi_in|/2)) / T_in, the headings in and out
+   from ``chord`` s of straight path before and after it, where they are sharp; kappa is
+   the median over passages (a short passage makes a wild ratio). Passages whose wall
+   direction turns (corners) are left out.
 
 Intervals: 95 %, percentile bootstrap over animals; the interval of d* is widened on both
 sides by the distance an animal swims in half a heading window (the heading's position is
@@ -27,6 +38,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from jelly_analysis_node.kinematics.pulse import CONFIDENCE, animal_segments, check_tracks
@@ -35,6 +47,10 @@ from jelly_analysis_node.tracking import Tracks
 
 #: Fewest samples closer than the onset distance for an estimate.
 MIN_NEAR_SAMPLES = 100
+#: Fewest passages through the turning zone for a turning rate.
+MIN_PASSAGES = 20
+#: Largest change of the wall direction delta_n over a passage [rad]: more is a corner.
+MAX_NORMAL_CHANGE = 0.3
 
 
 @dataclass(frozen=True)
@@ -52,6 +68,7 @@ class WallTurningEstimate:
     n_segments: int
     n_samples: int  # (heading, turning rate) samples
     n_near: int  # of them closer than d*
+    n_passages: int  # passages through the zone along one wall, for kappa
     reason: str = ""
 
 
@@ -87,13 +104,18 @@ class WallTurning:
         max_distance: largest onset distance searched [m] (default 2).
         distance_step: grid of the search [m] (default 0.01).
         max_gap: longest run of missing frames inside a segment [s] (default 1).
+        chord: span of the straight path before and after a passage whose direction gives
+            the headings in and out [s] (default 1).
+        distance_smoothing: running mean of the positions that time a passage [s] (default
+            0.5; tracker noise would otherwise cut a passage into many).
         n_bootstrap: bootstrap resamples over animals (default 300).
         seed: of the bootstrap.
     """
 
     def __init__(self, tank: TankGeometry, *, heading_window: float = 0.6,
                  max_distance: float = 2.0, distance_step: float = 0.01, max_gap: float = 1.0,
-                 n_bootstrap: int = 300, seed: int = 0) -> None:
+                 chord: float = 1.0, distance_smoothing: float = 0.5, n_bootstrap: int = 300,
+                 seed: int = 0) -> None:
         if not (heading_window > 0 and max_distance > distance_step > 0 and max_gap >= 0):
             raise ValueError("heading_window and distance_step must be positive, "
                              "max_distance above distance_step, max_gap >= 0")
@@ -102,6 +124,8 @@ class WallTurning:
         self.max_distance = float(max_distance)
         self.distance_step = float(distance_step)
         self.max_gap = float(max_gap)
+        self.chord = float(chord)
+        self.distance_smoothing = float(distance_smoothing)
         self.n_bootstrap = int(n_bootstrap)
         self.seed = int(seed)
         self._result: WallTurningEstimate | None = None
@@ -120,12 +144,14 @@ class WallTurning:
         check_tracks(tracks, "the wall-turning fit", min_frames)
         segments = animal_segments(tracks, max(0, round(self.max_gap / dt)), min_frames)
         animal, dist, sine, rate, speed = [], [], [], [], []
+        paths = []
         for seg in segments:
             p = tracks.positions[seg.start:seg.stop, seg.animal]
             n = p.shape[0]
             ok = np.isfinite(p[:, 0])
             k = np.arange(n)
             p = np.column_stack([np.interp(k, k[ok], p[ok, c]) for c in range(2)])
+            paths.append((seg.animal, p))
             centre = np.arange(2 * half, n - 2 * half)
             centre = centre[ok[centre]]
             if centre.size == 0:
@@ -146,7 +172,7 @@ class WallTurning:
         if not animal:
             self._result = WallTurningEstimate(
                 math.nan, nan2, math.nan, nan2, False, math.nan, math.nan, 0,
-                len(segments), 0, 0, "no segment long enough for a heading window")
+                len(segments), 0, 0, 0, "no segment long enough for a heading window")
             return self
         animal, dist, sine, rate, speed = map(np.concatenate, (animal, dist, sine, rate, speed))
         grid = np.arange(self.distance_step, self.max_distance + self.distance_step / 2,
@@ -154,23 +180,31 @@ class WallTurning:
         order = np.argsort(dist)
         mean_speed = float(np.mean(speed))
         resolution = mean_speed * self.heading_window / 2.0
-        onset, kappa, n_near = _step_fit(dist[order], sine[order], rate[order], grid,
-                                         resolution)
+        onset, n_near = _step_fit(dist[order], sine[order], rate[order], grid)
+        owner, passage_rate = self._passages(paths, onset, dt)
+        kappa = float(np.median(passage_rate)) if passage_rate.size else math.nan
         ids = np.unique(animal)
         members = [np.nonzero(animal == a)[0] for a in ids]
+        crossings = [np.nonzero(owner == a)[0] for a in ids]
         rng = np.random.default_rng(self.seed)
-        boot = np.empty((self.n_bootstrap, 2))
+        boot = np.full((self.n_bootstrap, 2), np.nan)
         for b in range(self.n_bootstrap):
-            sel = np.concatenate([members[q] for q in rng.integers(0, ids.size, ids.size)])
+            pick = rng.integers(0, ids.size, ids.size)
+            sel = np.concatenate([members[q] for q in pick])
             o = np.argsort(dist[sel])
-            boot[b] = _step_fit(dist[sel][o], sine[sel][o], rate[sel][o], grid,
-                                resolution)[:2]
+            boot[b, 0] = _step_fit(dist[sel][o], sine[sel][o], rate[sel][o], grid)[0]
+            mine = np.concatenate([crossings[q] for q in pick])
+            if mine.size:
+                boot[b, 1] = np.median(passage_rate[mine])
         a = (1.0 - CONFIDENCE) / 2.0
-        lo, hi = np.quantile(boot, [a, 1 - a], axis=0)
+        lo, hi = np.nanquantile(boot, [a, 1 - a], axis=0)
         reason = ""
         if n_near < MIN_NEAR_SAMPLES:
             reason = (f"only {n_near} samples within the onset distance (need "
                       f"{MIN_NEAR_SAMPLES}): too few wall encounters")
+        elif passage_rate.size < MIN_PASSAGES:
+            reason = (f"only {passage_rate.size} passages through the turning zone along "
+                      f"one wall (need {MIN_PASSAGES})")
         elif not lo[1] > 0:
             reason = "no turning away from walls: the turning rate's interval reaches 0"
         identified = not reason
@@ -182,21 +216,55 @@ class WallTurning:
             turning_interval=(float(lo[1]), float(hi[1])) if identified else nan2,
             identified=identified, mean_speed=mean_speed, resolution=resolution,
             n_animals=int(ids.size), n_segments=len(segments), n_samples=int(dist.size),
-            n_near=int(n_near), reason=reason)
+            n_near=int(n_near), n_passages=int(passage_rate.size), reason=reason)
         return self
 
+    def _passages(self, paths: list[tuple[int, np.ndarray]], onset: float,
+                  dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """(animal, kappa) of each passage through the zone closer than ``onset`` along one
+        wall: kappa = (log tan(|psi_out|/2) - log tan(|psi_in|/2)) / T_in."""
+        chord = max(1, round(self.chord / dt))
+        smooth = max(1, round(self.distance_smoothing / dt))
+        owner, rates = [], []
+        for animal, p in paths:
+            n = p.shape[0]
+            if n < 2 * chord + 3:
+                continue
+            d, delta_n = wall_distances(ndimage.uniform_filter1d(p, smooth, axis=0,
+                                                                 mode="nearest"), self.tank)
+            near = (d < onset).astype(np.int8)
+            entries = np.nonzero(np.diff(near) == 1)[0] + 1
+            exits = np.nonzero(np.diff(near) == -1)[0] + 1
+            for a in entries:
+                later = exits[exits > a]
+                if later.size == 0:
+                    break
+                b = int(later[0])
+                if a - 1 - chord < 0 or b + chord >= n:
+                    continue
+                if abs(_wrap(delta_n[a] - delta_n[b - 1])) > MAX_NORMAL_CHANGE:
+                    continue  # a corner: the normal turns during the passage
+                before = p[a - 1] - p[a - 1 - chord]
+                after = p[b + chord] - p[b]
+                psi_in = abs(_wrap(math.atan2(before[1], before[0]) - delta_n[a]))
+                psi_out = abs(_wrap(math.atan2(after[1], after[0]) - delta_n[b - 1]))
+                psi_in, psi_out = np.clip([psi_in, psi_out], 0.02, math.pi - 0.02)
+                t_in = (a - 1 + (d[a - 1] - onset) / (d[a - 1] - d[a])) * dt
+                t_out = (b - 1 + (onset - d[b - 1]) / (d[b] - d[b - 1])) * dt
+                if t_out > t_in:
+                    owner.append(animal)
+                    rates.append((math.log(math.tan(psi_out / 2))
+                                  - math.log(math.tan(psi_in / 2))) / (t_out - t_in))
+        return np.array(owner, dtype=np.int64), np.array(rates)
 
-def _step_fit(dist: np.ndarray, sine: np.ndarray, rate: np.ndarray, grid: np.ndarray,
-              margin: float) -> tuple[float, float, int]:
-    """(d*, kappa, samples closer than d*) of the step model, samples sorted by distance;
-    kappa from the samples closer than d* - margin, whose heading windows lie in the zone."""
+
+def _step_fit(dist: np.ndarray, sine: np.ndarray, rate: np.ndarray,
+              grid: np.ndarray) -> tuple[float, int]:
+    """(d*, samples closer than d*) of the step model, samples sorted by distance."""
     sxy = np.concatenate([[0.0], np.cumsum(sine * rate)])
     sxx = np.concatenate([[0.0], np.cumsum(sine * sine)])
     count = np.searchsorted(dist, grid)
     explained = np.where(sxx[count] > 0, sxy[count] ** 2 / np.maximum(sxx[count], 1e-300), 0)
     explained = np.where(sxy[count] < 0, 0.0, explained)  # turning away, not toward
     best = int(np.argmax(explained))
-    c = count[best]
-    inner = int(np.searchsorted(dist, grid[best] - margin))
-    kappa = float(sxy[inner] / sxx[inner]) if sxx[inner] > 0 else math.nan
-    return float(grid[best]), kappa, int(c)
+    return float(grid[best]), int(count[best])
