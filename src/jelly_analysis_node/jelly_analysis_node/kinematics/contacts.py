@@ -31,7 +31,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from jelly_analysis_node.kinematics.pulse import CONFIDENCE, position_noise
+from jelly_analysis_node.kinematics.pulse import percentile_interval, position_noise
 from jelly_analysis_node.tracking import Tracks
 
 #: g must stay below this fraction of its far level inside half the peak radius (a hole).
@@ -148,11 +148,8 @@ class InteractionRadius:
             rng = np.random.default_rng(self.seed)
             boot = np.array([self._fit(radii, blocks[rng.integers(0, n_blocks, n_blocks)]
                                        .sum(axis=0))[4] for _ in range(self.n_bootstrap)])
-            boot = boot[np.isfinite(boot)]
-            a = (1.0 - CONFIDENCE) / 2.0
-            if boot.size:
-                interval = (float(np.quantile(boot, a)) - resolution,
-                            float(np.quantile(boot, 1 - a)) + resolution)
+            lo, hi = percentile_interval(boot)
+            interval = (lo - resolution, hi + resolution)
         else:
             radius = math.nan
         self._result = ContactEstimate(

@@ -167,7 +167,8 @@ def jv_from_ratio(rho: float) -> float:
     return float(optimize.brentq(lambda j: harmonic_ratio(j) - rho, 0.0, hi, xtol=1e-10))
 
 
-def _percentile(values: np.ndarray) -> tuple[float, float]:
+def percentile_interval(values: np.ndarray) -> tuple[float, float]:
+    """The central CONFIDENCE interval of bootstrap replicates (NaN ones left out)."""
     values = values[np.isfinite(values)]
     if values.size == 0:
         return (math.nan, math.nan)
@@ -291,7 +292,7 @@ class BellPulse:
             pick = rng.integers(0, ids.size, ids.size)
             boot[b] = estimate(np.concatenate([member[p] for p in pick]))
         omega = 2 * math.pi * f0
-        omega_interval = tuple(2 * math.pi * v for v in _percentile(boot[:, 0]))
+        omega_interval = tuple(2 * math.pi * v for v in percentile_interval(boot[:, 0]))
         jv_ok = 2.0 * f0 < nyquist
         reason = ""
         jv = math.nan
@@ -301,7 +302,7 @@ class BellPulse:
                       f"Nyquist frequency {nyquist:.3g} Hz")
         else:
             jv = jv_from_ratio(rho)
-            lo, hi = _percentile(boot[:, 1])
+            lo, hi = percentile_interval(boot[:, 1])
             jv_interval = (jv_from_ratio(lo) if lo > 0 else 0.0,
                            jv_from_ratio(hi) if hi < 2 else math.inf)
             jv_ok = math.isfinite(jv)

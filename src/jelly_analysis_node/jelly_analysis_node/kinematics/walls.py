@@ -21,11 +21,15 @@ Estimator (:class:`WallTurning`), in two steps:
    about as long, and straddle the zone's edge.)
 2. The turning rate kappa, from passages through the zone along one wall. Along a straight
    wall the model integrates exactly: psi = theta - delta_n obeys tan(|psi|/2) growing as
-   e^(kappa t). So each passage, timed by where the (smoothed) distance crosses d*, gives
-   kappa = (log tan(|psi_out|/2) - log tan(|psi_in|/2)) / T_in, the headings in and out
-   from ``chord`` s of straight path before and after it, where they are sharp; kappa is
-   the median over passages (a short passage makes a wild ratio). Passages whose wall
-   direction turns (corners) are left out.
+   e^(kappa t). A passage is found where the distance of the smoothed path (tracker noise
+   would cut one passage into many) dips below d*; straight lines fitted to ``chord`` s of
+   path before and after it, clear of the smoothing's reach, give the headings in and out
+   and, extrapolated to the distance d*, the times in and out (smoothing would shorten a
+   passage: its turn is tighter than the smoothing). Each passage gives
+   kappa = (log tan(|psi_out|/2) - log tan(|psi_in|/2)) / T_in; kappa is their median
+   (a short passage makes a wild ratio; a sum of changes over a sum of times is dragged
+   by the few animals that linger). Passages whose wall direction turns (corners) are
+   left out.
 
 Intervals: 95 %, percentile bootstrap over animals; the interval of d* is widened on both
 sides by the distance an animal swims in half a heading window (the heading's position is
@@ -41,12 +45,18 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from jelly_analysis_node.kinematics.pulse import CONFIDENCE, animal_segments, check_tracks
+from jelly_analysis_node.kinematics.pulse import (
+    animal_segments,
+    check_tracks,
+    percentile_interval,
+)
 from jelly_analysis_node.statistics import TankGeometry
 from jelly_analysis_node.tracking import Tracks
 
 #: Fewest samples closer than the onset distance for an estimate.
 MIN_NEAR_SAMPLES = 100
+#: Spacing of the (heading, turning rate) samples of the onset fit [s].
+SAMPLE_INTERVAL = 0.1
 #: Fewest passages through the turning zone for a turning rate.
 MIN_PASSAGES = 20
 #: Largest change of the wall direction delta_n over a passage [rad]: more is a corner.
@@ -143,6 +153,8 @@ class WallTurning:
         min_frames = 4 * half + 1
         check_tracks(tracks, "the wall-turning fit", min_frames)
         segments = animal_segments(tracks, max(0, round(self.max_gap / dt)), min_frames)
+        # Samples SAMPLE_INTERVAL apart: closer ones repeat the same overlapping windows.
+        stride = max(1, round(SAMPLE_INTERVAL / dt))
         animal, dist, sine, rate, speed = [], [], [], [], []
         paths = []
         for seg in segments:
@@ -152,7 +164,7 @@ class WallTurning:
             k = np.arange(n)
             p = np.column_stack([np.interp(k, k[ok], p[ok, c]) for c in range(2)])
             paths.append((seg.animal, p))
-            centre = np.arange(2 * half, n - 2 * half)
+            centre = np.arange(2 * half, n - 2 * half, stride)
             centre = centre[ok[centre]]
             if centre.size == 0:
                 continue
@@ -196,8 +208,8 @@ class WallTurning:
             mine = np.concatenate([crossings[q] for q in pick])
             if mine.size:
                 boot[b, 1] = np.median(passage_rate[mine])
-        a = (1.0 - CONFIDENCE) / 2.0
-        lo, hi = np.nanquantile(boot, [a, 1 - a], axis=0)
+        (lo_onset, hi_onset), (lo_rate, hi_rate) = (percentile_interval(boot[:, 0]),
+                                                     percentile_interval(boot[:, 1]))
         reason = ""
         if n_near < MIN_NEAR_SAMPLES:
             reason = (f"only {n_near} samples within the onset distance (need "
@@ -205,15 +217,15 @@ class WallTurning:
         elif passage_rate.size < MIN_PASSAGES:
             reason = (f"only {passage_rate.size} passages through the turning zone along "
                       f"one wall (need {MIN_PASSAGES})")
-        elif not lo[1] > 0:
+        elif not lo_rate > 0:
             reason = "no turning away from walls: the turning rate's interval reaches 0"
         identified = not reason
         self._result = WallTurningEstimate(
             onset_distance=onset if identified else math.nan,
-            onset_interval=(float(lo[0] - resolution), float(hi[0] + resolution))
+            onset_interval=(lo_onset - resolution, hi_onset + resolution)
             if identified else nan2,
             turning_rate=kappa if identified else math.nan,
-            turning_interval=(float(lo[1]), float(hi[1])) if identified else nan2,
+            turning_interval=(lo_rate, hi_rate) if identified else nan2,
             identified=identified, mean_speed=mean_speed, resolution=resolution,
             n_animals=int(ids.size), n_segments=len(segments), n_samples=int(dist.size),
             n_near=int(n_near), n_passages=int(passage_rate.size), reason=reason)
@@ -225,10 +237,11 @@ class WallTurning:
         wall: kappa = (log tan(|psi_out|/2) - log tan(|psi_in|/2)) / T_in."""
         chord = max(1, round(self.chord / dt))
         smooth = max(1, round(self.distance_smoothing / dt))
+        margin = smooth // 2 + 1
         owner, rates = [], []
         for animal, p in paths:
             n = p.shape[0]
-            if n < 2 * chord + 3:
+            if n < 2 * (chord + margin) + 3:
                 continue
             d, delta_n = wall_distances(ndimage.uniform_filter1d(p, smooth, axis=0,
                                                                  mode="nearest"), self.tank)
@@ -244,18 +257,37 @@ class WallTurning:
                     continue
                 if abs(_wrap(delta_n[a] - delta_n[b - 1])) > MAX_NORMAL_CHANGE:
                     continue  # a corner: the normal turns during the passage
-                before = p[a - 1] - p[a - 1 - chord]
-                after = p[b + chord] - p[b]
-                psi_in = abs(_wrap(math.atan2(before[1], before[0]) - delta_n[a]))
-                psi_out = abs(_wrap(math.atan2(after[1], after[0]) - delta_n[b - 1]))
-                psi_in, psi_out = np.clip([psi_in, psi_out], 0.02, math.pi - 0.02)
-                t_in = (a - 1 + (d[a - 1] - onset) / (d[a - 1] - d[a])) * dt
-                t_out = (b - 1 + (onset - d[b - 1]) / (d[b] - d[b - 1])) * dt
+                # Straight paths outside the zone, clear of the smoothing's reach.
+                lo_in, hi_in = a - 1 - margin - chord, a - margin
+                lo_out, hi_out = b + margin, b + margin + chord + 1
+                if lo_in < 0 or hi_out > n:
+                    continue
+                normal = np.array([math.cos(delta_n[a]), math.sin(delta_n[a])])
+                t_in, psi_in = _crossing(p, lo_in, hi_in, dt, onset, normal, self.tank)
+                t_out, psi_out = _crossing(p, lo_out, hi_out, dt, onset, normal, self.tank)
                 if t_out > t_in:
+                    psi_in, psi_out = np.clip([psi_in, psi_out], 0.02, math.pi - 0.02)
                     owner.append(animal)
                     rates.append((math.log(math.tan(psi_out / 2))
                                   - math.log(math.tan(psi_in / 2))) / (t_out - t_in))
         return np.array(owner, dtype=np.int64), np.array(rates)
+
+
+def _crossing(p: np.ndarray, lo: int, hi: int, dt: float, onset: float, normal: np.ndarray,
+              tank: TankGeometry) -> tuple[float, float]:
+    """(time [s], |psi|) where the straight line fitted to frames [lo, hi) of the path ``p``
+    reaches the distance ``onset`` from the wall whose direction is ``normal``, and the
+    angle between that line's direction and ``normal``."""
+    t = np.arange(lo, hi) * dt
+    t_mid = t.mean()
+    velocity = np.polyfit(t - t_mid, p[lo:hi], 1)[0]
+    centre = p[lo:hi].mean(axis=0)
+    distance = wall_distances(centre[None, :], tank)[0][0]
+    toward = float(velocity @ normal)  # speed toward the wall
+    psi = abs(math.atan2(velocity[0] * normal[1] - velocity[1] * normal[0], toward))
+    if toward == 0:
+        return math.nan, psi
+    return t_mid + (distance - onset) / toward, psi
 
 
 def _step_fit(dist: np.ndarray, sine: np.ndarray, rate: np.ndarray,
