@@ -280,11 +280,13 @@ class BellPulse:
         ids = np.unique(animals)
         member = [np.nonzero(animals == a)[0] for a in ids]
 
+        f0 = _parabolic_peak(fine, fine_power.sum(axis=0))
+
         def estimate(sel: np.ndarray) -> tuple[float, float]:
+            # rho of a replicate at the whole recording's Omega: the fits stay linear.
             f = _parabolic_peak(fine, fine_power[sel].sum(axis=0))
             return f, self._ratio(windows, sel, 2 * math.pi * f0, dt)
 
-        f0 = _parabolic_peak(fine, fine_power.sum(axis=0))
         everything = np.arange(n_windows)
         rho = self._ratio(windows, everything, 2 * math.pi * f0, dt)
         boot = np.empty((self.n_bootstrap, 2))
