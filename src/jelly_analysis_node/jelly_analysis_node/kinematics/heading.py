@@ -46,7 +46,7 @@ import numba as nb
 import numpy as np
 from scipy import optimize, special, stats
 
-from jelly_analysis_node.kinematics.segments import DataUsed, Segment, split_segments
+from jelly_analysis_node.kinematics.segments import CONFIDENCE, DataUsed, Segment, split_segments
 from jelly_analysis_node.tracking.tracks import Tracks
 
 # fitted in logs, in this order
@@ -415,7 +415,7 @@ def _assemble(z: np.ndarray, boot: np.ndarray, jv: float, units: str, data: Data
     point = derived(z)
     if boot.shape[0] >= 2:
         spread = derived(boot).std(axis=0, ddof=1)
-        t = stats.t.ppf(0.975, boot.shape[0] - 1)
+        t = stats.t.ppf(0.5 + CONFIDENCE / 2, boot.shape[0] - 1)
     else:
         spread, t = np.full(point.shape, np.nan), math.nan
 

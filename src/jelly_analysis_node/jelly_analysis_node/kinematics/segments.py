@@ -26,6 +26,8 @@ from jelly_analysis_node.tracking.tracks import (
     suspected_switches,
 )
 
+CONFIDENCE = 0.95  # of every interval the estimators report
+
 
 @dataclass(frozen=True)
 class Segment:
@@ -73,13 +75,14 @@ class DataUsed:
 
 
 def split_segments(tracks: Tracks, *, min_observations: int = 10, max_gap_frames: int = 10,
-                   jump_factor: float = DEFAULT_JUMP_FACTOR
+                   jump_factor: float = DEFAULT_JUMP_FACTOR, require: bool = True
                    ) -> tuple[list[Segment], DataUsed]:
     """The segments of ``tracks`` with at least ``min_observations`` observed frames, in
     (animal, start) order, and the `DataUsed` summary.
 
     Raises ValueError, naming the problem, if the table has no frame rate, no finite
-    position, or no segment long enough."""
+    position, or (with ``require``) no segment long enough; without ``require`` no segment
+    is an empty list, for estimators that report "not identified" instead."""
     if tracks.fps is None or not math.isfinite(tracks.fps) or tracks.fps <= 0:
         raise ValueError(f"{tracks.source}: the frame rate is unknown (load the tracks with "
                          "fps=): the kinematics need the frame interval")
@@ -127,9 +130,46 @@ def split_segments(tracks: Tracks, *, min_observations: int = 10, max_gap_frames
         bridged_missing_frames=sum(s.n_frames - s.n_observed for s in used),
         splits_at_gaps=int(long_gap.sum()), splits_at_switches=int(switch.sum()),
         seconds=observed_used / float(tracks.fps))
-    if not used:
+    if not used and require:
         longest = int(np.max(observed.sum(axis=0)))
         raise ValueError(f"{tracks.source}: no segment of at least {min_observations} observed "
                          f"frames ({pos.shape[1]} ids, {short} shorter segments, the longest "
                          f"id has {longest} observed frames)")
     return used, data
+
+
+def position_noise(tracks: Tracks) -> float:
+    """sigma of white position noise from the second differences x_{k+1} - 2 x_k + x_{k-1}
+    (variance 6 sigma^2 per coordinate when the motion's own curvature is small), by the
+    median absolute deviation [m]."""
+    second = np.diff(tracks.positions, n=2, axis=0).reshape(-1)
+    second = second[np.isfinite(second)]
+    if second.size == 0:
+        return math.nan
+    return float(1.4826 * np.median(np.abs(second - np.median(second))) / math.sqrt(6.0))
+
+
+def check_tracks(tracks: Tracks, what: str, min_frames: int) -> None:
+    """ValueError naming the problem when the recording cannot carry an estimate."""
+    if tracks.fps is None or not (tracks.fps > 0):
+        raise ValueError(f"{tracks.source}: {what} needs the frame rate (fps); pass fps= when "
+                         "loading the tracks")
+    if tracks.units != "m":
+        raise ValueError(f"{tracks.source}: {what} needs positions in metres, got "
+                         f"{tracks.units!r}; calibrate the tracks first")
+    finite = np.isfinite(tracks.positions).all(axis=-1)
+    if not finite.any():
+        raise ValueError(f"{tracks.source}: {what}: every position is NaN")
+    if finite.sum(axis=0).max() < min_frames:
+        raise ValueError(f"{tracks.source}: {what} needs animals tracked over at least "
+                         f"{min_frames} frames; the longest track has "
+                         f"{int(finite.sum(axis=0).max())}")
+
+
+def percentile_interval(values: np.ndarray) -> tuple[float, float]:
+    """The central CONFIDENCE interval of bootstrap replicates (NaN ones left out)."""
+    values = values[np.isfinite(values)]
+    if values.size == 0:
+        return (math.nan, math.nan)
+    a = (1.0 - CONFIDENCE) / 2.0
+    return (float(np.quantile(values, a)), float(np.quantile(values, 1.0 - a)))
