@@ -190,5 +190,5 @@ def test_segments_split_at_long_gaps_and_count_short_ones():
 
 
 def test_the_result_is_read_after_compute():
-    with pytest.raises(AttributeError, match="compute"):
+    with pytest.raises(RuntimeError, match="compute"):
         _ = HeadingDynamics().result

@@ -31,7 +31,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from jelly_analysis_node.kinematics.segments import percentile_interval, position_noise
+from jelly_analysis_node.kinematics.segments import Estimator, percentile_interval, position_noise
 from jelly_analysis_node.tracking import Tracks
 
 #: g must stay below this fraction of its far level inside half the peak radius (a hole).
@@ -61,7 +61,7 @@ class ContactEstimate:
     reason: str = ""
 
 
-class InteractionRadius:
+class InteractionRadius(Estimator):
     """R_i from the pair correlation (see the module doc).
 
     Args:
@@ -92,13 +92,6 @@ class InteractionRadius:
         self.block = float(block)
         self.n_bootstrap = int(n_bootstrap)
         self.seed = int(seed)
-        self._result: ContactEstimate | None = None
-
-    @property
-    def result(self) -> ContactEstimate:
-        if self._result is None:
-            raise RuntimeError("InteractionRadius: call compute(tracks) first")
-        return self._result
 
     def compute(self, tracks: Tracks) -> InteractionRadius:
         """Fits R_i to ``tracks`` (calibrated to metres, with a frame rate)."""

@@ -46,7 +46,13 @@ import numba as nb
 import numpy as np
 from scipy import optimize, special, stats
 
-from jelly_analysis_node.kinematics.segments import CONFIDENCE, DataUsed, Segment, split_segments
+from jelly_analysis_node.kinematics.segments import (
+    CONFIDENCE,
+    DataUsed,
+    Estimator,
+    Segment,
+    split_segments,
+)
 from jelly_analysis_node.tracking.tracks import Tracks
 
 # fitted in logs, in this order
@@ -308,7 +314,7 @@ def _start_values(segments: list[Segment], dt: float) -> np.ndarray:
     return np.log([speed, 50.0, 1.0, sigma, 0.5 * sigma])
 
 
-class HeadingDynamics:
+class HeadingDynamics(Estimator):
     """Mean speed, V0 and the heading dynamics (lambda_theta, D_theta, tau_p) of tracked
     animals: settings here, ``compute(tracks)`` fits and returns self, ``result`` holds the
     `HeadingFit`.
@@ -336,13 +342,6 @@ class HeadingDynamics:
         self.jv, self.n_bootstrap, self.per_animal = float(jv), int(n_bootstrap), per_animal
         self.min_seconds, self.max_gap_seconds = min_seconds, max_gap_seconds
         self.init_seconds, self.seed = init_seconds, seed
-        self._result: HeadingFit | None = None
-
-    @property
-    def result(self) -> HeadingFit:
-        if self._result is None:
-            raise AttributeError("HeadingDynamics.result: call compute(tracks) first")
-        return self._result
 
     def compute(self, tracks: Tracks) -> HeadingDynamics:
         """Fits ``tracks`` (positions in one length unit, a known frame rate). Raises

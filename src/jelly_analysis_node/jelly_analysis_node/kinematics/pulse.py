@@ -44,6 +44,7 @@ import numpy as np
 from scipy import optimize, special, stats
 
 from jelly_analysis_node.kinematics.segments import (
+    Estimator,
     Segment,
     check_tracks,
     percentile_interval,
@@ -112,7 +113,7 @@ class _Window:
     speed: np.ndarray  # (n,) velocity along the heading [m/s]
 
 
-class BellPulse:
+class BellPulse(Estimator):
     """Omega and J_v of the bell pulse from tracks (see the module doc for the estimator).
 
     Args:
@@ -149,13 +150,6 @@ class BellPulse:
         self.false_alarm = float(false_alarm)
         self.n_bootstrap = int(n_bootstrap)
         self.seed = int(seed)
-        self._result: PulseEstimate | None = None
-
-    @property
-    def result(self) -> PulseEstimate:
-        if self._result is None:
-            raise RuntimeError("BellPulse: call compute(tracks) first")
-        return self._result
 
     def compute(self, tracks: Tracks) -> BellPulse:
         """Fits the pulse to ``tracks`` (calibrated to metres, with a frame rate)."""

@@ -173,3 +173,16 @@ def percentile_interval(values: np.ndarray) -> tuple[float, float]:
         return (math.nan, math.nan)
     a = (1.0 - CONFIDENCE) / 2.0
     return (float(np.quantile(values, a)), float(np.quantile(values, 1.0 - a)))
+
+
+class Estimator:
+    """The estimators' shape (freud's): settings in the constructor, ``compute(tracks)`` fits
+    and returns the estimator, ``result`` is the last fit."""
+
+    _result = None
+
+    @property
+    def result(self):
+        if self._result is None:
+            raise RuntimeError(f"{type(self).__name__}: call compute(tracks) first")
+        return self._result

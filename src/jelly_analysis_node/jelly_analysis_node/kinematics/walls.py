@@ -46,6 +46,7 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from jelly_analysis_node.kinematics.segments import (
+    Estimator,
     check_tracks,
     percentile_interval,
     split_segments,
@@ -105,7 +106,7 @@ def _wrap(angle: np.ndarray) -> np.ndarray:
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
-class WallTurning:
+class WallTurning(Estimator):
     """Wall-turning onset distance and rate from tracks (see the module doc).
 
     Args:
@@ -138,13 +139,6 @@ class WallTurning:
         self.distance_smoothing = float(distance_smoothing)
         self.n_bootstrap = int(n_bootstrap)
         self.seed = int(seed)
-        self._result: WallTurningEstimate | None = None
-
-    @property
-    def result(self) -> WallTurningEstimate:
-        if self._result is None:
-            raise RuntimeError("WallTurning: call compute(tracks) first")
-        return self._result
 
     def compute(self, tracks: Tracks) -> WallTurning:
         """Fits the wall turning to ``tracks`` (calibrated to metres, with a frame rate)."""
