@@ -62,7 +62,7 @@ _LOG_BOUNDS_LAMBDA = (math.log(1e-2), math.log(1e2))  # 1/s
 _LOG_BOUNDS_PERSISTENCE = (math.log(0.1), math.log(1e5))  # s
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def _segment_log_likelihoods(obs, offsets, dt, speed, lambda_theta, d_theta, sigma,
                              sigma_along, n_init, out):
     """Log-likelihood of each segment (``out`` (n_segments,)), obs (n_rows, 2) the segments
