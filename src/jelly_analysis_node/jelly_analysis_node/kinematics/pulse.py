@@ -46,10 +46,9 @@ from scipy import optimize, special, stats
 from jelly_analysis_node.kinematics.segments import (
     Estimator,
     Segment,
-    check_tracks,
+    heading_window_segments,
     percentile_interval,
     position_noise,
-    split_segments,
 )
 from jelly_analysis_node.tracking import Tracks
 
@@ -153,14 +152,9 @@ class BellPulse(Estimator):
 
     def compute(self, tracks: Tracks) -> BellPulse:
         """Fits the pulse to ``tracks`` (calibrated to metres, with a frame rate)."""
-        dt = 1.0 / float(tracks.fps) if tracks.fps else math.nan
-        half = max(1, round(self.heading_window / 2.0 / dt)) if math.isfinite(dt) else 1
-        min_frames = 2 * half + 3
-        check_tracks(tracks, "the bell-pulse fit", min_frames)
+        dt, half, segments = heading_window_segments(
+            tracks, "the bell-pulse fit", self.heading_window, self.max_gap, 2, 3)
         sigma = position_noise(tracks)
-        segments = split_segments(tracks, min_observations=min_frames,
-                                  max_gap_frames=max(0, round(self.max_gap / dt)),
-                                  require=False)[0]
         windows = self._windows(tracks, segments, half, dt, sigma)
         nyquist = 0.5 / dt
         f_max = self.max_frequency or min(0.95 * nyquist, DEFAULT_MAX_FREQUENCY)

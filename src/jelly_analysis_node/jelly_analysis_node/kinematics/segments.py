@@ -175,6 +175,22 @@ def percentile_interval(values: np.ndarray) -> tuple[float, float]:
     return (float(np.quantile(values, a)), float(np.quantile(values, 1.0 - a)))
 
 
+def heading_window_segments(tracks: Tracks, what: str, heading_window: float, max_gap: float,
+                            windows: int, extra_frames: int
+                            ) -> tuple[float, int, list[Segment]]:
+    """The frame interval dt [s], half of ``heading_window`` [s] in frames, and the segments
+    (gaps up to ``max_gap`` s bridged) with at least ``windows`` half windows plus
+    ``extra_frames`` observed frames, for estimators that take headings over a window.
+    ValueError naming ``what`` when the recording cannot carry it (`check_tracks`)."""
+    dt = 1.0 / float(tracks.fps) if tracks.fps else math.nan
+    half = max(1, round(heading_window / 2.0 / dt)) if math.isfinite(dt) else 1
+    min_frames = windows * half + extra_frames
+    check_tracks(tracks, what, min_frames)
+    segments = split_segments(tracks, min_observations=min_frames,
+                              max_gap_frames=max(0, round(max_gap / dt)), require=False)[0]
+    return dt, half, segments
+
+
 class Estimator:
     """The estimators' shape (freud's): settings in the constructor, ``compute(tracks)`` fits
     and returns the estimator, ``result`` is the last fit."""

@@ -47,9 +47,8 @@ from scipy.spatial import cKDTree
 
 from jelly_analysis_node.kinematics.segments import (
     Estimator,
-    check_tracks,
+    heading_window_segments,
     percentile_interval,
-    split_segments,
 )
 from jelly_analysis_node.statistics import TankGeometry
 from jelly_analysis_node.tracking import Tracks
@@ -142,13 +141,8 @@ class WallTurning(Estimator):
 
     def compute(self, tracks: Tracks) -> WallTurning:
         """Fits the wall turning to ``tracks`` (calibrated to metres, with a frame rate)."""
-        dt = 1.0 / float(tracks.fps) if tracks.fps else math.nan
-        half = max(1, round(self.heading_window / 2.0 / dt)) if math.isfinite(dt) else 1
-        min_frames = 4 * half + 1
-        check_tracks(tracks, "the wall-turning fit", min_frames)
-        segments = split_segments(tracks, min_observations=min_frames,
-                                  max_gap_frames=max(0, round(self.max_gap / dt)),
-                                  require=False)[0]
+        dt, half, segments = heading_window_segments(
+            tracks, "the wall-turning fit", self.heading_window, self.max_gap, 4, 1)
         # Samples SAMPLE_INTERVAL apart: closer ones repeat the same overlapping windows.
         stride = max(1, round(SAMPLE_INTERVAL / dt))
         animal, dist, sine, rate, speed = [], [], [], [], []
