@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent / "tests" / "ros"))
+sys.path[:0] = [str(HERE.parent / "tests" / "ros"), str(HERE.parent / "tests")]
 
 from ros_helpers import REPO, DomainIds, NodeProcess, Probe
 

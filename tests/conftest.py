@@ -9,8 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-
-REPO_ROOT = Path(__file__).resolve().parents[1]
+from paths import REPO as REPO_ROOT
 
 #: Agents of the small configuration: few enough that a run takes a moment, enough that every
 #: statistic (clusters, Voronoi cells) is defined.

@@ -6,10 +6,10 @@ from __future__ import annotations
 import argparse
 import json
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
+from paths import REPO
 
 from jelly_sim_node import params
 from jelly_sim_node.apps import flow_command
@@ -20,7 +20,7 @@ from jelly_sim_node.flow.providers import FileFlow, snapshot_steps
 from jelly_sim_node.flow.sources import flow_source
 from jelly_sim_node.physics.grid import Grid
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = REPO
 CONFIG = ROOT / "config"
 
 # Ghia, U., Ghia, K. N. & Shin, C. T. (1982). High-Re solutions for incompressible flow using

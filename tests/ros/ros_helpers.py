@@ -31,6 +31,7 @@ os.environ["ROS_STATIC_PEERS"] = ""
 os.environ.pop("ROS_LOCALHOST_ONLY", None)
 
 import rclpy
+from paths import REPO, SHARED_TRACKING  # noqa: F401 - the ROS tests' paths
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import (
     DescribeParameters,
@@ -45,9 +46,6 @@ from rclpy.parameter import Parameter
 from jelly_msgs_py.processes import local_ros_env as ros_env
 from jelly_msgs_py.processes import stop_process
 from jelly_msgs_py.spin import call_service
-
-REPO = Path(__file__).resolve().parents[2]
-SHARED_TRACKING = (REPO / ".." / "shared" / "data" / "tracking").resolve()
 
 #: First domain id of each test module's block of ten.
 DOMAIN_BLOCKS = {

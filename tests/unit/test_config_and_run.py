@@ -12,12 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import xarray as xr
+from paths import REPO
 
 from jelly_sim_node import params
 from jelly_sim_node.apps.cli import main
 from jelly_sim_node.physics import stepper
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = REPO
 CONFIGS = sorted((ROOT / "config").glob("grid*.yaml"))
 
 

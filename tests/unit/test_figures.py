@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import xarray as xr
 from matplotlib.image import imread
+from paths import REPO
 
 from jelly_analysis_node.figures import analysis, canvas, panels, results
 from jelly_analysis_node.figures.maps import fig_clusters
@@ -18,7 +19,7 @@ from jelly_analysis_node.viz import palette
 from jelly_sim_node.apps import cli
 from jelly_sim_node.apps import sweep as sw
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = REPO
 SWEEPS = sorted((ROOT / "sweeps").glob("*.yaml"))
 EXPECTED = {  # panels each quick variant must yield (the sweep file's figures.panels)
     "exp1_eps_phi0": {"summary", "snapshots", "timeseries", "csd_time", "csd"},

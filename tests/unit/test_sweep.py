@@ -18,12 +18,13 @@ import netCDF4
 import numpy as np
 import pytest
 import xarray as xr
+from paths import REPO
 
 from jelly_analysis_node import analyze as an
 from jelly_analysis_node.run_files import open_run
 from jelly_sim_node.apps import sweep as sw
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = REPO
 GRID1 = str(ROOT / "config" / "grid1_quiescent.yaml")
 
 # 48 agents in a 16 m square, 8 s: about a second per task, every statistic defined.

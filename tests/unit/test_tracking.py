@@ -10,6 +10,7 @@ import h5py
 import numpy as np
 import pytest
 import yaml
+from paths import REPO, SHARED_TRACKING
 
 from jelly_analysis_node.tracking import (
     Calibration,
@@ -24,8 +25,7 @@ from jelly_analysis_node.tracking import (
     read_trex,
 )
 
-REPO = Path(__file__).resolve().parents[2]
-DATA = (REPO / ".." / "shared" / "data" / "tracking").resolve()
+DATA = SHARED_TRACKING
 TREX_WIN = DATA / "trex_sunbleak1024" / "window_fish0-39_frames0-1999"
 TREX_ORIG = DATA / "trex_sunbleak1024" / "original" / \
     "reversals3m_1024_dotbot_20181025_105202.stitched_fish0.npz"
