@@ -103,7 +103,7 @@ class Coefficients(NamedTuple):
     noise_amplitude: np.ndarray  # (k,) their g sqrt(dt)
     noise_key: np.ndarray  # (2,) uint64: the Philox key of the seed
     source_radius: float  # R_s [m]
-    mixing_factor: float  # C_phi: tracer per bell closure
+    tracer_per_closure: float  # C_phi: the tracer a bell closure deposits
     tracer_diffusivity: float  # D_phi [m^2/s]
     tracer_decay_rate: float  # Gamma [1/s]
 
