@@ -42,6 +42,8 @@ jelly_sim_node:
       eps_phi0: 0.16
       s_phi1: 400.0
       s_phi2: 0.17
+    walls:
+      turning_rate: 3.141592653589793  # pi rad/s, Appendix A
     tracer:
       c_phi: 0.0083
       r_s: 1.0

@@ -226,12 +226,47 @@ def test_wall_normal_matches_appendix_a_directions():
         solid[:] = False
         solid[1, 1], solid[0, 1], solid[0, 0], solid[1, 0] = ne, se, sw, nw
         mask = corner_masks(solid)[0, 0]
-        # The torque's table: pi (cos delta_n, sin delta_n), so pi sin(theta - delta_n).
+        # The torque's table: (cos delta_n, sin delta_n), so kappa sin(theta - delta_n).
         turn = complex(model.WALL_COS[mask], model.WALL_SIN[mask])
-        assert turn == pytest.approx(math.pi * np.exp(1j * expected), abs=1e-12)
+        assert turn == pytest.approx(np.exp(1j * expected), abs=1e-12)
     solid[:] = False
     mask = corner_masks(solid)[0, 0]
     assert (model.WALL_COS[mask], model.WALL_SIN[mask]) == (0.0, 0.0)
+
+
+@pytest.mark.parametrize("kappa", [1.0, 5.0])
+def test_an_agent_facing_a_wall_turns_away_at_the_configured_rate(kappa):
+    # 0.9 m from the west edge: its four nearest cell centres include the west wall's
+    # (dx = 30/41 m), delta_n = pi. There, d psi/dt = kappa sin(psi) for psi = theta - delta_n,
+    # whose exact solution is tan(psi/2) = tan(psi0/2) e^(kappa t). Slow swimming keeps the
+    # agent in the zone; no noise, no other torque.
+    sim = make(straight_swimmers({"walls.turning_rate": kappa, "tank.size": 30.0,
+                                  "agents.init_box": 20.0, "swimming.v0": 0.02}), n=1)
+    psi0 = 0.01
+    place(sim, 0.9, 15.0, math.pi - psi0)
+    times, psi = [], []
+    for _ in range(round(8.0 / kappa / 0.05)):
+        sim.advance(5)
+        times.append(sim.time)
+        psi.append(abs(math.remainder(sim.state[model.THETA, 0] - math.pi, 2 * math.pi)))
+    exact = 2 * np.arctan(math.tan(psi0 / 2) * np.exp(kappa * np.array(times)))
+    assert psi[-1] > 2.5  # turned most of the way round
+    # Heun's error at kappa dt = 0.05 stays below 5e-3 rad; a rate 1 % off misses by 0.05.
+    np.testing.assert_allclose(psi, exact, rtol=0, atol=5e-3)
+    assert sim.grid.dx < sim.state[model.X, 0] < 1.5 * sim.grid.dx  # stayed in the zone
+
+
+def test_a_running_simulation_takes_a_new_wall_turning_rate():
+    # As above, kappa = 1 rad/s for 2 s, then 4 rad/s (a live update, as the ROS node makes):
+    # tan(psi/2) = tan(psi0/2) e^(1 * 2 + 4 (t - 2)).
+    sim = make(straight_swimmers({"walls.turning_rate": 1.0, "tank.size": 30.0,
+                                  "agents.init_box": 20.0, "swimming.v0": 0.02}), n=1)
+    place(sim, 0.9, 15.0, math.pi - 0.01)
+    sim.advance(200)
+    sim.update_config(sim.cfg.updated({"walls.turning_rate": 4.0}))
+    sim.advance(100)
+    psi = abs(math.remainder(sim.state[model.THETA, 0] - math.pi, 2 * math.pi))
+    assert psi == pytest.approx(2 * math.atan(math.tan(0.005) * math.exp(2.0 + 4.0)), abs=5e-3)
 
 
 def test_corner_weights_clamp_to_the_grid_and_survive_nan():

@@ -87,7 +87,7 @@ def drift(state, p, solid, dx, tracer, tgx, tgy, flow=None):
     delta_n = np.pi * (b0 / 4 - b1 / 4 + b2 * 5 / 4 - b3 * 5 / 4 + b0 * b3 * 1.5
                        - b1 * b2 * 1.5 - b2 * b3)
     near = (b0 + b1 + b2 + b3) > 0
-    turn += np.where(near, np.pi * np.sin(theta - delta_n), 0.0)
+    turn += np.where(near, p[m.P_WALL_TURNING] * np.sin(theta - delta_n), 0.0)
 
     speed = (p[m.P_V0] + p[m.P_V1] * speed_u / (p[m.P_V2] + speed_u)) * np.exp(
         p[m.P_JV] * (np.cos(bell) - 1.0))

@@ -1,11 +1,13 @@
 """Today's code gives the bits of the files made before the package restructure."""
 
+import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 import xarray as xr
 
+from jelly_sim_node import params
 from jelly_sim_node.apps import cli
 
 SMALL = ["--set", "agents.n=48", "--set", "tank.size=15", "--set", "tank.cells=21",
@@ -27,8 +29,11 @@ def _same(made: Path, before: Path) -> None:
         assert sorted(new.variables) == sorted(old.variables)
         for name in old.variables:
             np.testing.assert_array_equal(new[name].values, old[name].values, err_msg=name)
-        keep = set(old.attrs) - PROVENANCE
+        keep = set(old.attrs) - PROVENANCE - {"config"}
         assert {k: str(new.attrs.get(k)) for k in keep} == {k: str(old.attrs[k]) for k in keep}
+        if "config" in old.attrs:  # keys added since hold their defaults, which the old code had
+            assert (params.from_dict(json.loads(new.attrs["config"]))
+                    == params.from_dict(json.loads(old.attrs["config"])))
 
 
 @pytest.fixture(scope="module")

@@ -4,6 +4,7 @@ reproducible NetCDF run file."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -38,6 +39,7 @@ def test_defaults_are_the_papers_table_1_on_grid_1():
     assert (cfg.turbulence.eps_c0, cfg.turbulence.s_c2) == (0.08, 0.005)
     assert (cfg.tracer.c_phi, cfg.tracer.r_s, cfg.agents.n, cfg.tank.size) == (
         0.0083, 1.0, 256, 30.0)
+    assert cfg.walls.turning_rate == math.pi  # Appendix A's wall turning
 
 
 def test_every_leaf_name_is_unique_and_resolvable():
@@ -71,6 +73,8 @@ def test_wrong_type_and_out_of_range_name_the_key_and_the_range():
         params.Config().updated({"d_phi": "fast"})
     with pytest.raises(params.ConfigError, match="init_box"):
         params.Config().updated({"init_box": 40.0})
+    with pytest.raises(params.ConfigError, match=r"walls\.turning_rate = -1\.0.*0 <= turning"):
+        params.Config().updated({"turning_rate": -1.0})
 
 
 def test_set_accepts_dotted_keys_and_leaf_names():

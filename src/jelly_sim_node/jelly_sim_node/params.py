@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import difflib
 import json
+import math
 from pathlib import Path
 from typing import Any, Literal
 
@@ -97,6 +98,13 @@ class Signaling(_Section):
                        "S_phi2", ge=0, le=0.5)
 
 
+class Walls(_Section):
+    # Appendix A turns agents away from walls at pi rad/s; the rate is a key so that a fit
+    # to tracked animals can set it.
+    turning_rate: float = _p(math.pi, "rad/s", "rate of the turn away from a wall within the "
+                             "four nearest cell centres (pi in the paper)", "kappa", ge=0)
+
+
 class Tracer(_Section):
     c_phi: float = _p(0.0083, "1", "mixing factor: tracer per bell closure (0.00031 grid 2)",
                       "C_phi", ge=0, le=1)
@@ -150,6 +158,7 @@ class Config(_Section):
     counter_current: CounterCurrent = CounterCurrent()
     turbulence: Turbulence = Turbulence()
     signaling: Signaling = Signaling()
+    walls: Walls = Walls()
     tracer: Tracer = Tracer()
     flow: Flow = Flow()
     output: Output = Output()

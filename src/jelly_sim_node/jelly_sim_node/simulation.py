@@ -27,7 +27,7 @@ from jelly_sim_node.physics.neighbors import NeighborList
 #: coefficients. Every other section (agents, tank, run, flow, output) shapes the state, the grid
 #: or the flow and needs a new `Simulation`.
 LIVE_SECTIONS = ("bell", "swimming", "repulsion", "noise", "counter_current", "turbulence",
-                 "signaling", "tracer")
+                 "signaling", "walls", "tracer")
 
 
 class SimulationError(RuntimeError):

@@ -39,8 +39,8 @@ N_DRIFT_ROWS = 3  # rows X, Y, THETA: those `drift` evaluates
 
 # Indices into the packed parameter vector.
 (P_V0, P_V1, P_V2, P_JV, P_OMEGA, P_RI, P_LAMBDA, P_EPS_U0, P_S_U1, P_S_U2, P_EPS_C0,
- P_S_C1, P_S_C2, P_EPS_PHI0, P_S_PHI1, P_S_PHI2) = range(16)
-N_PARAMS = 16
+ P_S_C1, P_S_C2, P_EPS_PHI0, P_S_PHI1, P_S_PHI2, P_WALL_TURNING) = range(17)
+N_PARAMS = 17
 
 # Pairs closer than this have no defined direction and exert no force on each other (their
 # headings differ, so swimming separates them within a few steps); they still count in N^a.
@@ -66,6 +66,7 @@ def pack(cfg: Config) -> np.ndarray:
                                          cfg.turbulence.s_c2)
     p[P_EPS_PHI0], p[P_S_PHI1], p[P_S_PHI2] = (cfg.signaling.eps_phi0, cfg.signaling.s_phi1,
                                                cfg.signaling.s_phi2)
+    p[P_WALL_TURNING] = cfg.walls.turning_rate
     return p
 
 
@@ -177,14 +178,15 @@ def _wall_directions() -> np.ndarray:
     return out
 
 
-# The wall torque pi sin(theta - delta_n) = sin(theta) WALL_COS - cos(theta) WALL_SIN, with
-# WALL_COS = B pi cos(delta_n), WALL_SIN = B pi sin(delta_n) per corner mask (B = 1 if any corner
-# is solid: MODEL.md's decision; the paper's polynomial differs only when all four are solid).
-# A table lookup and two products instead of a branch and a sine keep the agent loop SIMD.
+# The wall torque kappa B sin(theta - delta_n) = kappa (sin(theta) WALL_COS - cos(theta)
+# WALL_SIN), with WALL_COS = B cos(delta_n), WALL_SIN = B sin(delta_n) per corner mask (B = 1 if
+# any corner is solid: MODEL.md's decision; the paper's polynomial differs only when all four
+# are solid) and kappa = walls.turning_rate (pi in the paper). A table lookup and products
+# instead of a branch and a sine keep the agent loop SIMD.
 _DELTA_N = _wall_directions()
-_B_PI = np.where(np.arange(16) > 0, math.pi, 0.0)
-WALL_COS = _B_PI * np.cos(_DELTA_N)
-WALL_SIN = _B_PI * np.sin(_DELTA_N)
+_B = np.where(np.arange(16) > 0, 1.0, 0.0)
+WALL_COS = _B * np.cos(_DELTA_N)
+WALL_SIN = _B * np.sin(_DELTA_N)
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=elementary.FMA)
@@ -341,6 +343,7 @@ def drift(state, pulse, repelled, block, out, p, dx, corner_masks, tracer, trace
     use_tracer = p[P_EPS_PHI0] > 0.0
     use_current = has_flow and p[P_EPS_U0] > 0.0
     use_vorticity = has_flow and p[P_EPS_C0] > 0.0
+    wall_turning = p[P_WALL_TURNING]  # kappa
     # Rows of the range, indexed from 0: numba then knows no index is negative (a loop from
     # ``lo`` would pay its negative-index wrap-around at every access, and lose SIMD).
     xs, ys, thetas, noises = state[X, lo:hi], state[Y, lo:hi], state[THETA, lo:hi], \
@@ -372,8 +375,8 @@ def drift(state, pulse, repelled, block, out, p, dx, corner_masks, tracer, trace
             wx = block[B_WX + b]
             wy = block[B_WY + b]
             mask = corner_masks[j0, i0]
-            block[B_WALL_COS + b] = WALL_COS[mask]
-            block[B_WALL_SIN + b] = WALL_SIN[mask]
+            block[B_WALL_COS + b] = wall_turning * WALL_COS[mask]
+            block[B_WALL_SIN + b] = wall_turning * WALL_SIN[mask]
             if has_flow:
                 block[B_UX + b] = face_bilinear(u, x, y, inv_dx, 0.0, 0.5)
                 block[B_UY + b] = face_bilinear(v, x, y, inv_dx, 0.5, 0.0)
@@ -393,7 +396,7 @@ def drift(state, pulse, repelled, block, out, p, dx, corner_masks, tracer, trace
         theta, noise, beta = thetas[start:], noises[start:], pulse[start:]
         for b in range(m):  # heading, wall turning and noise (SIMD)
             sin_t, cos_t = elementary.sincos(theta[b])
-            # Turn to delta_n + pi, away from the wall, at pi rad/s (0 away from walls).
+            # Turn to delta_n + pi, away from the wall, at kappa (0 away from walls).
             block[B_TURN + b] = (noise[b] + sin_t * block[B_WALL_COS + b]
                                  - cos_t * block[B_WALL_SIN + b])
             block[B_SIN + b] = sin_t

@@ -24,7 +24,7 @@ Parameters
     Every update is validated as a whole config (``Config.updated``); an invalid one is
     rejected with the config error as the reason. Model coefficients (sections ``bell``,
     ``swimming``, ``repulsion``, ``noise``, ``counter_current``, ``turbulence``,
-    ``signaling``, ``tracer``) apply live, at the next step. Structural keys (``agents.*``,
+    ``signaling``, ``walls``, ``tracer``) apply live, at the next step. Structural keys (``agents.*``,
     ``tank.*``, ``run.*``, ``flow.*``, ``output.*``) are accepted and take effect at the next
     ``~/reset`` (listed as ``pending_reset`` on /diagnostics until then).
 
