@@ -1,6 +1,7 @@
 """The bell pulse, the interaction radius and the wall turning recovered from tracks the
-simulator made (kinematics.pulse, .contacts, .walls): 1 cm position noise, 5 % of the
-frames missing and a few id switches, as a tracker delivers them."""
+simulator made with known, changed parameters (kinematics.pulse, .contacts, .walls), sampled
+at 10 and 40 fps, with 1 cm position noise, 5 % of the frames missing and a few id switches,
+as a tracker delivers them (tests/synthetic_tracks.py)."""
 
 from __future__ import annotations
 
@@ -8,61 +9,44 @@ import math
 
 import numpy as np
 import pytest
+from synthetic_tracks import from_positions, simulated, tracked
 
 from jelly_analysis_node.kinematics.contacts import InteractionRadius
 from jelly_analysis_node.kinematics.pulse import BellPulse, harmonic_ratio, jv_from_ratio
 from jelly_analysis_node.kinematics.walls import WallTurning, wall_distances
 from jelly_analysis_node.statistics import TankGeometry
-from jelly_analysis_node.tracking import QAReport, Tracks
-from jelly_sim_node import Simulation, TimeInterval, load_config
-from jelly_sim_node.physics.model import X, Y
-
-NOISE = 0.01  # [m]
-MISSING = 0.05
-
-
-def simulate(overrides: dict, fps: float, duration: float, skip: float = 0.0,
-             dt: float = 0.01) -> np.ndarray:
-    """(frames, N, 2) positions sampled at ``fps`` from ``skip`` to ``duration`` s."""
-    cfg = load_config(None, {"run.dt": dt, "signaling.eps_phi0": 0.0, "run.seed": 3,
-                             **overrides})
-    sim = Simulation(cfg, seed=3)
-    frames = []
-    sim.add_callback(lambda s: frames.append(s.state[[X, Y]].T.copy()),
-                     TimeInterval(1.0 / fps))
-    sim.run_until(duration)
-    return np.array(frames)[round(skip * fps):]
-
-
-def tracked(positions: np.ndarray, fps: float, seed: int = 0, swaps: int = 3) -> Tracks:
-    """What a tracker would deliver: noise, missing frames, identities swapped midway."""
-    rng = np.random.default_rng(seed)
-    pos = positions + rng.normal(0.0, NOISE, positions.shape)
-    pos[rng.random(pos.shape[:2]) < MISSING] = np.nan
-    n_frames, n = pos.shape[:2]
-    for _ in range(swaps):
-        k = int(rng.integers(n_frames // 4, 3 * n_frames // 4))
-        a, b = rng.choice(n, 2, replace=False)
-        pos[k:, [a, b]] = pos[k:, [b, a]]
-    frames = np.arange(n_frames)
-    return Tracks(frames=frames, time=frames / fps, ids=np.arange(n), positions=pos,
-                  fps=float(fps), units="m", format="sim", source="simulated",
-                  qa=QAReport(source="simulated", format="sim", n_frames=n_frames, n_ids=n))
 
 
 def inside(interval: tuple[float, float], truth: float) -> bool:
     return interval[0] <= truth <= interval[1]
 
 
+def constant_speed_tracks(fps: float, seed: int) -> np.ndarray:
+    """Positions (frames, 40, 2) of fish without a bell: constant speed, a wandering
+    heading, 100 s."""
+    rng = np.random.default_rng(seed)
+    n_frames, n = round(100 * fps) + 1, 40
+    heading = rng.uniform(0, 2 * math.pi, n) + np.cumsum(
+        rng.normal(0.0, 0.3 / math.sqrt(fps), (n_frames, n)), axis=0)
+    step = 0.07 / fps * np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+    return 5.0 + np.cumsum(step, axis=0)
+
+
+def fish(fps: float, seed: int, offset: float = 0.0):
+    return tracked(from_positions(constant_speed_tracks(fps, seed) + offset, fps), seed=seed)
+
+
 # ---------------------------------------------------------------- the bell pulse
 
-PULSE = {"agents.n": 40, "agents.init_box": 20.0, "bell.omega": 5.0, "swimming.jv": 1.5}
+# (fps, Omega [rad/s], J_v): the paper's pulse (grid 1) and a slower, sharper one; 20 agents
+# in the grid-1 tank for 60 s.
+PULSES = {"paper_40fps": (40, 7.54, 1.0), "paper_10fps": (10, 7.54, 1.0),
+          "changed_40fps": (40, 5.0, 1.5), "changed_10fps": (10, 5.0, 1.5)}
 
 
-@pytest.fixture(scope="module", params=[10, 40])
-def pulse_tracks(request) -> Tracks:
-    fps = request.param
-    return tracked(simulate(PULSE, fps, 100.0, dt=0.01 if fps == 10 else 0.005), fps)
+def pulse_tracks(fps: float, omega: float, jv: float):
+    return tracked(simulated({"agents.n": 20, "agents.init_box": 20.0, "bell.omega": omega,
+                              "swimming.jv": jv}, fps, 60.0), seed=1)
 
 
 def test_harmonic_ratio_inverts():
@@ -71,28 +55,30 @@ def test_harmonic_ratio_inverts():
     assert math.isnan(jv_from_ratio(2.5))
 
 
-def test_pulse_frequency_and_shape_are_recovered(pulse_tracks):
-    result = BellPulse(n_bootstrap=100).compute(pulse_tracks).result
-    print(f"fps {pulse_tracks.fps}: {result}")
+@pytest.mark.parametrize("case", PULSES)
+def test_pulse_frequency_and_shape_are_recovered(case):
+    fps, omega, jv = PULSES[case]
+    result = BellPulse(n_bootstrap=100).compute(pulse_tracks(fps, omega, jv)).result
+    print(f"{case}: {result}")
+    # 10 fps resolves a 1.2 Hz pulse and its harmonic: identified there too.
     assert result.omega_identified and result.jv_identified
-    assert inside(result.omega_interval, 5.0)
-    assert inside(result.jv_interval, 1.5)
-    assert result.n_animals == 40 and result.n_windows > 100
+    assert inside(result.omega_interval, omega)
+    assert inside(result.jv_interval, jv)
+    assert result.n_animals == 20 and result.n_windows >= 50
 
 
-def constant_speed_tracks(fps: float, seed: int) -> Tracks:
-    """A fish without a bell: constant speed, a wandering heading."""
-    rng = np.random.default_rng(seed)
-    n_frames, n = round(100 * fps) + 1, 40
-    heading = rng.uniform(0, 2 * math.pi, n) + np.cumsum(
-        rng.normal(0.0, 0.3 / math.sqrt(fps), (n_frames, n)), axis=0)
-    step = 0.07 / fps * np.stack([np.cos(heading), np.sin(heading)], axis=-1)
-    return tracked(5.0 + np.cumsum(step, axis=0), fps, seed=seed)
+def test_a_pulse_the_frame_rate_does_not_resolve_leaves_its_shape_not_identified():
+    # 3 Hz at 10 fps: the pulse's harmonic (6 Hz) lies above the Nyquist frequency, so J_v
+    # cannot be measured and is not reported; Omega itself still is.
+    result = BellPulse(n_bootstrap=50).compute(pulse_tracks(10, 6 * math.pi, 1.0)).result
+    assert result.omega_identified and not result.jv_identified
+    assert math.isnan(result.jv) and "Nyquist" in result.reason
+    assert result.omega == pytest.approx(6 * math.pi, rel=0.01)
 
 
 @pytest.mark.parametrize("fps", [10, 40])
 def test_constant_speed_has_no_pulse(fps):
-    result = BellPulse(n_bootstrap=20).compute(constant_speed_tracks(fps, 1)).result
+    result = BellPulse(n_bootstrap=20).compute(fish(fps, 1)).result
     assert not result.omega_identified and not result.jv_identified
     assert math.isnan(result.omega) and math.isnan(result.jv)
     assert "no significant peak" in result.reason
@@ -104,12 +90,12 @@ def test_results_before_compute_raise():
 
 
 def test_bad_tracks_name_the_problem():
-    short = tracked(np.random.default_rng(0).random((3, 1, 2)), 10.0, swaps=0)
+    short = from_positions(np.random.default_rng(0).random((3, 1, 2)), 10.0)
     with pytest.raises(ValueError, match="at least"):
         BellPulse().compute(short)
     with pytest.raises(ValueError, match="at least"):
         WallTurning(TankGeometry.walled(8.0, 10)).compute(short)
-    blank = tracked(np.full((50, 4, 2), np.nan), 10.0, swaps=0)
+    blank = from_positions(np.full((50, 4, 2), np.nan), 10.0)
     for estimator in (BellPulse(), InteractionRadius(), WallTurning(TankGeometry.walled(8, 10))):
         with pytest.raises(ValueError, match="every position is NaN"):
             estimator.compute(blank)
@@ -118,18 +104,21 @@ def test_bad_tracks_name_the_problem():
 # ---------------------------------------------------------------- the interaction radius
 
 
-@pytest.fixture(scope="module", params=[0.3, 0.6])
-def crowd(request) -> tuple[float, Tracks]:
-    radius = request.param
+@pytest.fixture(scope="module", params=[(0.3, 10), (0.3, 40), (0.6, 10), (0.6, 40)],
+                ids=lambda p: f"R{p[0]}_{p[1]}fps")
+def crowd(request):
+    """300 agents packed in a 10 m tank (contacts are frequent), from 20 s to 60 s."""
+    radius, fps = request.param
     cfg = {"agents.n": 300, "agents.init_box": 8.0, "tank.size": 10.0, "tank.cells": 20,
            "repulsion.interaction_radius": radius}
-    return radius, tracked(simulate(cfg, 10, 60.0, skip=20.0), 10)
+    return radius, tracked(simulated(cfg, fps, 60.0, skip=20.0))
 
 
 def test_interaction_radius_is_recovered(crowd):
     radius, tracks = crowd
     result = InteractionRadius(n_bootstrap=100).compute(tracks).result
-    print(f"R_i {radius}: {result.interaction_radius:.4f} {result.interval}")
+    print(f"R_i {radius} at {tracks.fps} fps: {result.interaction_radius:.4f} "
+          f"{result.interval}")
     assert result.identified
     assert inside(result.interval, radius)
     assert result.interaction_radius == pytest.approx(radius, rel=0.3)
@@ -137,22 +126,25 @@ def test_interaction_radius_is_recovered(crowd):
 
 
 def test_sparse_animals_show_no_contacts():
-    tracks = constant_speed_tracks(10, 2)
-    result = InteractionRadius(n_bootstrap=20).compute(tracks).result
+    result = InteractionRadius(n_bootstrap=20).compute(fish(10, 2)).result
     assert not result.identified and math.isnan(result.interaction_radius)
 
 
 # ---------------------------------------------------------------- wall turning
 
+# (fps, tank.cells, walls.turning_rate [rad/s]) in an 8 m tank, where 100 agents meet the
+# walls often: the onset dx/2 is 0.333 m (12 cells) or 0.286 m (14), both off the search
+# grid; the rate the paper's pi or 1.5.
+WALLS = {"12cells_pi_10fps": (10, 12, math.pi), "12cells_pi_40fps": (40, 12, math.pi),
+         "14cells_1.5_10fps": (10, 14, 1.5), "14cells_1.5_40fps": (40, 14, 1.5)}
 
-@pytest.fixture(scope="module", params=[(10, 10), (40, 16)], ids=["10fps", "40fps"])
-def small_tank(request) -> tuple[TankGeometry, Tracks]:
-    """An 8 m tank (walls met often) at 10 fps with 10 cells a side (d* = dx/2 = 0.4 m)
-    and at 40 fps with 16 (d* = 0.25 m)."""
-    fps, cells = request.param
-    cfg = {"agents.n": 100, "agents.init_box": 6.0, "tank.size": 8.0, "tank.cells": cells}
-    positions = simulate(cfg, fps, 300.0, dt=0.01 if fps == 10 else 0.005)
-    return TankGeometry.walled(8.0, cells), tracked(positions, fps)
+
+@pytest.fixture(scope="module", params=WALLS)
+def walled(request):
+    fps, cells, rate = WALLS[request.param]
+    cfg = {"agents.n": 100, "agents.init_box": 6.0, "tank.size": 8.0, "tank.cells": cells,
+           "walls.turning_rate": rate}
+    return TankGeometry.walled(8.0, cells), rate, tracked(simulated(cfg, fps, 300.0))
 
 
 def test_wall_distance_is_to_the_nearest_solid_face():
@@ -162,26 +154,22 @@ def test_wall_distance_is_to_the_nearest_solid_face():
     assert delta_n == pytest.approx([math.pi, 0.0, -math.pi / 2])
 
 
-def test_wall_turning_onset_is_recovered(small_tank):
-    tank, tracks = small_tank
+def test_wall_turning_onset_and_rate_are_recovered(walled):
+    tank, rate, tracks = walled
     result = WallTurning(tank, n_bootstrap=100).compute(tracks).result
     print(result)
     assert result.identified
     # The simulator turns an agent when a solid cell is among its four nearest cell
     # centres: closer than dx / 2 to a straight wall.
     assert inside(result.onset_interval, tank.dx / 2)
+    assert inside(result.turning_interval, rate)
     assert result.n_passages > 100
-    if tracks.fps == 10:
-        assert inside(result.turning_interval, math.pi)  # the paper's pi rad/s
-    else:
-        # At 40 fps the median over passages comes out a few per cent high (3.27, interval
-        # 3.145 to 3.47 with this noise draw; three other draws hold pi).
-        assert result.turning_rate == pytest.approx(math.pi, rel=0.1)
+    assert result.position_noise == pytest.approx(0.01, rel=0.1)
 
 
 def test_animals_away_from_walls_show_no_wall_turning():
-    tracks = constant_speed_tracks(10, 3)
-    tracks.positions[...] += 15.0  # the middle of a 40 m tank, far from its walls
-    result = WallTurning(TankGeometry.walled(40.0, 41), n_bootstrap=20).compute(tracks).result
+    # The middle of a 40 m tank, far from its walls.
+    result = WallTurning(TankGeometry.walled(40.0, 41), n_bootstrap=20).compute(
+        fish(10, 3, offset=15.0)).result
     assert not result.identified and math.isnan(result.turning_rate)
     assert "too few wall encounters" in result.reason

@@ -2,10 +2,10 @@
 fast they turn there (paper Appendix A; MODEL.md "Agents", wall turning).
 
 Model: near a wall the heading obeys d theta/dt = kappa sin(theta - delta_n), delta_n the
-direction toward the wall and kappa = pi rad/s in the paper, which turns an animal to
-delta_n + pi; far from walls kappa = 0. In the simulator "near" means a solid cell among
-the four nearest cell centres, which is a distance below dx/2 from a straight wall; this
-estimator does not assume it.
+direction toward the wall and kappa = pi rad/s in the paper (the simulator's
+``walls.turning_rate``), which turns an animal to delta_n + pi; far from walls kappa = 0.
+In the simulator "near" means a solid cell among the four nearest cell centres, which is a
+distance below dx/2 from a straight wall; this estimator does not assume it.
 
 Estimator (:class:`WallTurning`), in two steps:
 
@@ -14,26 +14,42 @@ Estimator (:class:`WallTurning`), in two steps:
    ``heading_window`` around frame k, the turning rate omega_k the change of heading
    between the windows just before and just after it (no position shared with theta_k, so
    their noise is independent), delta_n the direction from the animal to the nearest point
-   of a solid cell and d_k that distance. The step model omega = c sin(theta - delta_n)
-   [d < d*], 0 beyond, is fitted by least squares: for each d* on a grid, c is the
-   regression through the origin over the samples closer than d*, and d* is where that fit
-   explains most. (c itself is not the turning rate: the windows smooth a turn that lasts
-   about as long, and straddle the zone's edge.)
-2. The turning rate kappa, from passages through the zone along one wall. Along a straight
-   wall the model integrates exactly: psi = theta - delta_n obeys tan(|psi|/2) growing as
-   e^(kappa t). A passage is found where the distance of the smoothed path (tracker noise
-   would cut one passage into many) dips below d*; straight lines fitted to ``chord`` s of
-   path before and after it, clear of the smoothing's reach, give the headings in and out
-   and, extrapolated to the distance d*, the times in and out (smoothing would shorten a
-   passage: its turn is tighter than the smoothing). Each passage gives
-   kappa = (log tan(|psi_out|/2) - log tan(|psi_in|/2)) / T_in; kappa is their median
-   (a short passage makes a wild ratio; a sum of changes over a sum of times is dragged
-   by the few animals that linger). Passages whose wall direction turns (corners) are
-   left out.
+   of a solid cell. The turn omega_k sees is the turning of the frames its two windows
+   span, weighted by a triangle that peaks at k; so the model is omega_k = c sin(theta_k -
+   delta_n) f_k(d*), f_k the triangle-weighted fraction of those frames closer than d* to
+   a wall (a sample just outside d* already sees part of a turn: a step in the sample's own
+   distance puts d* too far out, the more so the faster the turn). For each d* on a grid, c
+   is the regression through the origin, and d* is where that fit explains most: first a
+   coarse scan with the step in the sample's distance, then the window model on a fine grid
+   (``distance_step``) around it. (c itself is not kappa: the windows average sin over a
+   turn.)
+2. The turning rate kappa, from passages through the zone closer than d* along one wall.
+   Along a straight wall the model integrates exactly: psi = theta - delta_n, signed
+   positive to the side the animal turns, obeys tan(psi/2) = tan(psi_in/2) e^(kappa t); with
+   chi = pi - psi the angle left to the outward normal, tan(psi_in/2) tan(chi_out/2) =
+   e^(-kappa T), T the time in the zone, whatever the speed (a pulsing bell's included). A
+   passage is a run of frames surely inside (closer than d* - ``guard``, a few times the
+   tracker's noise), from the last frame surely outside (farther than d* + guard) to the
+   next one; straight lines fitted to ``chord`` s of path beyond those (the bounding frames
+   themselves left out: they are chosen by their noise) give psi_in and chi_out, T is the
+   number of frames between closer than d* times the frame interval. The products' errors
+   are those of two independent straight paths, signed and centred on zero (|psi| would
+   fold the noise of a head-on passage), and T's error (frames the noise puts on the wrong
+   side of d*, and the frame grid) is centred too, but enters through an exponential:
+   E[e^(-kappa T_obs)] = e^(-kappa T) e^(kappa^2 var_T / 2). So kappa solves the moment
+   equation sum tan(psi_in/2) tan(chi_out/2) = sum e^(-kappa T_obs - kappa^2 var_T / 2),
+   var_T from the frames' chance of lying on the other side of d* (the position noise) and
+   the frame grid. Passages whose wall direction turns (corners) are left out.
 
-Intervals: 95 %, percentile bootstrap over animals; the interval of d* is widened on both
-sides by the distance an animal swims in half a heading window (the heading's position is
-known no better than that).
+T grows by 2 / (normal speed) per unit of d*: at 5 cm/s a millimetre of d* is 0.04 s of a
+turn lasting 0.2 to 2 s, so kappa is only as good as d*, and the bootstrap re-estimates
+both. Turns faster than about 4 rad/s barely enter the zone (a 45-degree approach turns
+away within some millimetres at 1 cm noise), few passages go deeper than the guard, and the
+estimate is then short of data rather than of accuracy.
+
+Intervals: 95 %, percentile bootstrap over animals, each replicate refitting d* and then
+kappa at its d*; the interval of d* reaches half a grid step beyond the replicates' grid
+values (each stands for its grid cell).
 """
 
 from __future__ import annotations
@@ -42,13 +58,14 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
+from scipy import optimize, special
 from scipy.spatial import cKDTree
 
 from jelly_analysis_node.kinematics.segments import (
     Estimator,
     heading_window_segments,
     percentile_interval,
+    position_noise,
 )
 from jelly_analysis_node.statistics import TankGeometry
 from jelly_analysis_node.tracking import Tracks
@@ -61,6 +78,14 @@ SAMPLE_INTERVAL = 0.1
 MIN_PASSAGES = 20
 #: Largest change of the wall direction delta_n over a passage [rad]: more is a corner.
 MAX_NORMAL_CHANGE = 0.3
+#: A frame is surely inside (outside) the turning zone this many position noises closer
+#: (farther) than the onset distance.
+GUARD_NOISES = 3.0
+#: Step of the coarse onset scan [m], and how many of them either side the fine grid spans.
+COARSE_STEP = 0.005
+FINE_SPAN = 3
+#: Upper end of the turning rate's search [rad/s].
+MAX_TURNING_RATE = 100.0
 
 
 @dataclass(frozen=True)
@@ -73,7 +98,7 @@ class WallTurningEstimate:
     turning_interval: tuple[float, float]
     identified: bool
     mean_speed: float  # [m/s], over the samples used
-    resolution: float  # the widening of the onset interval [m]
+    position_noise: float  # sigma of the tracker's noise, which sets the guard [m]
     n_animals: int
     n_segments: int
     n_samples: int  # (heading, turning rate) samples
@@ -105,6 +130,18 @@ def _wrap(angle: np.ndarray) -> np.ndarray:
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
+@dataclass(frozen=True)
+class _Samples:
+    """The onset fit's (heading, turning rate) samples of one segment."""
+
+    animal: int
+    distance: np.ndarray  # (S,) [m] at the sample
+    sine: np.ndarray  # (S,) sin(theta - delta_n)
+    rate: np.ndarray  # (S,) [rad/s]
+    centre: np.ndarray  # (S,) frame of each sample in its path
+    path_distance: np.ndarray  # (n,) [m] of every frame of the segment
+
+
 class WallTurning(Estimator):
     """Wall-turning onset distance and rate from tracks (see the module doc).
 
@@ -112,30 +149,27 @@ class WallTurning(Estimator):
         tank: the tank geometry (size and solid mask), positions in its frame [m].
         heading_window: span of the displacement that gives a heading [s] (default 0.6).
         max_distance: largest onset distance searched [m] (default 2).
-        distance_step: grid of the search [m] (default 0.01).
+        distance_step: grid of the fine onset search [m] (default 0.001).
         max_gap: longest run of missing frames inside a segment [s] (default 1).
         chord: span of the straight path before and after a passage whose direction gives
-            the headings in and out [s] (default 1).
-        distance_smoothing: running mean of the positions that time a passage [s] (default
-            0.5; tracker noise would otherwise cut a passage into many).
+            the headings in and out [s] (default 2).
         n_bootstrap: bootstrap resamples over animals (default 300).
         seed: of the bootstrap.
     """
 
     def __init__(self, tank: TankGeometry, *, heading_window: float = 0.6,
-                 max_distance: float = 2.0, distance_step: float = 0.01, max_gap: float = 1.0,
-                 chord: float = 1.0, distance_smoothing: float = 0.5, n_bootstrap: int = 300,
-                 seed: int = 0) -> None:
-        if not (heading_window > 0 and max_distance > distance_step > 0 and max_gap >= 0):
-            raise ValueError("heading_window and distance_step must be positive, "
-                             "max_distance above distance_step, max_gap >= 0")
+                 max_distance: float = 2.0, distance_step: float = 0.001, max_gap: float = 1.0,
+                 chord: float = 2.0, n_bootstrap: int = 300, seed: int = 0) -> None:
+        if not (heading_window > 0 and max_distance > COARSE_STEP and distance_step > 0
+                and max_gap >= 0 and chord > 0):
+            raise ValueError(f"heading_window, distance_step and chord must be positive, "
+                             f"max_distance above {COARSE_STEP} m, max_gap >= 0")
         self.tank = tank
         self.heading_window = float(heading_window)
         self.max_distance = float(max_distance)
         self.distance_step = float(distance_step)
         self.max_gap = float(max_gap)
         self.chord = float(chord)
-        self.distance_smoothing = float(distance_smoothing)
         self.n_bootstrap = int(n_bootstrap)
         self.seed = int(seed)
 
@@ -143,10 +177,83 @@ class WallTurning(Estimator):
         """Fits the wall turning to ``tracks`` (calibrated to metres, with a frame rate)."""
         dt, half, segments = heading_window_segments(
             tracks, "the wall-turning fit", self.heading_window, self.max_gap, 4, 1)
-        # Samples SAMPLE_INTERVAL apart: closer ones repeat the same overlapping windows.
+        sigma = position_noise(tracks)
+        samples, paths, speeds = self._samples(tracks, segments, dt, half)
+        nan2 = (math.nan, math.nan)
+        if not samples:
+            self._result = WallTurningEstimate(
+                math.nan, nan2, math.nan, nan2, False, math.nan, sigma, 0, len(segments), 0,
+                0, 0, "no segment long enough for a heading window")
+            return self
+        dist = np.concatenate([s.distance for s in samples])
+        sine = np.concatenate([s.sine for s in samples])
+        rate = np.concatenate([s.rate for s in samples])
+        order = np.argsort(dist)
+        coarse = np.arange(COARSE_STEP, self.max_distance + COARSE_STEP / 2, COARSE_STEP)
+        first = _step_fit(dist[order], sine[order], rate[order], coarse)
+        grid = np.arange(max(self.distance_step, first - FINE_SPAN * COARSE_STEP),
+                         first + FINE_SPAN * COARSE_STEP + self.distance_step / 2,
+                         self.distance_step)
+        # Per animal, the sums of the window model's regression at every fine d*: a
+        # replicate's fit is then their sum over the animals it draws.
+        ids = np.unique([s.animal for s in samples])
+        slot = {a: q for q, a in enumerate(ids)}
+        sxy = np.zeros((ids.size, grid.size))
+        sxx = np.zeros((ids.size, grid.size))
+        kernel = _triangle(half)
+        for s in samples:
+            for g, threshold in enumerate(grid):
+                inside = (s.path_distance < threshold).astype(np.float64)
+                x = s.sine * np.convolve(inside, kernel, mode="same")[s.centre]
+                sxy[slot[s.animal], g] += x @ s.rate
+                sxx[slot[s.animal], g] += x @ x
+        best = _best_onset(sxy.sum(axis=0), sxx.sum(axis=0))
+        onset = float(grid[best])
+        n_near = int(np.count_nonzero(dist < onset))
+        guard = GUARD_NOISES * sigma if math.isfinite(sigma) else 0.0
+        passages = self._passages(paths, onset, dt, guard, sigma)
+        kappa = passages.turning_rate(onset)
+        crossings = [np.nonzero(passages.animal == a)[0] for a in ids]
+        rng = np.random.default_rng(self.seed)
+        boot = np.full((self.n_bootstrap, 2), np.nan)
+        for b in range(self.n_bootstrap):
+            pick = rng.integers(0, ids.size, ids.size)
+            g = _best_onset(sxy[pick].sum(axis=0), sxx[pick].sum(axis=0))
+            boot[b, 0] = grid[g]
+            boot[b, 1] = passages.turning_rate(grid[g],
+                                               np.concatenate([crossings[q] for q in pick]))
+        (lo_onset, hi_onset), (lo_rate, hi_rate) = (percentile_interval(boot[:, 0]),
+                                                     percentile_interval(boot[:, 1]))
+        reason = ""
+        if n_near < MIN_NEAR_SAMPLES:
+            reason = (f"only {n_near} samples within the onset distance (need "
+                      f"{MIN_NEAR_SAMPLES}): too few wall encounters")
+        elif passages.size < MIN_PASSAGES:
+            reason = (f"only {passages.size} passages through the turning zone along "
+                      f"one wall (need {MIN_PASSAGES})")
+        elif not lo_rate > 0:
+            reason = "no turning away from walls: the turning rate's interval reaches 0"
+        elif best in (0, grid.size - 1):
+            reason = "the onset distance lies at the edge of its search"
+        identified = not reason
+        self._result = WallTurningEstimate(
+            onset_distance=onset if identified else math.nan,
+            # Each grid value stands for the cell of the grid around it.
+            onset_interval=(lo_onset - self.distance_step / 2, hi_onset + self.distance_step / 2)
+            if identified else nan2,
+            turning_rate=kappa if identified else math.nan,
+            turning_interval=(lo_rate, hi_rate) if identified else nan2,
+            identified=identified, mean_speed=float(np.mean(speeds)), position_noise=sigma,
+            n_animals=int(ids.size), n_segments=len(segments), n_samples=int(dist.size),
+            n_near=n_near, n_passages=int(passages.size), reason=reason)
+        return self
+
+    def _samples(self, tracks: Tracks, segments, dt: float, half: int
+                 ) -> tuple[list[_Samples], list[tuple[int, np.ndarray]], np.ndarray]:
+        """The onset fit's samples, SAMPLE_INTERVAL apart (closer ones repeat the same
+        overlapping windows), each segment's path with its gaps bridged, and the speeds."""
         stride = max(1, round(SAMPLE_INTERVAL / dt))
-        animal, dist, sine, rate, speed = [], [], [], [], []
-        paths = []
+        samples, paths, speeds = [], [], []
         for seg in segments:
             p = tracks.positions[seg.start:seg.stop, seg.animal]
             n = p.shape[0]
@@ -164,129 +271,132 @@ class WallTurning(Estimator):
             before = p[centre] - p[centre - 2 * half]
             turn = _wrap(np.arctan2(after[:, 1], after[:, 0])
                          - np.arctan2(before[:, 1], before[:, 0])) / (2 * half * dt)
-            d, delta_n = wall_distances(p[centre], self.tank)
-            animal.append(np.full(centre.size, seg.animal))
-            dist.append(d)
-            sine.append(np.sin(heading - delta_n))
-            rate.append(turn)
-            speed.append(np.hypot(shift[:, 0], shift[:, 1]) / (2 * half * dt))
-        nan2 = (math.nan, math.nan)
-        if not animal:
-            self._result = WallTurningEstimate(
-                math.nan, nan2, math.nan, nan2, False, math.nan, math.nan, 0,
-                len(segments), 0, 0, 0, "no segment long enough for a heading window")
-            return self
-        animal, dist, sine, rate, speed = map(np.concatenate, (animal, dist, sine, rate, speed))
-        grid = np.arange(self.distance_step, self.max_distance + self.distance_step / 2,
-                         self.distance_step)
-        order = np.argsort(dist)
-        mean_speed = float(np.mean(speed))
-        resolution = mean_speed * self.heading_window / 2.0
-        onset, n_near = _step_fit(dist[order], sine[order], rate[order], grid)
-        owner, passage_rate = self._passages(paths, onset, dt)
-        kappa = float(np.median(passage_rate)) if passage_rate.size else math.nan
-        ids = np.unique(animal)
-        members = [np.nonzero(animal == a)[0] for a in ids]
-        crossings = [np.nonzero(owner == a)[0] for a in ids]
-        rng = np.random.default_rng(self.seed)
-        boot = np.full((self.n_bootstrap, 2), np.nan)
-        for b in range(self.n_bootstrap):
-            pick = rng.integers(0, ids.size, ids.size)
-            sel = np.concatenate([members[q] for q in pick])
-            o = np.argsort(dist[sel])
-            boot[b, 0] = _step_fit(dist[sel][o], sine[sel][o], rate[sel][o], grid)[0]
-            mine = np.concatenate([crossings[q] for q in pick])
-            if mine.size:
-                boot[b, 1] = np.median(passage_rate[mine])
-        (lo_onset, hi_onset), (lo_rate, hi_rate) = (percentile_interval(boot[:, 0]),
-                                                     percentile_interval(boot[:, 1]))
-        reason = ""
-        if n_near < MIN_NEAR_SAMPLES:
-            reason = (f"only {n_near} samples within the onset distance (need "
-                      f"{MIN_NEAR_SAMPLES}): too few wall encounters")
-        elif passage_rate.size < MIN_PASSAGES:
-            reason = (f"only {passage_rate.size} passages through the turning zone along "
-                      f"one wall (need {MIN_PASSAGES})")
-        elif not lo_rate > 0:
-            reason = "no turning away from walls: the turning rate's interval reaches 0"
-        identified = not reason
-        self._result = WallTurningEstimate(
-            onset_distance=onset if identified else math.nan,
-            onset_interval=(lo_onset - resolution, hi_onset + resolution)
-            if identified else nan2,
-            turning_rate=kappa if identified else math.nan,
-            turning_interval=(lo_rate, hi_rate) if identified else nan2,
-            identified=identified, mean_speed=mean_speed, resolution=resolution,
-            n_animals=int(ids.size), n_segments=len(segments), n_samples=int(dist.size),
-            n_near=int(n_near), n_passages=int(passage_rate.size), reason=reason)
-        return self
+            d, delta_n = wall_distances(p, self.tank)
+            samples.append(_Samples(seg.animal, d[centre],
+                                    np.sin(heading - delta_n[centre]), turn, centre, d))
+            speeds.append(np.hypot(shift[:, 0], shift[:, 1]) / (2 * half * dt))
+        return samples, paths, np.concatenate(speeds) if speeds else np.zeros(0)
 
-    def _passages(self, paths: list[tuple[int, np.ndarray]], onset: float,
-                  dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """(animal, kappa) of each passage through the zone closer than ``onset`` along one
-        wall: kappa = (log tan(|psi_out|/2) - log tan(|psi_in|/2)) / T_in."""
-        chord = max(1, round(self.chord / dt))
-        smooth = max(1, round(self.distance_smoothing / dt))
-        margin = smooth // 2 + 1
-        owner, rates = [], []
+    def _passages(self, paths: list[tuple[int, np.ndarray]], onset: float, dt: float,
+                  guard: float, sigma: float) -> Passages:
+        """The passages through the zone closer than ``onset`` along one wall (see the
+        module doc and `Passages`)."""
+        chord = max(2, round(self.chord / dt))
+        rows, between = [], []
         for animal, p in paths:
             n = p.shape[0]
-            if n < 2 * (chord + margin) + 3:
-                continue
-            d, delta_n = wall_distances(ndimage.uniform_filter1d(p, smooth, axis=0,
-                                                                 mode="nearest"), self.tank)
-            near = (d < onset).astype(np.int8)
-            entries = np.nonzero(np.diff(near) == 1)[0] + 1
-            exits = np.nonzero(np.diff(near) == -1)[0] + 1
-            for a in entries:
-                later = exits[exits > a]
-                if later.size == 0:
+            d, delta_n = wall_distances(p, self.tank)
+            inside = d < onset - guard
+            outside = np.nonzero(d > onset + guard)[0]
+            cores = np.nonzero(np.diff(inside.astype(np.int8)) == 1)[0] + 1
+            done = 0
+            for c in cores:
+                if c < done:
+                    continue  # inside a passage already taken
+                before, after = outside[outside < c], outside[outside > c]
+                if before.size == 0 or after.size == 0:
                     break
-                b = int(later[0])
-                if a - 1 - chord < 0 or b + chord >= n:
-                    continue
-                if abs(_wrap(delta_n[a] - delta_n[b - 1])) > MAX_NORMAL_CHANGE:
+                k_in, k_out = int(before[-1]), int(after[0])
+                done = k_out
+                lo, hi = k_in - chord, k_out + 1 + chord
+                if lo < 0 or hi > n or inside[lo:k_in].any() or inside[k_out + 1:hi].any():
+                    continue  # the straight paths would reach into another passage
+                if np.abs(_wrap(delta_n[k_in:k_out + 1] - delta_n[k_in])).max() \
+                        > MAX_NORMAL_CHANGE:
                     continue  # a corner: the normal turns during the passage
-                # Straight paths outside the zone, clear of the smoothing's reach.
-                lo_in, hi_in = a - 1 - margin - chord, a - margin
-                lo_out, hi_out = b + margin, b + margin + chord + 1
-                if lo_in < 0 or hi_out > n:
-                    continue
-                normal = np.array([math.cos(delta_n[a]), math.sin(delta_n[a])])
-                t_in, psi_in = _crossing(p, lo_in, hi_in, dt, onset, normal, self.tank)
-                t_out, psi_out = _crossing(p, lo_out, hi_out, dt, onset, normal, self.tank)
-                if t_out > t_in:
-                    psi_in, psi_out = np.clip([psi_in, psi_out], 0.02, math.pi - 0.02)
-                    owner.append(animal)
-                    rates.append((math.log(math.tan(psi_out / 2))
-                                  - math.log(math.tan(psi_in / 2))) / (t_out - t_in))
-        return np.array(owner, dtype=np.int64), np.array(rates)
+                v_in = np.polyfit(np.arange(lo, k_in) * dt, p[lo:k_in], 1)[0]
+                v_out = np.polyfit(np.arange(k_out + 1, hi) * dt, p[k_out + 1:hi], 1)[0]
+                normal = np.array([math.cos(delta_n[c]), math.sin(delta_n[c])])
+                if not v_in @ normal > 0 > v_out @ normal:
+                    continue  # not in, then out
+                # The side the animal turns to: its path along the wall through the zone
+                # (both end headings of a head-on passage are too close to the normal).
+                along = np.array([-normal[1], normal[0]])
+                side = math.copysign(1.0, (p[k_out] - p[k_in]) @ along)
+                psi_in = math.atan2(side * (v_in @ along), v_in @ normal)
+                chi_out = math.atan2(side * (v_out @ along), -(v_out @ normal))
+                rows.append((animal, math.tan(psi_in / 2), math.tan(chi_out / 2)))
+                between.append(d[k_in + 1:k_out])
+        longest = max((b.size for b in between), default=0)
+        distances = np.full((len(between), longest), np.inf)
+        for q, b in enumerate(between):
+            distances[q, :b.size] = b
+        data = np.array(rows, dtype=np.float64).reshape(-1, 3)
+        return Passages(data[:, 0].astype(np.int64), data[:, 1], data[:, 2], distances, dt,
+                        sigma)
 
 
-def _crossing(p: np.ndarray, lo: int, hi: int, dt: float, onset: float, normal: np.ndarray,
-              tank: TankGeometry) -> tuple[float, float]:
-    """(time [s], |psi|) where the straight line fitted to frames [lo, hi) of the path ``p``
-    reaches the distance ``onset`` from the wall whose direction is ``normal``, and the
-    angle between that line's direction and ``normal``."""
-    t = np.arange(lo, hi) * dt
-    t_mid = t.mean()
-    velocity = np.polyfit(t - t_mid, p[lo:hi], 1)[0]
-    centre = p[lo:hi].mean(axis=0)
-    distance = wall_distances(centre[None, :], tank)[0][0]
-    toward = float(velocity @ normal)  # speed toward the wall
-    psi = abs(math.atan2(velocity[0] * normal[1] - velocity[1] * normal[0], toward))
-    if toward == 0:
-        return math.nan, psi
-    return t_mid + (distance - onset) / toward, psi
+@dataclass(frozen=True)
+class Passages:
+    """Passages through the turning zone along one wall (module doc, step 2), one entry
+    each: ``entry`` = tan(psi_in/2) and ``exit`` = tan(chi_out/2), signed, each from its own
+    straight path; ``distances`` the wall distances of the frames between the passage's
+    bounding frames (inf-padded), from which T is counted at any onset distance."""
+
+    animal: np.ndarray  # (P,) int64: index into Tracks.ids
+    entry: np.ndarray  # (P,)
+    exit: np.ndarray  # (P,)
+    distances: np.ndarray  # (P, L) [m]
+    frame_interval: float  # [s]
+    position_noise: float  # [m]
+
+    @property
+    def size(self) -> int:
+        return int(self.animal.size)
+
+    def times(self, onset: float) -> tuple[np.ndarray, np.ndarray]:
+        """(T, var_T) [s, s^2] of each passage in the zone closer than ``onset``: the
+        frames observed inside, and the variance of that count, from each frame's chance of
+        lying on the other side (the position noise) and the frame grid (dt^2 / 12 per
+        crossing)."""
+        dt = self.frame_interval
+        time = dt * np.count_nonzero(self.distances < onset, axis=1)
+        if self.position_noise > 0:
+            inside = special.ndtr((onset - self.distances) / self.position_noise)
+            flips = np.sum(inside * (1.0 - inside), axis=1)
+        else:
+            flips = 0.0
+        return time, dt * dt * (flips + 1.0 / 6.0)
+
+    def turning_rate(self, onset: float, sel: np.ndarray | None = None) -> float:
+        """kappa of the passages ``sel`` (all by default; repeats allowed) at ``onset``: the
+        root of sum entry exit = sum e^(-kappa T - kappa^2 var_T / 2)."""
+        time, var = self.times(onset)
+        product = self.entry * self.exit
+        if sel is not None:
+            time, var, product = time[sel], var[sel], product[sel]
+        if product.size == 0:
+            return math.nan
+        target = float(np.sum(product))
+
+        def excess(kappa: float) -> float:
+            return target - float(np.sum(np.exp(-kappa * time - kappa * kappa * var / 2)))
+
+        if excess(0.0) >= 0:
+            return 0.0  # no turning
+        if excess(MAX_TURNING_RATE) <= 0:
+            return MAX_TURNING_RATE
+        return float(optimize.brentq(excess, 0.0, MAX_TURNING_RATE, xtol=1e-6))
+
+
+def _triangle(half: int) -> np.ndarray:
+    """The weights by which a turning sample (the heading change between the windows of 2
+    ``half`` frames before and after it) sees the turning of each frame it spans."""
+    offsets = np.arange(-2 * half, 2 * half + 1)
+    weights = (2 * half + 1 - np.abs(offsets)).astype(np.float64)
+    return weights / weights.sum()
+
+
+def _best_onset(sxy: np.ndarray, sxx: np.ndarray) -> int:
+    """Index of the d* whose regression explains most, turning away (sxy > 0) only."""
+    explained = np.where((sxx > 0) & (sxy > 0), sxy ** 2 / np.maximum(sxx, 1e-300), 0.0)
+    return int(np.argmax(explained))
 
 
 def _step_fit(dist: np.ndarray, sine: np.ndarray, rate: np.ndarray,
-              grid: np.ndarray) -> tuple[float, int]:
-    """(d*, samples closer than d*) of the step model, samples sorted by distance."""
+              grid: np.ndarray) -> float:
+    """d* of the step in the samples' own distance (sorted by it): the coarse scan."""
     sxy = np.concatenate([[0.0], np.cumsum(sine * rate)])
     sxx = np.concatenate([[0.0], np.cumsum(sine * sine)])
     count = np.searchsorted(dist, grid)
-    explained = np.where(sxx[count] > 0, sxy[count] ** 2 / np.maximum(sxx[count], 1e-300), 0)
-    explained = np.where(sxy[count] < 0, 0.0, explained)  # turning away, not toward
-    best = int(np.argmax(explained))
-    return float(grid[best]), int(count[best])
+    return float(grid[_best_onset(sxy[count], sxx[count])])
