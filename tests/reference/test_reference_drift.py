@@ -43,8 +43,9 @@ def compiled_drift(sim, snapshot, has_flow):
     model.repulsion(sim.state[model.X], sim.state[model.Y], sim.params[model.P_RI], nl.pairs,
                     nl.count, nl.members, work)
     model.drift(sim.state, pulse, work, np.zeros(model.BLOCK_SIZE), out, sim.params, g.dx,
-                g.corner_masks, sim.tracer, sim.tracer_gx, sim.tracer_gy, has_flow, a.u, a.v,
-                a.abs_vorticity, a.grad_abs_vorticity_x, a.grad_abs_vorticity_y, 0, sim.n_agents)
+                g.corner_masks, sim.coefficients.wall_torque, sim.tracer, sim.tracer_gx,
+                sim.tracer_gy, has_flow, a.u, a.v, a.abs_vorticity, a.grad_abs_vorticity_x,
+                a.grad_abs_vorticity_y, 0, sim.n_agents)
     rows = slice(model.N_DRIFT_ROWS, None)
     out[rows] = sim.affine[0, rows, None] * sim.state[rows] + sim.affine[1, rows, None]
     return out

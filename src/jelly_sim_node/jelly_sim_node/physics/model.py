@@ -178,15 +178,21 @@ def _wall_directions() -> np.ndarray:
     return out
 
 
-# The wall torque kappa B sin(theta - delta_n) = kappa (sin(theta) WALL_COS - cos(theta)
-# WALL_SIN), with WALL_COS = B cos(delta_n), WALL_SIN = B sin(delta_n) per corner mask (B = 1 if
+# The wall torque kappa B sin(theta - delta_n) = sin(theta) kappa WALL_COS - cos(theta) kappa
+# WALL_SIN, with WALL_COS = B cos(delta_n), WALL_SIN = B sin(delta_n) per corner mask (B = 1 if
 # any corner is solid: MODEL.md's decision; the paper's polynomial differs only when all four
-# are solid) and kappa = walls.turning_rate (pi in the paper). A table lookup and products
+# are solid) and kappa = walls.turning_rate (pi in the paper). A table lookup and two products
 # instead of a branch and a sine keep the agent loop SIMD.
 _DELTA_N = _wall_directions()
 _B = np.where(np.arange(16) > 0, 1.0, 0.0)
 WALL_COS = _B * np.cos(_DELTA_N)
 WALL_SIN = _B * np.sin(_DELTA_N)
+
+
+def wall_torque(p: np.ndarray) -> np.ndarray:
+    """The wall torque's tables of the packed parameters, (2, 16): kappa WALL_COS and kappa
+    WALL_SIN per corner mask, as `drift` reads them."""
+    return p[P_WALL_TURNING] * np.stack([WALL_COS, WALL_SIN])
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=elementary.FMA)
@@ -320,15 +326,16 @@ BLOCK_SIZE = 20 * SENSE_BLOCK
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=elementary.FMA)
-def drift(state, pulse, repelled, block, out, p, dx, corner_masks, tracer, tracer_gx,
-          tracer_gy, has_flow, u, v, absc_field, gcx_field, gcy_field, lo, hi):
+def drift(state, pulse, repelled, block, out, p, dx, corner_masks, wall_torque, tracer,
+          tracer_gx, tracer_gy, has_flow, u, v, absc_field, gcx_field, gcy_field, lo, hi):
     """d(state)/dt of rows X, Y, THETA of agents [lo, hi) into ``out`` (N_DRIFT_ROWS, N).
 
     ``pulse`` (N,) holds beta(varphi) of the state's bell phases (`bell_pulses`): the stepper
     evaluates it once per stage and reuses the corrector's value in the next predictor.
     ``repelled`` holds the repulsion at the state's positions in rows 0 and 1 (x, y: what
     `repulsion` leaves in its ``work``): computed over the whole swarm first, it lets the
-    rest run on any range of the agents. ``block`` (BLOCK_SIZE,) is scratch. Fields: tracer
+    rest run on any range of the agents. ``block`` (BLOCK_SIZE,) is scratch.
+    ``wall_torque`` (2, 16) holds the wall torque's tables (`wall_torque`). Fields: tracer
     and its gradient at cell centres (ny, nx); the flow at the stage's time (face velocities
     u (ny, nx+1), v (ny+1, nx), |C| and grad |C| at centres).
 
@@ -343,7 +350,6 @@ def drift(state, pulse, repelled, block, out, p, dx, corner_masks, tracer, trace
     use_tracer = p[P_EPS_PHI0] > 0.0
     use_current = has_flow and p[P_EPS_U0] > 0.0
     use_vorticity = has_flow and p[P_EPS_C0] > 0.0
-    wall_turning = p[P_WALL_TURNING]  # kappa
     # Rows of the range, indexed from 0: numba then knows no index is negative (a loop from
     # ``lo`` would pay its negative-index wrap-around at every access, and lose SIMD).
     xs, ys, thetas, noises = state[X, lo:hi], state[Y, lo:hi], state[THETA, lo:hi], \
@@ -375,8 +381,8 @@ def drift(state, pulse, repelled, block, out, p, dx, corner_masks, tracer, trace
             wx = block[B_WX + b]
             wy = block[B_WY + b]
             mask = corner_masks[j0, i0]
-            block[B_WALL_COS + b] = wall_turning * WALL_COS[mask]
-            block[B_WALL_SIN + b] = wall_turning * WALL_SIN[mask]
+            block[B_WALL_COS + b] = wall_torque[0, mask]
+            block[B_WALL_SIN + b] = wall_torque[1, mask]
             if has_flow:
                 block[B_UX + b] = face_bilinear(u, x, y, inv_dx, 0.0, 0.5)
                 block[B_UY + b] = face_bilinear(v, x, y, inv_dx, 0.5, 0.0)

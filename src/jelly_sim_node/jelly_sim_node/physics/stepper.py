@@ -99,6 +99,7 @@ class Coefficients(NamedTuple):
 
     params: np.ndarray  # (model.N_PARAMS,) `model.pack`
     affine: np.ndarray  # (2, 5) the affine rows' drift, `model.affine`
+    wall_torque: np.ndarray  # (2, 16) the wall torque's tables, `model.wall_torque`
     noise_rows: np.ndarray  # (k,) int64: the state rows with noise
     noise_amplitude: np.ndarray  # (k,) their g sqrt(dt)
     noise_key: np.ndarray  # (2,) uint64: the Philox key of the seed
@@ -184,8 +185,8 @@ def coefficients(cfg: Config, seed: int) -> Coefficients:
     p = model.pack(cfg)
     rows, amplitude = noise_rows(model.diffusion(cfg), cfg.run.dt)
     tr = cfg.tracer
-    return Coefficients(p, model.affine(p), rows, amplitude, philox.key(seed), tr.r_s,
-                        tr.c_phi, tr.d_phi, tr.gamma)
+    return Coefficients(p, model.affine(p), model.wall_torque(p), rows, amplitude,
+                        philox.key(seed), tr.r_s, tr.c_phi, tr.d_phi, tr.gamma)
 
 
 def tank(grid: Grid) -> Tank:
@@ -272,7 +273,8 @@ def _advance(n_steps, dt, t0, step0, coefficients, tank, swarm, fields, flow, li
 
     The tuples are unpacked by position, so plain tuples in the fields' order do as well
     (`plain_tuples`)."""
-    p, affine, noise_rows, noise_amplitude, key, r_s, c_phi, d_phi, gamma = coefficients
+    p, affine, wall_torque, noise_rows, noise_amplitude, key, r_s, c_phi, d_phi, gamma = \
+        coefficients
     dx, size, solid, interior, corner_masks, stencil = tank
     agents, state, slot_agent, agent_slot = swarm
     tracer, tracer_gx, tracer_gy = fields
@@ -331,9 +333,10 @@ def _advance(n_steps, dt, t0, step0, coefficients, tank, swarm, fields, flow, li
             lo, hi = _chunk_bounds(c, n_chunks, n)
             chunk_counts[0, c] = _predictor_chunk(
                 lo, hi, draw, key, step0 + step, noise_amplitude, increments, slot_agent,
-                state, pulse, work, drift0, p, dx, corner_masks, tracer, tracer_gx,
-                tracer_gy, has_flow, u_mix, v_mix, absc_mix, gcx_mix, gcy_mix, affine, dt,
-                noise_rows, predicted, pulse_next, size, solid, interior, ref_x, ref_y, skin2)
+                state, pulse, work, drift0, p, dx, corner_masks, wall_torque, tracer,
+                tracer_gx, tracer_gy, has_flow, u_mix, v_mix, absc_mix, gcx_mix, gcy_mix,
+                affine, dt, noise_rows, predicted, pulse_next, size, solid, interior, ref_x,
+                ref_y, skin2)
         stale = chunk_counts[0].any()
         if stale:
             needed = _rebuild(predicted[X], predicted[Y], search, p[P_RI], size, table_size,
@@ -353,9 +356,9 @@ def _advance(n_steps, dt, t0, step0, coefficients, tank, swarm, fields, flow, li
             lo, hi = _chunk_bounds(c, n_chunks, n)
             _corrector_chunk(
                 lo, hi, chunk_counts[:, c], increments, state, predicted, pulse_next, work,
-                drift0, drift1, p, dx, corner_masks, tracer, tracer_gx, tracer_gy,
-                has_flow, u_mix, v_mix, absc_mix, gcx_mix, gcy_mix, affine, dt, noise_rows,
-                size, solid, interior, ref_x, ref_y, skin2)
+                drift0, drift1, p, dx, corner_masks, wall_torque, tracer, tracer_gx,
+                tracer_gy, has_flow, u_mix, v_mix, absc_mix, gcx_mix, gcy_mix, affine, dt,
+                noise_rows, size, solid, interior, ref_x, ref_y, skin2)
         stale = chunk_counts[0].any()
         counters[1] += chunk_counts[1].sum()
         closures = chunk_counts[2].sum()
@@ -431,9 +434,10 @@ def _chunk_bounds(c, n_chunks, n):
 
 @nb.njit(cache=True, error_model="numpy", fastmath=False)
 def _predictor_chunk(lo, hi, draw, key, step, noise_amplitude, increments, slot_agent, state,
-                     pulse, repelled, drift0, p, dx, corner_masks, tracer, tracer_gx,
-                     tracer_gy, has_flow, u, v, absc, gcx, gcy, affine, dt, noise_rows,
-                     predicted, pulse_next, size, solid, interior, ref_x, ref_y, skin2):
+                     pulse, repelled, drift0, p, dx, corner_masks, wall_torque, tracer,
+                     tracer_gx, tracer_gy, has_flow, u, v, absc, gcx, gcy, affine, dt,
+                     noise_rows, predicted, pulse_next, size, solid, interior, ref_x, ref_y,
+                     skin2):
     """The predictor of slots [lo, hi): the step's increments (drawn, or those the step before
     left ahead), the drift at the state, X~ into ``predicted``, its wall reset and the pulses
     at X~. Returns whether a position left its Verlet skin. (The kernels take the whole
@@ -448,8 +452,8 @@ def _predictor_chunk(lo, hi, draw, key, step, noise_amplitude, increments, slot_
     else:
         for r in range(k):
             current[r, lo:hi] = ahead[r, lo:hi]
-    drift(state, pulse, repelled, block, drift0, p, dx, corner_masks, tracer, tracer_gx,
-          tracer_gy, has_flow, u, v, absc, gcx, gcy, lo, hi)
+    drift(state, pulse, repelled, block, drift0, p, dx, corner_masks, wall_torque, tracer,
+          tracer_gx, tracer_gy, has_flow, u, v, absc, gcx, gcy, lo, hi)
     predict(state, drift0, affine, dt, noise_rows, current, predicted, lo, hi)
     stale = _reset_moves(state, predicted, dx, size, solid, interior, ref_x, ref_y, skin2,
                          lo, hi)[0]
@@ -459,16 +463,16 @@ def _predictor_chunk(lo, hi, draw, key, step, noise_amplitude, increments, slot_
 
 @nb.njit(cache=True, error_model="numpy", fastmath=False)
 def _corrector_chunk(lo, hi, report, increments, state, predicted, pulse_next, repelled,
-                     drift0, drift1, p, dx, corner_masks, tracer, tracer_gx, tracer_gy,
-                     has_flow, u, v, absc, gcx, gcy, affine, dt, noise_rows, size, solid,
-                     interior, ref_x, ref_y, skin2):
+                     drift0, drift1, p, dx, corner_masks, wall_torque, tracer, tracer_gx,
+                     tracer_gy, has_flow, u, v, absc, gcx, gcy, affine, dt, noise_rows, size,
+                     solid, interior, ref_x, ref_y, skin2):
     """The corrector of slots [lo, hi): the drift at X~, the corrected state into
     ``predicted`` (no longer needed), then onto the state with the wall reset (which needs
     the old position), wrapped angles and the bell closures. ``report`` (3,) gets [left the
     skin, wall resets, bell closures]."""
     block = np.empty(BLOCK_SIZE)
-    drift(predicted, pulse_next, repelled, block, drift1, p, dx, corner_masks, tracer,
-          tracer_gx, tracer_gy, has_flow, u, v, absc, gcx, gcy, lo, hi)
+    drift(predicted, pulse_next, repelled, block, drift1, p, dx, corner_masks, wall_torque,
+          tracer, tracer_gx, tracer_gy, has_flow, u, v, absc, gcx, gcy, lo, hi)
     correct(state, drift0, drift1, predicted, affine, dt, noise_rows,
             increments[:noise_rows.shape[0]], predicted, lo, hi)
     stale, resets = _reset_moves(state, predicted, dx, size, solid, interior, ref_x, ref_y,
