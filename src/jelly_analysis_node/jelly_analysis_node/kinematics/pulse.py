@@ -22,8 +22,10 @@ Estimator (:class:`BellPulse`):
    noise is not white: finite differences of tracker noise rise as f^2, a wandering
    heading falls with f). With W windows and no pulse, P/B is near chi^2_2W / 2W; the peak
    is a pulse if it exceeds that law's 1 - ``false_alarm`` / M quantile, M being the number
-   of independent frequencies scanned, and MIN_PEAK_TO_BACKGROUND. Otherwise nothing is identified (a fish's constant
-   speed, or a pulse faster than the frame rate resolves).
+   of independent frequencies scanned, and MIN_PEAK_TO_BACKGROUND. Otherwise nothing is
+   identified (a fish's constant speed, or a pulse too weak for the noise). The scan stops
+   below the Nyquist frequency: a pulse above it would show at its alias, which no
+   spectrum of the frames tells from a slower pulse (jellyfish bells pulse below 2 Hz).
 5. Omega = 2 pi f at the refined peak. J_v from rho = |a1| / (mean sinc(Omega dt / 2)),
    pooled over windows as sqrt(sum n_w Re(a1_w' a1_w''*) / sum n_w mean_w' mean_w''), where
    ' and '' are the window's two halves fitted apart with one time origin: their noise is
