@@ -10,6 +10,7 @@ from pathlib import Path
 
 from jelly_sim_node import params
 from jelly_sim_node.apps import analysis_commands, flow_command, sweep
+from jelly_sim_node.apps.fit import command as fit_command
 from jelly_sim_node.apps.run import run_to_file
 
 
@@ -106,6 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
     flow_command.register_cli(sub)
     sweep.register_cli(sub)
     analysis_commands.register_cli(sub)
+    fit_command.register_cli(sub)
     return parser
 
 

@@ -1,0 +1,156 @@
+"""`jelly-sim fit TRACKS ... --out FIT.yaml`: the twin of the tank a tracking file was
+recorded in (see `pipeline.fit_tracks`, the same as a library call)."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from pathlib import Path
+
+from jelly_analysis_node.tracking import FORMATS, load_tracks
+from jelly_analysis_node.tracking.calibration import Calibration, CalibrationError
+from jelly_sim_node import params
+from jelly_sim_node.apps.fit.tank import FitError
+
+
+def register_cli(sub) -> None:
+    p = sub.add_parser("fit", help="fit the twin of a tank to its tracked animals",
+                       description=__doc__)
+    p.add_argument("tracks", help="tracking file or folder (anything the bridge reads)")
+    p.add_argument("--format", choices=FORMATS, help="tracking format (default: detected)")
+    p.add_argument("--calibration", metavar="CAL.yaml",
+                       help="tracker units -> tank metres, with the tank's size")
+    p.add_argument("--tank-size", type=float, metavar="M",
+                   help="the tank's edge between its walls [m]; without --calibration the "
+                        "tracks' extent is scaled to it")
+    p.add_argument("--fps", type=float, help="frame rate, for files that do not store it")
+    p.add_argument("--base", metavar="CONFIG",
+                   help="the config to start from and keep what the data do not identify "
+                        "(default: the embedded grid-1 defaults)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a key of the base config (repeatable)")
+    p.add_argument("--collective", action="store_true",
+                   help="also infer the tracer coupling (eps_phi0, s_phi2) by ABC-SMC")
+    p.add_argument("--infer", action="append", metavar="KEY=LO:HI",
+                   help="a further key for --collective with its prior range (repeatable)")
+    p.add_argument("--scheduler", metavar="ADDR",
+                   help="dask scheduler for the collective simulations (default: a local "
+                        "cluster)")
+    p.add_argument("--workers", type=int, default=2, help="local dask workers (default 2)")
+    p.add_argument("--population", type=int, help="ABC-SMC population size")
+    p.add_argument("--generations", type=int, help="ABC-SMC generations at most")
+    p.add_argument("--bootstrap", type=int, default=20,
+                   help="bootstrap replicates of the heading fit (default 20)")
+    p.add_argument("--quality-runs", type=int, default=1,
+                   help="twin runs per config for the fit quality (default 1; 0: none)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the bootstraps and twin runs")
+    p.add_argument("--out", required=True, metavar="FIT.yaml", help="the fitted config")
+    p.add_argument("--report", metavar="REPORT.nc", help="the estimates and diagnostics")
+    p.add_argument("--png", metavar="REPORT.png", help="the fit quality as overlaid curves")
+    p.add_argument("--force", action="store_true", help="overwrite existing outputs")
+    p.add_argument("--quiet", action="store_true", help="no progress messages")
+    p.set_defaults(func=cmd_fit)
+
+
+def parse_priors(items: list[str]) -> dict[str, tuple[float, float]]:
+    """``["s_phi2=0.05:0.4"]`` -> {"signaling.s_phi2": (0.05, 0.4)}; FitError names a bad
+    item."""
+    out = {}
+    for item in items:
+        key, sep, span = item.partition("=")
+        lo, sep2, hi = span.partition(":")
+        try:
+            if not (sep and sep2):
+                raise ValueError
+            bounds = (float(lo), float(hi))
+        except ValueError:
+            raise FitError(f"--infer {item!r}: expected KEY=LO:HI, e.g. eps_phi0=0.01:0.64"
+                           ) from None
+        try:
+            out[params.resolve_key(key.strip())] = bounds
+        except params.ConfigError as err:
+            raise FitError(f"--infer {item!r}: {err}") from None
+    return out
+
+
+def load_for_fit(args) -> tuple:
+    """(tracks in tank metres, the tank's inner size [m])."""
+    if not Path(args.tracks).exists():
+        raise FitError(f"{args.tracks}: no such file or folder")
+    cal = Calibration.from_yaml(args.calibration) if args.calibration else None
+    tracks = load_tracks(args.tracks, args.format, fps=args.fps, calibration=cal,
+                         tank_size=args.tank_size)
+    size = args.tank_size
+    if cal is not None and size is None:
+        size = cal.tank_size
+        if size is None:
+            raise FitError(f"{args.calibration}: the calibration names no tank_size; give "
+                           "--tank-size M")
+    if size is None:
+        raise FitError("the tank's size is unknown: give --calibration CAL.yaml (with "
+                       "tank_size) or --tank-size M")
+    if isinstance(size, tuple):
+        if size[0] != size[1]:
+            raise FitError(f"the tank is {size[0]:g} x {size[1]:g} m; the twin's tank is "
+                           "square: give --tank-size M")
+        size = size[0]
+    if tracks.units != "m":
+        tracks = tracks.calibrated(Calibration.fit_extent(tracks, size), size)
+        tracks.qa.notes.append(f"no calibration: the tracks' extent is scaled to the "
+                               f"{size:g} m tank")
+    return tracks, float(size)
+
+
+def cmd_fit(args) -> int:
+    from jelly_sim_node.apps.fit.fit_file import write_fit_config
+    from jelly_sim_node.apps.fit.pipeline import fit_tracks
+    from jelly_sim_node.apps.fit.report import write_report
+
+    log = (lambda message: None) if args.quiet else (
+        lambda message: print(f"fit: {message}", file=sys.stderr))
+    outputs = [Path(p) for p in (args.out, args.report, args.png) if p]
+    try:
+        for path in outputs:
+            if path.exists() and not args.force:
+                raise FitError(f"{path} exists; pass --force to overwrite it")
+            if not path.parent.is_dir():
+                raise FitError(f"{path.parent}: no such folder for {path.name}")
+        base = params.load_config(args.base, params.parse_set(args.set or []))
+        priors = None
+        if args.collective or args.infer:
+            from jelly_sim_node.apps.fit.collective import default_priors
+
+            priors = {**default_priors(), **parse_priors(args.infer or [])}
+        elif args.scheduler:
+            raise FitError("--scheduler runs the collective simulations: add --collective")
+        if args.png and args.quality_runs <= 0:
+            raise FitError("--png shows the fit quality: it needs --quality-runs >= 1")
+        options = {k: v for k, v in (("scheduler", args.scheduler), ("workers", args.workers),
+                                     ("population_size", args.population),
+                                     ("max_generations", args.generations)) if v is not None}
+        tracks, size = load_for_fit(args)
+        fit = fit_tracks(tracks, size, base, collective=priors, collective_options=options,
+                         quality=args.quality_runs > 0, quality_runs=max(args.quality_runs, 1),
+                         n_bootstrap=args.bootstrap, seed=args.seed, log=log)
+    except (FitError, CalibrationError, params.ConfigError, ValueError, OSError) as err:
+        print(f"jelly-sim fit: {err}", file=sys.stderr)
+        return 2
+    command = shlex.join(["jelly-sim", *sys.argv[1:]])
+    write_fit_config(fit, Path(args.out), command)
+    if args.report:
+        write_report(fit, Path(args.report), command)
+    if args.png and fit.quality is not None:
+        fit.quality.plot(Path(args.png))
+    if not args.quiet:
+        print(summary(fit))
+    return 0
+
+
+def summary(fit) -> str:
+    """The estimates as a table, for the terminal."""
+    lines = [f"fitted {fit.source} in {fit.wall_time:.0f} s"]
+    for r in fit.rows:
+        status = r.interval_text() if r.identified else f"not identified ({r.reason})"
+        lines.append(f"  {(r.symbol or r.name):>14} = {r.value:<10.4g} {r.unit:<10} {status}")
+    return "\n".join(lines)

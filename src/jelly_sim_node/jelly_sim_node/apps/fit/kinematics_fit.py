@@ -1,0 +1,182 @@
+"""The individual parameters of a tank's animals, from its tracks, as estimate rows: the wall
+turning, the interaction radius, the bell pulse, and the speed and heading dynamics of the
+animals while they swim free of walls and of each other (the state-space model's scope).
+
+Order: the wall turning and the interaction radius first (they say which frames are free
+swimming), the pulse next (its J_v turns the mean speed into V0), the heading dynamics last.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from jelly_analysis_node.kinematics.contacts import ContactEstimate, InteractionRadius
+from jelly_analysis_node.kinematics.heading import HeadingDynamics, HeadingFit
+from jelly_analysis_node.kinematics.pulse import BellPulse, PulseEstimate
+from jelly_analysis_node.kinematics.walls import WallTurning, WallTurningEstimate, wall_distances
+from jelly_analysis_node.tracking.tracks import Tracks
+from jelly_sim_node.apps.fit.estimates import ParameterEstimate, estimate, not_identified
+from jelly_sim_node.apps.fit.tank import measurement_geometry, shifted
+from jelly_sim_node.params import Config
+
+#: Frames per second the pair correlation reads (pairs of nearby frames repeat each other).
+CONTACT_FPS = 4.0
+#: Largest pair distance of the pair correlation, as a fraction of the tank [1].
+CONTACT_RANGE = 0.2
+#: Free swimming: farther than this many interaction radii from every other animal.
+CONTACT_MARGIN = 3.0
+#: Free swimming: farther from the walls than the onset distance plus this many seconds of
+#: swimming (the heading window of the wall estimate).
+WALL_MARGIN_SECONDS = 1.0
+#: Fewer free points than this fraction: the heading fit takes every point (and says so).
+MIN_FREE_FRACTION = 0.1
+
+
+@dataclass(frozen=True)
+class KinematicsFit:
+    """The estimators' own results (for the report) and the rows they give."""
+
+    walls: WallTurningEstimate
+    contacts: ContactEstimate
+    pulse: PulseEstimate
+    heading: HeadingFit
+    free_fraction: float  # of the observed points the heading fit used
+    rows: list[ParameterEstimate]
+    notes: list[str]
+
+
+def every_nth_frame(tracks: Tracks, fps: float) -> Tracks:
+    """``tracks`` thinned to about ``fps`` frames per second (all of them if slower)."""
+    step = max(1, int(tracks.fps // fps))
+    if step == 1:
+        return tracks
+    return replace(tracks, frames=np.arange(tracks.frames[::step].size),
+                   time=tracks.time[::step], positions=tracks.positions[::step],
+                   fps=tracks.fps / step)
+
+
+def free_swimming(tracks: Tracks, wall_margin: float, contact_margin: float,
+                  inner_size: float) -> Tracks:
+    """``tracks`` with the points within ``wall_margin`` of a wall, or within
+    ``contact_margin`` of another animal, set missing (gaps the segments split at)."""
+    geometry, shift = measurement_geometry(inner_size)
+    pos = tracks.positions.copy()
+    for k in range(pos.shape[0]):
+        seen = np.nonzero(np.isfinite(pos[k, :, 0]))[0]
+        if seen.size == 0:
+            continue
+        points = pos[k, seen]
+        near = wall_distances(points + shift, geometry)[0] < wall_margin
+        if seen.size > 1 and contact_margin > 0:
+            dist, _ = cKDTree(points).query(points, k=2)
+            near |= dist[:, 1] < contact_margin
+        pos[k, seen[near]] = np.nan
+    return replace(tracks, positions=pos)
+
+
+def fit_kinematics(tracks: Tracks, inner_size: float, base: Config, *, seed: int = 0,
+                   n_bootstrap: int = 20, log: Callable[[str], None] = print) -> KinematicsFit:
+    """Every individual estimate of ``tracks`` (tank metres, walls at 0 and ``inner_size``);
+    what the data do not identify keeps ``base``'s value, with the reason."""
+    geometry, shift = measurement_geometry(inner_size)
+    log("wall turning ...")
+    walls = WallTurning(geometry, max_distance=0.4 * inner_size, seed=seed,
+                        n_bootstrap=10 * n_bootstrap).compute(shifted(tracks, shift)).result
+    log("interaction radius ...")
+    contacts = InteractionRadius(max_radius=CONTACT_RANGE * inner_size, seed=seed,
+                                 n_bootstrap=10 * n_bootstrap).compute(
+        every_nth_frame(tracks, CONTACT_FPS)).result
+    log("bell pulse ...")
+    pulse = BellPulse(seed=seed, n_bootstrap=10 * n_bootstrap).compute(tracks).result
+    jv = pulse.jv if pulse.jv_identified else base.swimming.jv
+    speed = walls.mean_speed if math.isfinite(walls.mean_speed) else 0.0
+    free = free_swimming(
+        tracks, walls.onset_distance + WALL_MARGIN_SECONDS * speed if walls.identified else 0.0,
+        CONTACT_MARGIN * contacts.interaction_radius if contacts.identified else 0.0,
+        inner_size)
+    seen = np.isfinite(tracks.positions[..., 0]).sum()
+    free_fraction = float(np.isfinite(free.positions[..., 0]).sum() / max(seen, 1))
+    notes = []
+    if free_fraction < MIN_FREE_FRACTION:
+        notes.append(f"only {free_fraction:.0%} of the points are free of walls and others: "
+                     "the heading dynamics are fitted to every point, effective values that "
+                     "include the animals' interactions")
+        free, free_fraction = tracks, 1.0
+    log(f"speed and heading dynamics ({free_fraction:.0%} of the points) ...")
+    heading = HeadingDynamics(jv=jv, n_bootstrap=n_bootstrap, per_animal=False,
+                              seed=seed).compute(free).result
+    rows = (_heading_rows(heading, pulse, base) + _pulse_rows(pulse, base)
+            + [_contact_row(contacts, base)] + _wall_rows(walls, base))
+    return KinematicsFit(walls, contacts, pulse, heading, free_fraction, rows, notes)
+
+
+def _interval(e) -> tuple[float, float]:
+    return (e.low, e.high)
+
+
+def _heading_rows(h: HeadingFit, pulse: PulseEstimate, base: Config) -> list[ParameterEstimate]:
+    method = "state-space likelihood (Kalman filter), bootstrap over animals"
+    jv_source = "fitted" if pulse.jv_identified else "the base config's"
+    return [
+        estimate("swimming speed", "V0", h.swimming_speed.value, _interval(h.swimming_speed),
+                 "m/s", f"{method}; V0 = <V> / (e^-Jv I0(Jv)), Jv {jv_source}",
+                 "swimming.v0"),
+        estimate("mean speed", "<V>", h.mean_speed.value, _interval(h.mean_speed), "m/s",
+                 method, None),
+        estimate("turning-rate damping", "lambda_theta", h.lambda_theta.value,
+                 _interval(h.lambda_theta), "1/s", method, "noise.lambda_theta"),
+        estimate("turning-rate noise", "D_theta", h.d_theta.value, _interval(h.d_theta),
+                 "rad^2/s^3", method, "noise.d_theta"),
+        estimate("heading persistence time", "tau_p", h.persistence_time.value,
+                 _interval(h.persistence_time), "s", f"{method}; tau_p = lambda^2 / D_theta",
+                 None),
+        estimate("tracker position noise", "sigma", h.position_noise.value,
+                 _interval(h.position_noise), "m", method, None),
+    ]
+
+
+def _pulse_rows(p: PulseEstimate, base: Config) -> list[ParameterEstimate]:
+    method = "peak of the pooled speed spectrum, bootstrap over animals"
+    rows = []
+    for name, symbol, unit, key, value, interval, ok, kept in (
+            ("bell pulse frequency", "Omega", "rad/s", "bell.omega", p.omega,
+             p.omega_interval, p.omega_identified, base.bell.omega),
+            ("bell pulse shape", "J_v", "1", "swimming.jv", p.jv, p.jv_interval,
+             p.jv_identified, base.swimming.jv)):
+        rows.append(estimate(name, symbol, value, interval, unit, method, key) if ok else
+                    not_identified(name, symbol, kept, unit, method, key, p.reason))
+    return rows
+
+
+def _contact_row(c: ContactEstimate, base: Config) -> ParameterEstimate:
+    method = "steepest fall of the pair correlation g(r) beyond its contact peak"
+    if c.identified:
+        return estimate("interaction radius", "R_i", c.interaction_radius, c.interval, "m",
+                        method, "repulsion.interaction_radius")
+    return not_identified("interaction radius", "R_i", base.repulsion.interaction_radius,
+                          "m", method, "repulsion.interaction_radius", c.reason)
+
+
+def _wall_rows(w: WallTurningEstimate, base: Config) -> list[ParameterEstimate]:
+    onset_method = "step model of the turning rate against the wall distance"
+    rate_method = "passages through the turning zone (tan(|psi|/2) ~ e^(kappa t))"
+    if not w.identified:
+        return [not_identified("wall-turning onset distance", "d*",
+                               base.tank.size / base.tank.cells / 2, "m", onset_method,
+                               None, w.reason),
+                not_identified("wall turning rate", "kappa", base.walls.turning_rate, "rad/s",
+                               rate_method, "walls.turning_rate", w.reason)]
+    rows = [estimate("wall-turning onset distance", "d*", w.onset_distance, w.onset_interval,
+                     "m", f"{onset_method}; sets tank.cells (dx = 2 d*)", None)]
+    if math.isfinite(w.turning_rate):
+        rows.append(estimate("wall turning rate", "kappa", w.turning_rate, w.turning_interval,
+                             "rad/s", rate_method, "walls.turning_rate"))
+    else:
+        rows.append(not_identified("wall turning rate", "kappa", base.walls.turning_rate,
+                                   "rad/s", rate_method, "walls.turning_rate", w.reason))
+    return rows

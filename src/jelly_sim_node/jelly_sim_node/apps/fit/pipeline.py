@@ -1,0 +1,140 @@
+"""`fit_tracks`: the twin of a tank from its tracks, as a library call (``jelly-sim fit`` is
+its command line). Tracks in, a `TankFit` out: every estimate with its interval, the
+fitted config (complete, valid for ``jelly-sim run`` and the sim node), the collective
+posterior and the fit quality when asked for."""
+
+from __future__ import annotations
+
+import math
+import time as wallclock
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+
+import numpy as np
+
+from jelly_analysis_node.tracking.tracks import Tracks
+from jelly_sim_node import __version__
+from jelly_sim_node.apps.fit.estimates import ParameterEstimate, config_updates, estimate
+from jelly_sim_node.apps.fit.kinematics_fit import KinematicsFit, fit_kinematics
+from jelly_sim_node.apps.fit.tank import FitError, TwinTank, animals_per_frame, twin_tank
+from jelly_sim_node.apps.fit.twin_runs import frame_step
+from jelly_sim_node.params import Config, ConfigError
+
+#: Shortest recording a fit accepts [s] and fewest frames.
+MIN_SECONDS = 5.0
+MIN_FRAMES = 50
+
+
+@dataclass
+class TankFit:
+    """What `fit_tracks` found; ``config`` is the twin's, ``base`` the config it started from
+    (``base_in_tank``: the base's parameters in the observed tank, the comparison's)."""
+
+    source: str
+    tracks_format: str
+    tank: TwinTank
+    kinematics: KinematicsFit
+    rows: list[ParameterEstimate]
+    config: Config
+    base: Config
+    base_in_tank: Config
+    collective: object | None = None  # collective.CollectiveFit
+    quality: object | None = None  # quality.FitQuality
+    created: str = ""
+    wall_time: float = 0.0
+    notes: list[str] = field(default_factory=list)
+    code_version: str = __version__
+
+    def row(self, symbol: str) -> ParameterEstimate:
+        return next(r for r in self.rows if r.symbol == symbol)
+
+
+def check_tracks(tracks: Tracks) -> None:
+    """FitError, naming the problem, for tracks a fit cannot use."""
+    name = tracks.source
+    if tracks.fps is None or not (math.isfinite(tracks.fps) and tracks.fps > 0):
+        raise FitError(f"{name}: the file has no frame rate; give it with --fps")
+    if tracks.units != "m":
+        raise FitError(f"{name}: positions are in {tracks.units!r}, not metres; give "
+                       "--calibration CAL.yaml or --tank-size M")
+    seen = animals_per_frame(tracks)
+    if not seen.any():
+        raise FitError(f"{name}: every position is missing (NaN) in {tracks.n_frames} frames "
+                       f"x {tracks.n_ids} ids")
+    span = tracks.n_frames / tracks.fps
+    if tracks.n_frames < MIN_FRAMES or span < MIN_SECONDS:
+        raise FitError(f"{name}: too few frames ({tracks.n_frames}, {span:.3g} s at "
+                       f"{tracks.fps:g} fps); a fit needs at least {MIN_FRAMES} frames and "
+                       f"{MIN_SECONDS:g} s")
+    animals = int((np.isfinite(tracks.positions[..., 0]).any(axis=0)).sum())
+    if animals < 2:
+        raise FitError(f"{name}: only {animals} animal is tracked; a fit needs at least 2 "
+                       "(intervals resample animals, the repulsion needs pairs)")
+
+
+def fit_tracks(tracks: Tracks, inner_size: float, base: Config, *,
+               collective: dict[str, tuple[float, float]] | None = None,
+               collective_options: dict | None = None, quality: bool = True,
+               quality_runs: int = 1, n_bootstrap: int = 20, seed: int = 0,
+               log: Callable[[str], None] = print) -> TankFit:
+    """Fit the twin of the tank ``tracks`` (tank metres, walls at 0 and ``inner_size`` [m],
+    a frame rate) were recorded in, starting from ``base``.
+
+    ``collective``: the keys to infer by ABC-SMC with their prior ranges (None: none);
+    ``collective_options`` go to `collective.infer_collective` (scheduler, population, ...).
+    ``quality``: compare twin runs of the fitted and the base config with the tracks."""
+    t0 = wallclock.perf_counter()
+    check_tracks(tracks)
+    kinematics = fit_kinematics(tracks, inner_size, base, seed=seed, n_bootstrap=n_bootstrap,
+                                log=log)
+    walls = kinematics.walls
+    tank = twin_tank(tracks, inner_size, walls.onset_distance if walls.identified else None,
+                     base.tank.size / base.tank.cells)
+    dt = frame_step(tank.fps, base.run.dt)
+    run = {"run.dt": dt, "output.interval": max(1, round(base.output.interval / dt)) * dt,
+           "run.seed": seed}
+    rows = kinematics.rows + _tank_rows(tank)
+    try:
+        base_in_tank = base.updated({**tank.config_updates(), **run})
+        fitted = base.updated({**tank.config_updates(), **run, **config_updates(rows)})
+    except ConfigError as err:
+        raise FitError(f"the fitted values make no valid config: {err}") from None
+    fit = TankFit(source=tracks.source, tracks_format=tracks.format, tank=tank,
+                  kinematics=kinematics, rows=rows, config=fitted, base=base,
+                  base_in_tank=base_in_tank,
+                  created=datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
+                  notes=[*tracks.qa.notes, *kinematics.notes])
+    twin_tracks = tank.to_twin(tracks)
+    if collective:
+        from jelly_sim_node.apps.fit.collective import infer_collective
+
+        log(f"collective parameters by ABC-SMC: {', '.join(collective)} ...")
+        fit.collective = infer_collective(twin_tracks, tank.geometry(), fitted, collective,
+                                          seed=seed, **(collective_options or {}))
+        fit.rows += fit.collective.rows()
+        fit.config = fitted.updated(fit.collective.config_updates())
+    if quality:
+        from jelly_sim_node.apps.fit.quality import fit_quality
+
+        log("fit quality: twin runs of the fitted and the base config ...")
+        fit.quality = fit_quality(twin_tracks, tank.geometry(), fit.config, base_in_tank,
+                                  runs=quality_runs, seed=seed)
+    fit.wall_time = wallclock.perf_counter() - t0
+    return fit
+
+
+def _tank_rows(tank: TwinTank) -> list[ParameterEstimate]:
+    seen = f"median per frame of the animals seen ({tank.animals_range[0]}-" \
+           f"{tank.animals_range[1]})"
+    return [
+        estimate("number of animals", "N", tank.animals, None, "1", seen, "agents.n"),
+        estimate("initial box", "", tank.init_box, None, "m",
+                 "extent of the first frame's animals (1-99 % quantiles)", "agents.init_box"),
+        estimate("tank edge with its wall cells", "", tank.size, None, "m",
+                 f"the tank's {tank.inner_size:g} m plus a wall cell each side; cell: "
+                 f"{tank.cell_rule}", "tank.size"),
+        estimate("cells across", "", tank.cells, None, "1", tank.cell_rule, "tank.cells"),
+        estimate("recording span", "", tank.duration, None, "s",
+                 f"frames x 1/fps ({tank.fps:g} fps)", "run.duration"),
+    ]
