@@ -3,7 +3,6 @@ recorded in (see `pipeline.fit_tracks`, the same as a library call)."""
 
 from __future__ import annotations
 
-import argparse
 import shlex
 import sys
 from pathlib import Path

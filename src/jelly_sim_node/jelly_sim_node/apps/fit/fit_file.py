@@ -20,17 +20,17 @@ def header(fit: TankFit, command: str = "") -> list[str]:
     data = k.heading.data
     lines = [
         f"jelly-sim fit: the twin of the tank recorded in {fit.source}",
-        f"data: {fit.tracks_format} tracks, {round(t.duration * t.fps) + 1} frames at "
-        f"{t.fps:g} fps ({t.duration:.4g} s), N = {t.animals} animals seen per frame "
-        f"(median; {t.animals_range[0]}-{t.animals_range[1]})",
-        f"tank: {t.inner_size:g} m between its walls; the twin's tank is {t.size:.4g} m with "
-        f"a wall cell of {t.cell:.4g} m each side, so twin x, y = tank x, y + {t.cell:.4g} m",
-        "method: individual kinematics from the tracks (speed and heading dynamics by a "
-        "Kalman-filter likelihood on free-swimming frames, bootstrap over animals; bell "
-        "pulse from the speed spectrum; R_i from the pair correlation; wall turning from "
-        "tracks near the walls)",
-        f"  heading fit used {data.animals} animals, {data.segments} segments, "
-        f"{data.seconds:.0f} animal-seconds ({k.free_fraction:.0%} of the observed points)",
+        (f"data: {fit.tracks_format} tracks, {round(t.duration * t.fps) + 1} frames at "
+         f"{t.fps:g} fps ({t.duration:.4g} s), N = {t.animals} animals seen per frame "
+         f"(median; {t.animals_range[0]}-{t.animals_range[1]})"),
+        (f"tank: {t.inner_size:g} m between its walls; the twin's tank is {t.size:.4g} m with "
+         f"a wall cell of {t.cell:.4g} m each side, so twin x, y = tank x, y + {t.cell:.4g} m"),
+        ("method: individual kinematics from the tracks (speed and heading dynamics by a "
+         "Kalman-filter likelihood on free-swimming frames, bootstrap over animals; bell "
+         "pulse from the speed spectrum; R_i from the pair correlation; wall turning from "
+         "tracks near the walls)"),
+        (f"  heading fit used {data.animals} animals, {data.segments} segments, "
+         f"{data.seconds:.0f} animal-seconds ({k.free_fraction:.0%} of the observed points)"),
         *(f"  note: {note}" for note in k.notes),
     ]
     if fit.collective is not None:

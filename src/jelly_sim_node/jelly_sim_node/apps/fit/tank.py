@@ -118,7 +118,7 @@ def twin_tank(tracks: Tracks, inner_size: float, onset_distance: float | None,
     lo, hi = np.quantile(first, INIT_BOX_QUANTILES, axis=0)
     box = float(min(np.max(hi - lo), inner_size))
     return TwinTank(inner_size=float(inner_size), cell=cell, cells=fluid + 2,
-                    animals=int(round(float(np.median(seen)))),
+                    animals=round(float(np.median(seen))),
                     animals_range=(int(seen.min()), int(seen.max())),
                     init_box=max(box, cell), duration=(tracks.n_frames - 1) / float(tracks.fps),
                     fps=float(tracks.fps), cell_rule=rule)
