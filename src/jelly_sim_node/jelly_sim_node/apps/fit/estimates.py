@@ -40,6 +40,8 @@ class ParameterEstimate:
         """The FIT.yaml comment of the key this sets."""
         if not self.identified:
             return f"not identified, kept from --base: {self.reason}"
+        if not (math.isfinite(self.low) and math.isfinite(self.high)):
+            return f"from the tracks: {self.method}"
         return f"fitted, {self.interval_text()}, {self.method}"
 
 
@@ -47,7 +49,8 @@ def estimate(name: str, symbol: str, value: float, interval: tuple[float, float]
              unit: str, method: str, config_key: str | None, *, identified: bool = True,
              reason: str = "", confidence: float = CONFIDENCE) -> ParameterEstimate:
     low, high = interval if interval is not None else (math.nan, math.nan)
-    return ParameterEstimate(name, symbol, float(value), float(low), float(high), unit,
+    value = int(value) if isinstance(value, (int, np.integer)) else float(value)  # counts
+    return ParameterEstimate(name, symbol, value, float(low), float(high), unit,
                              bool(identified), method, config_key, confidence, reason)
 
 
