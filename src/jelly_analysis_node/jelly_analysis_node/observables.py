@@ -18,7 +18,8 @@ Individual (:data:`INDIVIDUAL`):
 - ``heading_autocorrelation``: C(tau) = < e_k . e_(k+tau) > [1], e_k = d_k / |d_k| the chord
   heading, at lags tau >= chord (non-overlapping chords, so the noise does not correlate).
   For the model's Ornstein-Uhlenbeck turning it is exp(-(tau - (1 - e^(-lambda tau))/lambda)
-  / tau_p), tau_p = lambda^2 / D_theta, far from walls.
+  / tau_p), tau_p = lambda^2 / D_theta, far from walls; a chord's heading is about the mean
+  heading over it, which shortens the effective lag by chord / 3 for diffusing headings.
 - ``msd``: < |x(k + tau) - x(k)|^2 > [m^2] at the same lags (a mean: outliers from id
   switches weigh in).
 - ``wall_distance``: the distribution of the distance to the nearest solid face [m]
@@ -108,8 +109,8 @@ DISTANCE_RULES = {
 
 def distance_rule(name: str) -> str:
     """The rule :func:`distances` uses for statistic ``name``, in words."""
-    kind = STATISTICS[name][0]
-    return DISTANCE_RULES.get(name, DISTANCE_RULES[kind])
+    return DISTANCE_RULES[name] if name in DISTANCE_RULES else DISTANCE_RULES[
+        STATISTICS[name][0]]
 
 
 @dataclass(frozen=True)
