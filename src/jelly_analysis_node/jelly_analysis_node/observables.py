@@ -59,7 +59,7 @@ Points where either curve is NaN are left out; NaN if none is left.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -370,6 +370,17 @@ def distances(observed: ObservablesResult, simulated: ObservablesResult,
             for name in names}
 
 
+def mean_distances(observed: ObservablesResult, runs: Sequence[ObservablesResult]
+                   ) -> dict[str, float]:
+    """:func:`distances` of each of ``runs`` (simulations of one config), averaged over the
+    runs; NaN ones are left out, NaN if all are."""
+    table = np.array([list(distances(observed, run).values()) for run in runs])
+    finite = np.isfinite(table)
+    mean = np.where(finite, table, 0.0).sum(axis=0) / finite.sum(axis=0).clip(min=1)
+    return dict(zip(observed.curves, np.where(finite.any(axis=0), mean, np.nan).tolist(),
+                    strict=True))
+
+
 def curve_distance(observed: Curve, simulated: Curve) -> float:
     """The distance of one statistic (see :func:`distances`)."""
     if observed.name != simulated.name:
@@ -411,3 +422,69 @@ def curve_distance(observed: Curve, simulated: Curve) -> float:
 
 def _rms(values: np.ndarray) -> float:
     return float(np.sqrt(np.mean(values * values)))
+
+
+# ---------------------------------------------------------------- the comparison as a dataset
+
+
+def comparison_dataset(observed: ObservablesResult,
+                       simulated: dict[str, Sequence[ObservablesResult]],
+                       targeted: Iterable[str] = ()):
+    """An ``xarray.Dataset`` of the observed curves, the curves of the runs of each simulated
+    set (``{config: [one result per run]}``, e.g. "fitted" and "base") and their distances.
+
+    Layout, for each statistic ``name`` of the observed:
+    ``{name}_observed`` (``{name}_x``) and ``{name}_twin`` (``config``, ``run``, ``{name}_x``),
+    a map on (``{name}_y``, ``{name}_x``) instead; a series on the observed times (longer runs
+    cut, shorter ones NaN-padded). ``distance`` (``config``, ``run``, ``statistic``),
+    ``distance_mean`` (``config``, ``statistic``) over the runs, ``targeted`` (``statistic``,
+    1 for the statistics a fit targets), ``rule`` and ``kind`` (``statistic``, text)."""
+    import xarray as xr
+
+    configs = list(simulated)
+    runs = {len(v) for v in simulated.values()}
+    if len(runs) != 1 or 0 in runs:
+        raise ValueError(f"every simulated set needs the same number (> 0) of runs, got "
+                         f"{ {k: len(v) for k, v in simulated.items()} }")
+    n_runs = runs.pop()
+    names = list(observed.curves)
+    targeted = set(targeted)
+    unknown = targeted - set(names)
+    if unknown:
+        raise ValueError(f"targeted statistics {sorted(unknown)} are not among {names}")
+    table = np.array([[list(distances(observed, run).values()) for run in simulated[c]]
+                      for c in configs])
+    ds = xr.Dataset(coords={"config": configs, "run": np.arange(n_runs), "statistic": names})
+    for name in names:
+        curve = observed.curves[name]
+        dims = (f"{name}_y", f"{name}_x") if curve.kind == "map" else (f"{name}_x",)
+        twin = np.full((len(configs), n_runs, *curve.y.shape), np.nan)
+        for i, c in enumerate(configs):
+            for r, run in enumerate(simulated[c]):
+                y = run._curve(name).y
+                m = min(y.shape[0], curve.y.shape[0])
+                twin[i, r, :m] = y[:m]
+        attrs = {"long_name": curve.long_name, "units": curve.unit, "kind": curve.kind,
+                 "distance": distance_rule(name)}
+        ds[f"{name}_observed"] = (dims, curve.y, {**attrs, "n_samples": curve.n_samples})
+        ds[f"{name}_twin"] = (("config", "run", *dims), twin, attrs)
+        ds.coords[f"{name}_x"] = (f"{name}_x", curve.x,
+                                  {"long_name": curve.x_name, "units": curve.x_unit})
+        if curve.kind == "map":
+            ds.coords[f"{name}_y"] = (f"{name}_y", curve.x, {"long_name": "y", "units": "m"})
+    ds["distance"] = (("config", "run", "statistic"), table,
+                      {"long_name": "distance of the twin's curve from the observed",
+                       "units": "1"})
+    mean = [list(mean_distances(observed, simulated[c]).values()) for c in configs]
+    ds["distance_mean"] = (("config", "statistic"), np.array(mean),
+                           {"long_name": "distance, mean over the runs (NaN ones left out)",
+                            "units": "1"})
+    ds["targeted"] = ("statistic", np.array([n in targeted for n in names], dtype=np.int8),
+                      {"long_name": "1 for the statistics the fit targets"})
+    ds["rule"] = ("statistic", [distance_rule(n) for n in names])
+    ds["kind"] = ("statistic", [observed.curves[n].kind for n in names])
+    ds.attrs.update({"chord_s": observed.chord, "frame_interval_s": observed.frame_interval,
+                     "frames_sampled": observed.n_frames_sampled,
+                     "cluster_radius_m": observed.cluster_radius, "observed": observed.source,
+                     **{f"observables_{k}": v for k, v in observed.settings.items()}})
+    return ds
