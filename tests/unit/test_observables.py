@@ -151,11 +151,27 @@ def test_wall_distance_of_uniform_points():
                                atol=0.01)
 
 
-@pytest.mark.parametrize("n_agents", [10, 80])  # below and above m = 24: one query per frame
-def test_frame_statistics_are_the_librarys(n_agents):
+def _spread(rng, n_agents):
+    return rng.uniform(2.0, 10.0, (60, n_agents, 2))
+
+
+def _far_corners(rng, n_agents):
+    """Four agents in the north-east corner, the others in the two western corners: some
+    of the four's m nearest are the south-western agents across the tank's diagonal."""
+    pos = rng.uniform(1.0, 2.0, (60, n_agents, 2))
+    pos[:, :4] += 27.0
+    pos[:, 4:20, 1] += 27.0
+    return pos
+
+
+# below and above m = 24 agents (one query per frame, one for all frames)
+@pytest.mark.parametrize(("layout", "n_agents"),
+                         [(_spread, 10), (_spread, 80), (_far_corners, 40)])
+def test_frame_statistics_are_the_librarys(layout, n_agents):
     rng = np.random.default_rng(n_agents)
-    pos = rng.uniform(2.0, 10.0, (60, n_agents, 2))
+    pos = layout(rng, n_agents)
     pos[rng.random(pos.shape[:2]) < 0.1] = np.nan
+    pos[:, :4][np.isnan(pos[:, :4])] = 28.0  # the far corner stays occupied
     result = Observables(TANK, names=["R", "hex", "csd"], frame_interval=0.5,
                          cluster_radius=0.8, quantiles=40).compute(make_tracks(pos)).result
     sampled = np.arange(5, 55, 5)  # chord 10 frames: centres 5, 10, ... 50
@@ -247,3 +263,15 @@ def test_bad_input_is_named():
     b = Observables(TANK, names=["msd"], n_lags=4).compute(make_tracks(pos)).result
     with pytest.raises(ValueError, match="msd"):
         distances(a, b)
+
+
+def test_frames_without_animals_leave_gaps_in_the_series():
+    pos = np.random.default_rng(8).uniform(1.0, 9.0, (60, 40, 2))
+    pos[20:40] = np.nan  # nobody seen for 2 s
+    pos[45, 1:] = np.nan  # one animal alone
+    result = Observables(TANK, names=COLLECTIVE).compute(make_tracks(pos)).result
+    r = result.curves["R"]
+    empty = (r.x >= 2.0) & (r.x < 4.0)
+    assert np.isnan(r.y[empty]).all() and np.isfinite(r.y[~empty & (r.x != 4.5)]).all()
+    assert np.isnan(result.curves["polarisation"].y[empty]).all()
+    assert result.curves["csd"].n_samples > 0

@@ -309,17 +309,20 @@ class Observables(Estimator):
         so then the frames are queried one by one."""
         n_frames = frame_points.shape[0]
         finite = np.isfinite(frame_points).all(axis=-1)
+        counts = finite.sum(axis=1)
         k = max(self.n_nearest, self.m_nearest)
-        if n_frames and finite.sum(axis=1).min() > k:
+        if counts.min() > k:
+            # Apart by more than a frame's diagonal (a neighbour at most that far) and R_c.
             span = np.nanmax(frame_points) - np.nanmin(frame_points)
-            offset = 2.0 * (span + self.cluster_radius) + 1.0
+            offset = 3.0 * span + self.cluster_radius + 1.0
             shifted = frame_points + (offset * np.arange(n_frames))[:, None, None] * [1.0, 0.0]
-            frame_of = np.repeat(np.arange(n_frames), finite.sum(axis=1))
-            groups = [(FrameNeighbours(shifted[finite], k_nearest=k), frame_of)]
+            groups = [(FrameNeighbours(shifted[finite], k_nearest=k),
+                       np.repeat(np.arange(n_frames), counts))]
         else:
             groups = [(FrameNeighbours(frame_points[f], k_nearest=k),
-                       np.full(frame_points.shape[1], f)) for f in range(n_frames)]
-        nearest, r2, hex_abs, sizes, frames = [], [], [], [], []
+                       np.full(frame_points.shape[1], f)) for f in np.flatnonzero(counts)]
+        nearest, r2, hex_abs, sizes = [np.empty(0)], [np.empty(0)], [np.empty(0)], [np.empty(0)]
+        frames = [np.empty(0, dtype=np.intp)]
         for nb, frame_of_row in groups:  # the frame of each input row
             frames.append(frame_of_row[nb.agent_of_point])  # ... of each point (tree order)
             nearest.append(nb.nearest_distance)
