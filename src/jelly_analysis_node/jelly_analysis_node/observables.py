@@ -175,7 +175,8 @@ class Observables(Estimator):
         chord: span of a chord [s] (default 1 s: 5 cm at 5 cm/s against 1 cm of noise).
         max_lag: largest lag of the lag curves [s] (default 10 s; lags beyond the data NaN).
         n_lags: lags, logarithmically spaced from the chord to ``max_lag`` (default 16).
-        frame_interval: time between the frames of the frame statistics [s] (default 1 s).
+        frame_interval: time between the frames of the frame statistics [s] (default 2 s:
+            a neighbour query per frame is the cost; animals rearrange over seconds).
         quantiles: probability levels P of a distribution's curve, (i + 1/2) / P (default 50).
         n_nearest: n of R_n (default 6). m_nearest: m of Hex_m (default 24).
         cluster_radius: R_c [m] (default `statistics.clusters.default_cluster_radius`).
@@ -185,7 +186,7 @@ class Observables(Estimator):
 
     def __init__(self, tank: TankGeometry, *, names: Iterable[str] | None = None,
                  chord: float = 1.0, max_lag: float = 10.0, n_lags: int = 16,
-                 frame_interval: float = 1.0, quantiles: int = 50, n_nearest: int = N_NEAREST,
+                 frame_interval: float = 2.0, quantiles: int = 50, n_nearest: int = N_NEAREST,
                  m_nearest: int = M_NEAREST, cluster_radius: float | None = None,
                  density_cells: int | None = 8) -> None:
         names = tuple(NAMES if names is None else names)
