@@ -139,8 +139,11 @@ def cmd_fit(args) -> int:
     write_fit_config(fit, Path(args.out), command)
     if args.report:
         write_report(fit, Path(args.report), command)
-    if args.png and fit.quality is not None:
-        fit.quality.plot(Path(args.png))
+    if args.png:
+        from jelly_analysis_node.figures.fit_quality import fit_quality_figure
+
+        fit_quality_figure(fit.quality.to_dataset(), Path(args.png),
+                           title=f"twin of {Path(fit.source).name}")
     if not args.quiet:
         print(summary(fit))
     return 0
@@ -152,4 +155,9 @@ def summary(fit) -> str:
     for r in fit.rows:
         status = r.interval_text() if r.identified else f"not identified ({r.reason})"
         lines.append(f"  {(r.symbol or r.name):>14} = {r.value:<10.4g} {r.unit:<10} {status}")
+    if fit.quality is not None:
+        from jelly_sim_node.apps.fit.quality import distance_table
+
+        lines += ["fit quality (distance to the observed tracks; 0 = identical):",
+                  distance_table(fit.quality)]
     return "\n".join(lines)

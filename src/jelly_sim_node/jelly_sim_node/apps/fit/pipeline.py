@@ -12,7 +12,10 @@ from dataclasses import dataclass, field
 from datetime import UTC, datetime
 
 import numpy as np
+from scipy.spatial import cKDTree
 
+from jelly_analysis_node.observables import COLLECTIVE, Observables
+from jelly_analysis_node.statistics.clusters import default_cluster_radius
 from jelly_analysis_node.tracking.tracks import Tracks
 from jelly_sim_node import __version__
 from jelly_sim_node.apps.fit.estimates import ParameterEstimate, config_updates, estimate
@@ -118,10 +121,51 @@ def fit_tracks(tracks: Tracks, inner_size: float, base: Config, *,
         from jelly_sim_node.apps.fit.quality import fit_quality
 
         log("fit quality: twin runs of the fitted and the base config ...")
-        fit.quality = fit_quality(twin_tracks, tank.geometry(), fit.config, base_in_tank,
-                                  runs=quality_runs, seed=seed)
+        fit.quality = fit_quality(
+            twin_tracks, tank.geometry(), fit.config, base_in_tank, runs=quality_runs,
+            seed=seed, targeted=targeted_statistics(fit),
+            observables=Observables(tank.geometry(),
+                                    cluster_radius=cluster_radius(twin_tracks, tank)))
     fit.wall_time = wallclock.perf_counter() - t0
     return fit
+
+
+def targeted_statistics(fit: TankFit) -> tuple[str, ...]:
+    """The statistics the fit changed a parameter of, beyond the data's uncertainty (the
+    base's value outside the fitted interval): the individual ones through V0 and the
+    heading dynamics, the wall distances through the wall turning, the nearest neighbours
+    through R_i; the collective ones when the collective parameters were inferred."""
+    acts_on = (("V0", ("speed", "msd")), ("tau_p", ("heading_autocorrelation", "msd")),
+               ("lambda_theta", ("heading_autocorrelation",)), ("kappa", ("wall_distance",)),
+               ("R_i", ("nearest_neighbour_distance",)))
+    base = {"V0": fit.base.swimming.v0, "lambda_theta": fit.base.noise.lambda_theta,
+            "tau_p": fit.base.noise.lambda_theta ** 2 / fit.base.noise.d_theta,
+            "kappa": fit.base.walls.turning_rate,
+            "R_i": fit.base.repulsion.interaction_radius}
+    names: list[str] = []
+    for symbol, statistics in acts_on:
+        row = fit.row(symbol)
+        if row.identified and not row.low <= base[symbol] <= row.high:
+            names += [n for n in statistics if n not in names]
+    if fit.collective is not None:
+        names += [n for n in COLLECTIVE if n not in names]
+    return tuple(names)
+
+
+def cluster_radius(tracks: Tracks, tank: TwinTank, frames: int = 20) -> float:
+    """R_c of the fit's statistics: the paper's for its tank size, or 1.5 x the animals'
+    median nearest-neighbour distance when that is smaller (a school of fish is packed far
+    more densely than the paper's swarms)."""
+    picks = np.linspace(0, tracks.n_frames - 1, min(frames, tracks.n_frames)).astype(int)
+    nearest = []
+    for k in picks:
+        points = tracks.positions[k][np.isfinite(tracks.positions[k, :, 0])]
+        if points.shape[0] > 1:
+            nearest.append(cKDTree(points).query(points, k=2)[0][:, 1])
+    radius = default_cluster_radius(tank.size)
+    if nearest:
+        radius = min(radius, 1.5 * float(np.median(np.concatenate(nearest))))
+    return radius
 
 
 def _tank_rows(tank: TwinTank) -> list[ParameterEstimate]:
