@@ -160,4 +160,5 @@ def summary(fit) -> str:
 
         lines += ["fit quality (distance to the observed tracks; 0 = identical):",
                   distance_table(fit.quality)]
+    lines += [f"note: {note}" for note in fit.notes]
     return "\n".join(lines)

@@ -31,7 +31,7 @@ def header(fit: TankFit, command: str = "") -> list[str]:
          "tracks near the walls)"),
         (f"  heading fit used {data.animals} animals, {data.segments} segments, "
          f"{data.seconds:.0f} animal-seconds ({k.free_fraction:.0%} of the observed points)"),
-        *(f"  note: {note}" for note in k.notes),
+        *(f"  note: {note}" for note in fit.notes),
     ]
     if fit.collective is not None:
         lines.append(f"  collective: {fit.collective.describe()}")

@@ -126,6 +126,11 @@ def fit_tracks(tracks: Tracks, inner_size: float, base: Config, *,
             seed=seed, targeted=targeted_statistics(fit),
             observables=Observables(tank.geometry(),
                                     cluster_radius=cluster_radius(twin_tracks, tank)))
+        worse = [name for name, better in fit.quality.improved.items() if not better]
+        if worse:
+            fit.notes.append(f"the fitted twin is not closer to the tracks than the base on "
+                             f"{', '.join(worse)}, which the fit targets: the model does not "
+                             "capture these animals there (see the report's quality group)")
     fit.wall_time = wallclock.perf_counter() - t0
     return fit
 
