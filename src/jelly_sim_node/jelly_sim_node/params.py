@@ -241,7 +241,8 @@ def resolve_key(key: str) -> str:
     raise ConfigError(f"unknown config key '{key}'{hint}")
 
 
-def _describe_bounds(key: str) -> str:
+def describe_bounds(key: str) -> str:
+    """`` (allowed: 0 <= s_phi2 <= 0.5 [phi_0], type float)`` for a dotted key ('' if unknown)."""
     meta = parameter_table().get(key)
     if not meta:
         return ""
@@ -268,7 +269,7 @@ def _format_error(err: ValidationError) -> str:
             lines.append(e["msg"].removeprefix("Value error, "))
         else:
             key = ".".join(str(p) for p in e["loc"][:2])
-            lines.append(f"{loc} = {e.get('input')!r}: {e['msg']}{_describe_bounds(key)}")
+            lines.append(f"{loc} = {e.get('input')!r}: {e['msg']}{describe_bounds(key)}")
     return "invalid config:\n  " + "\n  ".join(lines)
 
 

@@ -14,20 +14,21 @@ Modules, each one concern:
 - :mod:`.plan`: the resolved :class:`Sweep`: base config, points, seeds, tasks;
 - :mod:`.tasks`: one task: its seed, its status on disk, running it, reading its files back;
 - :mod:`.aggregate`: the output layout and ``results.nc``;
-- :mod:`.cluster`: the dask client and :func:`run_sweep`;
+- :mod:`.cluster`: :func:`run_sweep` on the dask client of
+  :mod:`jelly_sim_node.apps.dask_cluster`;
 - :mod:`.command`: the command line.
 
 Importing the package loads neither dask nor numba: a worker imports it to unpickle a task,
 and :func:`run_task` sets the worker's thread counts before numba is loaded.
 """
 
+from jelly_sim_node.apps.dask_cluster import LOOPBACK_HTTP, WORKER_ENV, local_cluster
 from jelly_sim_node.apps.sweep.aggregate import aggregate
-from jelly_sim_node.apps.sweep.cluster import LOOPBACK_HTTP, SweepReport, local_cluster, run_sweep
+from jelly_sim_node.apps.sweep.cluster import SweepReport, run_sweep
 from jelly_sim_node.apps.sweep.command import add_arguments, cmd_sweep, main, register_cli
 from jelly_sim_node.apps.sweep.plan import Point, Sweep, load_sweep, parse_sweep
 from jelly_sim_node.apps.sweep.spec import Analysis, Axis, SweepError
 from jelly_sim_node.apps.sweep.tasks import (
-    WORKER_ENV,
     Task,
     read_task_file,
     run_task,

@@ -1,8 +1,8 @@
 """Running a sweep's tasks on dask.distributed: the client, the submission of every unfinished
 task, the failure report, and the gathering of the results at the end.
 
-By default a LocalCluster on this machine (processes, one thread each, scheduler and workers
-on 127.0.0.1, no dashboard); ``--scheduler ADDRESS`` uses an existing dask scheduler instead.
+By default a LocalCluster on this machine (:mod:`jelly_sim_node.apps.dask_cluster`);
+``--scheduler ADDRESS`` uses an existing dask scheduler instead.
 Tasks read their configs from the task itself but write their files into DIR on the worker,
 so workers of a remote cluster must share DIR's file system. Tasks run in any order; a failed
 task is reported with its parameters and the others go on.
@@ -21,14 +21,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from jelly_sim_node.apps.dask_cluster import dask_client
 from jelly_sim_node.apps.sweep.aggregate import aggregate
 from jelly_sim_node.apps.sweep.plan import Sweep
 from jelly_sim_node.apps.sweep.spec import SweepError
-from jelly_sim_node.apps.sweep.tasks import WORKER_ENV, Task, format_value, run_task, task_status
-
-#: No dashboard; the scheduler's small HTTP server (health routes) on a free loopback port
-#: (dask would otherwise try 8787 first).
-LOOPBACK_HTTP = {"scheduler_kwargs": {"dashboard_address": "127.0.0.1:0"}}
+from jelly_sim_node.apps.sweep.tasks import Task, format_value, run_task, task_status
 
 
 @dataclass
@@ -45,30 +42,6 @@ class SweepReport:
     @property
     def ok(self) -> bool:
         return not self.failed
-
-
-def local_cluster(workers: int | None = None):
-    """A dask LocalCluster on 127.0.0.1: ``workers`` processes (default: the CPU count) of one
-    thread each, with :data:`WORKER_ENV`, no dashboard. The caller closes it."""
-    from distributed import LocalCluster
-
-    for key, value in WORKER_ENV.items():  # inherited by the spawned worker processes too
-        os.environ.setdefault(key, value)
-    n = workers if workers else max(1, os.cpu_count() or 1)
-    return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                        dashboard_address=None, env=dict(WORKER_ENV), silence_logs=50,
-                        **LOOPBACK_HTTP)
-
-
-def _client(scheduler: str | None, workers: int | None):
-    """A dask Client: to ``scheduler``, or on a new :func:`local_cluster` (both closed by the
-    caller)."""
-    from distributed import Client
-
-    if scheduler:
-        return Client(scheduler, timeout="30s"), None
-    cluster = local_cluster(workers)
-    return Client(cluster), cluster
 
 
 def _prepare_out(sweep: Sweep, out: Path, tasks: list[Task]) -> None:
@@ -127,7 +100,7 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
     owned, own_client = None, client is None
     if todo:
         if client is None:
-            client, owned = _client(scheduler, workers)
+            client, owned = dask_client(scheduler, workers)
         try:
             futures = {}
             tag = hashlib.sha256(f"{sweep.entropy} {out}".encode()).hexdigest()[:10]

@@ -27,10 +27,8 @@ from typing import Any
 import numpy as np
 
 from jelly_sim_node import __version__, params
+from jelly_sim_node.apps.dask_cluster import set_worker_env
 
-#: One thread per worker process: the workers are the parallelism (numba, OpenMP, BLAS).
-WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
-              "MKL_NUM_THREADS": "1"}
 SEED_BITS = 63
 #: The analysis settings that shape a task's per-frame series; the snapshot at tau*_R also
 #: depends on the smoothing and the extremes window, so with ``snapshot_at_tau`` these count.
@@ -115,10 +113,7 @@ def run_task(task: Task) -> dict[str, Any]:
 
     Returns a small summary (timings and the run's extremes). Runs on a dask worker; all it
     needs is in ``task``."""
-    # A worker of a remote cluster starts without WORKER_ENV: set it before numba loads
-    # (the simulation and the analysis import it), hence the imports below.
-    for key, value in WORKER_ENV.items():
-        os.environ.setdefault(key, value)
+    set_worker_env()  # before numba loads (the simulation and the analysis import it)
     from jelly_analysis_node import analyze as an
     from jelly_analysis_node.run_files import open_run, run_tank
     from jelly_analysis_node.statistics import default_cluster_radius
