@@ -235,3 +235,21 @@ def test_an_invalid_params_file_stops_the_node_with_the_reason(tmp_path):
                      ["--params-file", str(bad)]) as proc:
         assert proc.proc.wait(STARTUP) == 2
         assert "does not fit inside the walls" in proc.output()
+
+
+def test_a_fitted_config_runs_the_twin_of_its_tank():
+    """`jelly-sim fit`'s output, config/fit_trex_sunbleak.yaml, is a config_file the node
+    runs: the tank and the swarm it publishes are the fitted ones."""
+    fitted = params.load_config(REPO / "config" / "fit_trex_sunbleak.yaml")
+    domain = DOMAINS.next()
+    with NodeProcess("jelly_sim_node.ros.sim_node", domain,
+                     ["-p", f"config_file:={REPO / 'config' / 'fit_trex_sunbleak.yaml'}",
+                      "-p", "real_time_factor:=0.0"]) as proc, Probe(domain) as probe:
+        agents = probe.collect(PointCloud2, topics.SIM_AGENTS, qos.SENSOR_QOS)
+        tank = probe.collect(OccupancyGrid, topics.TANK, qos.LATCHED_QOS)
+        assert probe.spin_until(lambda: agents and tank, STARTUP), proc.output()
+        geometry = cv.occupancy_to_tank(tank[0][1])
+        assert geometry.solid.shape == (fitted.tank.cells, fitted.tank.cells)
+        assert geometry.size[0] == pytest.approx(fitted.tank.size, rel=1e-6)
+        assert cv.cloud_to_agents(agents[-1][1]).positions.shape == (fitted.agents.n, 2)
+        assert probe.get_parameters(NODE, ["swimming.v0"]) == [fitted.swimming.v0]

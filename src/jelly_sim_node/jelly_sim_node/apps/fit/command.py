@@ -52,27 +52,6 @@ def register_cli(sub) -> None:
     p.set_defaults(func=cmd_fit)
 
 
-def parse_priors(items: list[str]) -> dict[str, tuple[float, float]]:
-    """``["s_phi2=0.05:0.4"]`` -> {"signaling.s_phi2": (0.05, 0.4)}; FitError names a bad
-    item."""
-    out = {}
-    for item in items:
-        key, sep, span = item.partition("=")
-        lo, sep2, hi = span.partition(":")
-        try:
-            if not (sep and sep2):
-                raise ValueError
-            bounds = (float(lo), float(hi))
-        except ValueError:
-            raise FitError(f"--infer {item!r}: expected KEY=LO:HI, e.g. eps_phi0=0.01:0.64"
-                           ) from None
-        try:
-            out[params.resolve_key(key.strip())] = bounds
-        except params.ConfigError as err:
-            raise FitError(f"--infer {item!r}: {err}") from None
-    return out
-
-
 def load_for_fit(args) -> tuple:
     """(tracks in tank metres, the tank's inner size [m])."""
     if not Path(args.tracks).exists():
@@ -118,16 +97,20 @@ def cmd_fit(args) -> int:
         base = params.load_config(args.base, params.parse_set(args.set or []))
         priors = None
         if args.collective or args.infer:
-            from jelly_sim_node.apps.fit.collective import default_priors
+            from jelly_sim_node.apps.fit.collective import (
+                DEFAULT_PRIORS,
+                parse_infer,
+                prior_ranges,
+            )
 
-            priors = {**default_priors(), **parse_priors(args.infer or [])}
+            priors = prior_ranges({**DEFAULT_PRIORS, **parse_infer(args.infer or [])}, base)
         elif args.scheduler:
             raise FitError("--scheduler runs the collective simulations: add --collective")
         if args.png and args.quality_runs <= 0:
             raise FitError("--png shows the fit quality: it needs --quality-runs >= 1")
         options = {k: v for k, v in (("scheduler", args.scheduler), ("workers", args.workers),
                                      ("population_size", args.population),
-                                     ("max_generations", args.generations)) if v is not None}
+                                     ("generations", args.generations)) if v is not None}
         tracks, size = load_for_fit(args)
         fit = fit_tracks(tracks, size, base, collective=priors, collective_options=options,
                          quality=args.quality_runs > 0, quality_runs=max(args.quality_runs, 1),

@@ -34,7 +34,10 @@ def header(fit: TankFit, command: str = "") -> list[str]:
         *(f"  note: {note}" for note in fit.notes),
     ]
     if fit.collective is not None:
-        lines.append(f"  collective: {fit.collective.describe()}")
+        c = fit.collective
+        lines.append(f"  collective: ABC-SMC (pyabc) of {', '.join(c.keys)}: "
+                     f"{c.total_simulations} simulations in {c.generations} generations "
+                     f"({c.wall_s:.0f} s); posterior medians, 90 % intervals in the comments")
     else:
         lines.append("  collective parameters: not inferred (kept from --base; add "
                      "--collective)")

@@ -18,12 +18,19 @@ from jelly_analysis_node.observables import COLLECTIVE, Observables
 from jelly_analysis_node.statistics.clusters import default_cluster_radius
 from jelly_analysis_node.tracking.tracks import Tracks
 from jelly_sim_node import __version__
-from jelly_sim_node.apps.fit.estimates import ParameterEstimate, config_updates, estimate
+from jelly_sim_node.apps.fit.estimates import (
+    ParameterEstimate,
+    config_updates,
+    estimate,
+    not_identified,
+)
 from jelly_sim_node.apps.fit.kinematics_fit import KinematicsFit, fit_kinematics
 from jelly_sim_node.apps.fit.tank import FitError, TwinTank, animals_per_frame, twin_tank
 from jelly_sim_node.apps.fit.twin_runs import frame_step
-from jelly_sim_node.params import Config, ConfigError
+from jelly_sim_node.params import Config, ConfigError, parameter_table
 
+#: A posterior interval wider than this share of its prior's range identifies nothing.
+MAX_POSTERIOR_SHARE = 0.5
 #: Shortest recording a fit accepts [s] and fewest frames.
 MIN_SECONDS = 5.0
 MIN_FRAMES = 50
@@ -85,7 +92,8 @@ def fit_tracks(tracks: Tracks, inner_size: float, base: Config, *,
     a frame rate) were recorded in, starting from ``base``.
 
     ``collective``: the keys to infer by ABC-SMC with their prior ranges (None: none);
-    ``collective_options`` go to `collective.infer_collective` (scheduler, population, ...).
+    ``collective_options`` go to `collective.infer_collective` (scheduler, workers,
+    population_size, generations, ...).
     ``quality``: compare twin runs of the fitted and the base config with the tracks."""
     t0 = wallclock.perf_counter()
     check_tracks(tracks)
@@ -110,13 +118,14 @@ def fit_tracks(tracks: Tracks, inner_size: float, base: Config, *,
                   notes=[*tracks.qa.notes, *kinematics.notes])
     twin_tracks = tank.to_twin(tracks)
     if collective:
-        from jelly_sim_node.apps.fit.collective import infer_collective
+        from jelly_sim_node.apps.fit.collective import infer_collective, summaries_of
 
         log(f"collective parameters by ABC-SMC: {', '.join(collective)} ...")
-        fit.collective = infer_collective(twin_tracks, tank.geometry(), fitted, collective,
-                                          seed=seed, **(collective_options or {}))
-        fit.rows += fit.collective.rows()
-        fit.config = fitted.updated(fit.collective.config_updates())
+        fit.collective = infer_collective(
+            summaries_of(twin_tracks, fitted), fitted, collective, fps=tank.fps,
+            duration=tank.duration, seed=seed, log=log, **(collective_options or {}))
+        fit.rows += collective_rows(fit.collective, fitted)
+        fit.config = fitted.updated(config_updates(fit.rows))
     if quality:
         from jelly_sim_node.apps.fit.quality import fit_quality
 
@@ -133,6 +142,30 @@ def fit_tracks(tracks: Tracks, inner_size: float, base: Config, *,
                              "capture these animals there (see the report's quality group)")
     fit.wall_time = wallclock.perf_counter() - t0
     return fit
+
+
+def collective_rows(collective, fitted: Config) -> list[ParameterEstimate]:
+    """The posterior of each inferred key as a row: its median and 90 % interval; not
+    identified (the config keeps its value) when the interval spans more than
+    ``MAX_POSTERIOR_SHARE`` of the prior's range."""
+    from jelly_sim_node.apps.fit.collective import INTERVAL, METHOD
+
+    table = parameter_table()
+    rows = []
+    for key, e in collective.estimates.items():
+        lo, hi = collective.prior[key]
+        share = (e.high - e.low) / (hi - lo)
+        symbol, unit = key.split(".")[1], table[key]["unit"]
+        method = (f"{METHOD}; {collective.total_simulations} simulations, "
+                  f"{collective.generations} generations")
+        if share > MAX_POSTERIOR_SHARE:
+            rows.append(not_identified(
+                table[key]["doc"], symbol, fitted.get(key), unit, method, key,
+                f"the {INTERVAL:.0%} posterior spans {share:.0%} of the prior {lo:g}..{hi:g}"))
+        else:
+            rows.append(estimate(table[key]["doc"], symbol, e.median, e.interval, unit,
+                                 method, key, confidence=INTERVAL))
+    return rows
 
 
 def targeted_statistics(fit: TankFit) -> tuple[str, ...]:
