@@ -16,6 +16,7 @@ agents together against their dispersal, by an amount that grows with eps_phi0.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -23,12 +24,7 @@ import pytest
 from jelly_analysis_node.tracking.tracks import QAReport, Tracks
 from jelly_sim_node import params
 from jelly_sim_node.apps.fit import collective as co
-from jelly_sim_node.apps.fit.collective_model import (
-    FRAMES_PER_WINDOW,
-    SUMMARY_WINDOWS,
-    swarm_summaries,
-    tank_of,
-)
+from jelly_sim_node.apps.fit.collective_model import SUMMARY_WINDOWS, swarm_summaries, tank_of
 from jelly_sim_node.apps.fit.twin_runs import simulate_tracks
 
 TRUE_EPS_PHI0 = 0.1  # rad/s, where the summaries change fastest with it
@@ -103,14 +99,22 @@ def test_summaries_that_do_not_match_the_observed_ones_are_refused(config_dir, s
                             generations=1, scheduler=scheduler)
 
 
+def test_a_fit_whose_first_generation_accepts_too_little_says_so(config_dir, scheduler):
+    base = bloom(config_dir, n=16)
+    observed = co.summaries_of(simulate_tracks(base, FPS, 4.0, seed=1), base)
+    with pytest.raises(RuntimeError, match="stopped before its first generation"):
+        co.infer_collective(observed, base, fps=FPS, duration=4.0, population_size=8,
+                            generations=2, min_acceptance_rate=0.95, scheduler=scheduler)
+
+
 # -- summaries --------------------------------------------------------------------------------
 
 
 def lattice_tracks(spacing: float, side: int, velocity: tuple[float, float],
-                   frames: int = 31, fps: float = 1.0) -> Tracks:
+                   frames: int = 61, fps: float = 2.0, origin: float = 10.0) -> Tracks:
     """A square lattice of side x side agents translating rigidly."""
     grid = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2)
-    start = 10.0 + spacing * grid.astype(float)
+    start = origin + spacing * grid.astype(float)
     time = np.arange(frames) / fps
     positions = start[None] + time[:, None, None] * np.asarray(velocity)
     index = np.arange(frames)
@@ -120,30 +124,42 @@ def lattice_tracks(spacing: float, side: int, velocity: tuple[float, float],
 
 
 def test_summaries_of_a_translating_lattice(config_dir):
-    """Nearest distance = the spacing, one cluster of all agents (spacing < R_c = 0.5 m),
-    gyration radius a sqrt((k^2 - 1) / 6) of a k x k lattice, polarisation 1, in every
-    window; R of the 6 nearest lies between the spacing and its diagonal."""
+    """Nearest distance = the spacing, one cluster of all agents (spacing < R_c = 0.5 m) and
+    polarisation 1 in every window; R of the 6 nearest lies between the spacing and its
+    diagonal."""
     spacing, side = 0.3, 8
     out = swarm_summaries(lattice_tracks(spacing, side, (0.05, 0.02)),
                           tank_of(bloom(config_dir)))
     assert len(out) == 6 * SUMMARY_WINDOWS
     for w in range(SUMMARY_WINDOWS):
-        assert out[f"nearest_distance_{w}"] == pytest.approx(spacing)
+        assert out[f"nearest_neighbour_distance_{w}"] == pytest.approx(spacing)
         assert out[f"cluster_size_{w}"] == pytest.approx(side * side)
-        assert out[f"gyration_radius_{w}"] == pytest.approx(
-            spacing * math.sqrt((side**2 - 1) / 6))
         assert out[f"polarisation_{w}"] == pytest.approx(1.0)
         assert spacing < out[f"R_{w}"] < spacing * math.sqrt(2)
 
 
+def test_the_density_area_is_the_area_of_the_occupied_cells(config_dir):
+    """Agents at rest in one grid cell cover one cell's area; two equal groups in two cells
+    cover two cells (``density_area`` is the participation area of the density map)."""
+    tank = tank_of(bloom(config_dir))
+    dx = tank.dx
+    one = lattice_tracks(0.05, 4, (0.0, 0.0), origin=10 * dx + 0.2)
+    assert swarm_summaries(one, tank)["density_area_1"] == pytest.approx(dx * dx)
+    other = lattice_tracks(0.05, 4, (0.0, 0.0), origin=20 * dx + 0.2)
+    two = replace(one, ids=np.arange(32),
+                  positions=np.concatenate([one.positions, other.positions], axis=1))
+    out = swarm_summaries(two, tank)
+    assert out["density_area_0"] == pytest.approx(2 * dx * dx)
+    assert out["cluster_size_0"] == pytest.approx(16)  # two clusters of 16
+    assert math.isnan(out["polarisation_0"])  # no agent moves: no heading
+
+
 def test_summaries_leave_lost_tracks_out(config_dir):
-    tracks = lattice_tracks(0.3, 6, (0.05, 0.0), frames=3 * SUMMARY_WINDOWS * FRAMES_PER_WINDOW)
+    tracks = lattice_tracks(0.3, 6, (0.05, 0.0))
     tracks.positions[:, 0] = np.nan  # one agent lost throughout
     out = swarm_summaries(tracks, tank_of(bloom(config_dir)))
     assert out["cluster_size_0"] == pytest.approx(35)
-    assert out["gyration_radius_1"] == pytest.approx(
-        np.sqrt(np.mean(np.sum((tracks.positions[5, 1:] - tracks.positions[5, 1:].mean(0))**2,
-                               axis=1))))
+    assert out["nearest_neighbour_distance_2"] == pytest.approx(0.3)
     with pytest.raises(ValueError, match="two or more frames"):
         swarm_summaries(lattice_tracks(0.3, 6, (0.0, 0.0), frames=1),
                         tank_of(bloom(config_dir)))

@@ -6,8 +6,8 @@ simulation seed from ``SeedSequence([seed, t + 1, k])`` (t = -1 is pyabc's calib
 sample), and a generation keeps the evaluations in index order up to the n-th accepted one,
 as pyabc's sampler does: whichever worker finishes first, the same seed gives the same
 populations, epsilons and posterior. ``nr_evaluations_`` counts the evaluations a generation
-kept; ``discarded_`` those submitted past the n-th accepted one (cancelled, or finished and
-dropped: the cost of keeping every worker busy).
+kept; ``submitted_`` every evaluation submitted so far, kept or not (those past the n-th
+accepted one are cancelled, or dropped if finished: the cost of keeping every worker busy).
 
 The generation's sampling function (pyabc's ``simulate_one``: draw parameters, simulate,
 compare, accept) is pickled once per generation and sent to every worker, which unpickles it
@@ -17,6 +17,7 @@ process, so no process starts and the compiled kernels stay loaded.
 
 from __future__ import annotations
 
+import math
 import random
 
 import cloudpickle
@@ -66,7 +67,7 @@ class SeededDaskSampler(Sampler):
         self.seed = int(seed)
         self.batch_size = int(batch_size)
         self.tasks_per_thread = int(tasks_per_thread)
-        self.discarded_ = 0
+        self.submitted_ = 0
 
     def __getstate__(self):  # pyabc pickles its components; a client does not travel
         state = dict(self.__dict__)
@@ -89,7 +90,8 @@ class SeededDaskSampler(Sampler):
                 # the n-th accepted among the finished: the sample ends there or earlier
                 bound = self._nth_accepted(finished, n, contiguous=False)
                 while bound is None and len(running) < slots and submitted < max_eval:
-                    count = int(min(self.batch_size, max_eval - submitted))
+                    room = max_eval - submitted  # > 0, maybe inf or fractional
+                    count = self.batch_size if room >= self.batch_size else math.ceil(room)
                     future = self.client.submit(evaluate, token, pickled, self.seed, t,
                                                 submitted, count, pure=False)
                     running[future] = submitted
@@ -109,7 +111,7 @@ class SeededDaskSampler(Sampler):
                 future.cancel()
         cutoff = self._nth_accepted(finished, n, contiguous=True)
         kept = range(cutoff + 1 if cutoff is not None else submitted)
-        self.discarded_ += submitted - len(kept)
+        self.submitted_ += submitted
         sample = self._create_empty_sample()
         for index in kept:
             sample.append(finished[index])

@@ -143,7 +143,8 @@ class CollectiveFit:
     generation's weighted posterior sample (weights sum to 1); per generation ``epsilons``,
     ``acceptance_rates`` and ``simulations`` (those the generation kept, in sampling order);
     ``calibration_simulations`` sampled the prior once to scale the distance;
-    ``discarded_simulations`` were started but not needed."""
+    ``discarded_simulations`` were submitted but not used (past a generation's last
+    particle, or in a generation stopped by ``min_acceptance_rate``)."""
 
     keys: tuple[str, ...]
     prior: dict[str, tuple[float, float]]
@@ -263,7 +264,8 @@ def infer_collective(observed: Mapping[str, float], base: params.Config,
             processes; ``client``: an existing ``distributed.Client`` (wins over both).
         database: pyabc's SQLite history file (kept); default a temporary one.
         log: receives pyabc's progress lines (one per generation).
-    ValueError for bad priors, settings or summaries, naming the culprit."""
+    ValueError for bad priors, settings or summaries, naming the culprit; RuntimeError if
+    the first generation already falls below ``min_acceptance_rate``."""
     import pyabc
 
     from jelly_sim_node.apps.dask_cluster import dask_client
@@ -306,6 +308,10 @@ def infer_collective(observed: Mapping[str, float], base: params.Config,
             history = abc.run(max_nr_populations=generations,
                               min_acceptance_rate=min_acceptance_rate,
                               minimum_epsilon=minimum_epsilon)
+            if history.max_t < 0:
+                raise RuntimeError(
+                    f"the fit stopped before its first generation: fewer than "
+                    f"{min_acceptance_rate:g} of the proposals accepted (min_acceptance_rate)")
             frame, weights = history.get_distribution(m=0, t=history.max_t)
             populations = history.get_all_populations()
     finally:
@@ -323,7 +329,8 @@ def infer_collective(observed: Mapping[str, float], base: params.Config,
         acceptance_rates=(generation["particles"] / generation["samples"]).to_numpy(np.float64),
         simulations=generation["samples"].to_numpy(np.int64),
         calibration_simulations=int(calibration["samples"].sum()),
-        discarded_simulations=sampler.discarded_, wall_s=wallclock.perf_counter() - started,
+        discarded_simulations=sampler.submitted_ - int(populations["samples"].sum()),
+        wall_s=wallclock.perf_counter() - started,
         settings=settings)
 
 

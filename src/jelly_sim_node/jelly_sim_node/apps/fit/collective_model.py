@@ -11,18 +11,19 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from jelly_analysis_node.statistics import SwarmStatistics, TankGeometry, default_cluster_radius
+from jelly_analysis_node.observables import COLLECTIVE, Observables
+from jelly_analysis_node.statistics import TankGeometry
 from jelly_analysis_node.tracking.tracks import Tracks
 from jelly_sim_node import params
 from jelly_sim_node.apps.dask_cluster import set_worker_env
 
 #: summary statistics of a recording: (tracks in tank metres, the tank) -> {name: value}
 Summaries = Callable[[Tracks, TankGeometry], dict[str, float]]
-#: equal time windows each statistic is averaged over (early, middle, late), so that the
+#: equal time windows each statistic is reduced over (early, middle, late), so that the
 #: summaries see how the swarm evolves, not only where it ends
 SUMMARY_WINDOWS = 3
 #: frames measured per window: a swarm changes little from one frame to the next, so more
@@ -39,52 +40,44 @@ def tank_of(cfg: params.Config) -> TankGeometry:
 
 
 def swarm_summaries(tracks: Tracks, tank: TankGeometry) -> dict[str, float]:
-    """The swarm's collective state over time, from positions alone.
+    """The swarm's collective state over time, from positions alone: the collective
+    observables (`jelly_analysis_node.observables`) of each of :data:`SUMMARY_WINDOWS` equal
+    time windows, :data:`FRAMES_PER_WINDOW` frames each, reduced to one number apiece:
 
-    Per frame: R (the paper's R_6) and Hex (Hex_24), the mean nearest-neighbour distance,
-    the mean size of an agent's cluster (sum K^2 / sum K, R_c by tank size), the swarm's
-    radius of gyration (how far the density has spread) and the polarisation |<v / |v|>|
-    (v: the displacement since the previous frame). Each is averaged over
-    :data:`FRAMES_PER_WINDOW` frames spread evenly over each of :data:`SUMMARY_WINDOWS` equal
-    windows after t = 0: ``{"R_0": ..., "R_1": ..., ...}``. Lost tracks (NaN) are left out
-    per frame."""
-    stats = SwarmStatistics(tank, cluster_radius=default_cluster_radius(tank.size),
-                            voronoi=False, overlap=False)
-    positions = tracks.positions
-    time = tracks.time - tracks.time[0]
-    if positions.shape[0] < 2 or not np.isfinite(time).all() or not time[-1] > 0:
+    - ``nearest_neighbour_distance_w``, ``cluster_size_w``: the means of the nearest-neighbour
+      distance [m] and of the cluster-size distribution (per cluster, the paper's <K>);
+    - ``R_w``, ``hex_w``, ``polarisation_w``: the means of those series;
+    - ``density_area_w``: the area the window's mean density map covers [m^2], its
+      participation (sum rho)^2 / sum rho^2 times the cell area (on the tank's grid).
+    """
+    times = tracks.time - tracks.time[0]
+    if tracks.n_frames < 2 or not np.isfinite(times).all() or not times[-1] > 0:
         raise ValueError(f"{tracks.source}: the summaries need two or more frames with known "
-                         f"times over a positive duration, got {positions.shape[0]} frame(s)")
-    names = ("R", "hex", "nearest_distance", "cluster_size", "gyration_radius",
-             "polarisation")
-    window = np.minimum((time / time[-1] * SUMMARY_WINDOWS).astype(int), SUMMARY_WINDOWS - 1)
+                         f"times over a positive duration, got {tracks.n_frames} frame(s)")
+    span = times[-1] / SUMMARY_WINDOWS
+    observables = Observables(tank, names=COLLECTIVE, frame_interval=span / FRAMES_PER_WINDOW,
+                              density_cells=None)
+    window = np.minimum((times / span).astype(int), SUMMARY_WINDOWS - 1)
     out = {}
     for w in range(SUMMARY_WINDOWS):
-        frames = np.flatnonzero((window == w) & (time > 0))
-        frames = frames[np.unique(np.linspace(0, len(frames) - 1, FRAMES_PER_WINDOW).astype(int))
-                        ] if len(frames) else frames
-        values = np.array([_frame_summaries(stats, positions[k], positions[k - 1])
-                           for k in frames]).reshape(len(frames), len(names))
-        for name, column in zip(names, values.T, strict=True):
-            out[f"{name}_{w}"] = float(np.nanmean(column)) if np.isfinite(column).any() \
-                else math.nan
+        part = np.flatnonzero(window == w)
+        curves = observables.compute(replace(
+            tracks, frames=tracks.frames[part], time=tracks.time[part],
+            positions=tracks.positions[part])).result.curves
+        density = curves["density"].y
+        out |= {f"nearest_neighbour_distance_{w}": _mean(curves["nearest_neighbour_distance"]),
+                f"cluster_size_{w}": _mean(curves["csd"]), f"R_{w}": _mean(curves["R"]),
+                f"hex_{w}": _mean(curves["hex"]),
+                f"polarisation_{w}": _mean(curves["polarisation"]),
+                f"density_area_{w}": float(density.sum() ** 2 / np.sum(density**2) * tank.dx**2)
+                if density.any() else math.nan}
     return out
 
 
-def _frame_summaries(stats: SwarmStatistics, frame: np.ndarray,
-                     previous: np.ndarray) -> tuple[float, ...]:
-    """One frame's R, Hex, nearest distance, cluster size, gyration radius, polarisation."""
-    metrics = stats.compute(frame)
-    finite = np.isfinite(frame).all(axis=1)
-    spread = frame[finite] - frame[finite].mean(axis=0) if finite.any() else frame[:0]
-    step = frame - previous
-    length = np.hypot(step[:, 0], step[:, 1])
-    moving = np.isfinite(length) & (length > 0)
-    heading = step[moving] / length[moving, None]
-    return (metrics.R, metrics.hex, metrics.mean_nearest_distance,
-            metrics.mean_cluster_size_per_agent,
-            math.sqrt(np.mean(np.sum(spread**2, axis=1))) if len(spread) else math.nan,
-            float(np.hypot(*heading.mean(axis=0))) if len(heading) else math.nan)
+def _mean(curve) -> float:
+    """The mean of a series, or of a distribution (the mean of its quantile curve)."""
+    y = curve.y[np.isfinite(curve.y)]
+    return float(y.mean()) if y.size else math.nan
 
 
 @dataclass(frozen=True)
