@@ -30,8 +30,8 @@ TRUTH = {"agents.n": 20, "agents.init_box": 8.0, "tank.size": TANK, "tank.cells"
 
 
 @pytest.fixture(scope="module")
-def fitted(tmp_path_factory):
-    """Runs the fit once: (exit code, FIT.yaml, REPORT.nc, REPORT.png, stdout)."""
+def recording(tmp_path_factory):
+    """The simulated recording as the files a user has: tracks.csv, cal.yaml, base.yaml."""
     tmp = tmp_path_factory.mktemp("fit")
     cfg = load_config(overrides={**TRUTH, "run.dt": frame_step(FPS)})
     tracks = simulate_tracks(cfg, FPS, 300.0, seed=3)
@@ -44,11 +44,21 @@ def fitted(tmp_path_factory):
     (tmp / "cal.yaml").write_text(f"type: scale_offset\nscale: 1.0\noffset: [0.0, 0.0]\n"
                                   f"flip_y: false\ntank_size: {TANK - 2 * DX}\n")
     (tmp / "base.yaml").write_text("signaling:\n  eps_phi0: 0.0\n")
-    out, report, png = tmp / "FIT.yaml", tmp / "REPORT.nc", tmp / "REPORT.png"
-    code = main(["fit", str(tmp / "tracks.csv"), "--calibration", str(tmp / "cal.yaml"),
-                 "--fps", str(FPS), "--base", str(tmp / "base.yaml"), "--bootstrap", "8",
-                 "--quality-runs", "2", "--out", str(out), "--report", str(report),
-                 "--png", str(png), "--quiet"])
+    return tmp
+
+
+def fit_arguments(tmp) -> list[str]:
+    return ["fit", str(tmp / "tracks.csv"), "--calibration", str(tmp / "cal.yaml"),
+            "--fps", str(FPS), "--base", str(tmp / "base.yaml"), "--bootstrap", "8",
+            "--quiet"]
+
+
+@pytest.fixture(scope="module")
+def fitted(recording):
+    """Runs the fit once: (exit code, FIT.yaml, REPORT.nc, REPORT.png)."""
+    out, report, png = (recording / name for name in ("FIT.yaml", "REPORT.nc", "REPORT.png"))
+    code = main([*fit_arguments(recording), "--quality-runs", "2", "--out", str(out),
+                 "--report", str(report), "--png", str(png)])
     return code, out, report, png
 
 
@@ -117,3 +127,30 @@ def test_the_fit_reduces_every_distance_it_targets(fitted):
         for name in targeted:
             assert float(d.sel(config="fitted", statistic=name)) < float(
                 d.sel(config="base", statistic=name)), name
+
+
+def test_the_collective_fit_runs_from_the_command_line(recording):
+    """--collective with --infer: the posterior goes into FIT.yaml's values and comments and
+    into the report (a tiny population: the recovery itself is test_collective_fit's)."""
+    out, report = recording / "collective.yaml", recording / "collective.nc"
+    code = main([*fit_arguments(recording), "--collective", "--infer", "s_phi1=100:800",
+                 "--population", "12", "--generations", "1", "--quality-runs", "0",
+                 "--out", str(out), "--report", str(report)])
+    assert code == 0
+    text = out.read_text()
+    assert ("collective: ABC-SMC (pyabc) of signaling.eps_phi0, signaling.s_phi2, "
+            "signaling.s_phi1: ") in text
+    with xr.open_dataset(report, group="collective") as c:
+        assert list(c["parameter"].values) == ["signaling.eps_phi0", "signaling.s_phi2",
+                                               "signaling.s_phi1"]
+        assert c.attrs["total_simulations"] >= 12
+        median = float(c["posterior_median"].sel(parameter="signaling.s_phi1"))
+    with xr.open_dataset(report) as ds:
+        row = ds.sel(estimate="s_phi1")
+        assert float(row["confidence"]) == 0.9
+        lines = text.splitlines()
+        s_phi1 = next(line for line in lines if line.strip().startswith("s_phi1:"))
+        if int(row["identified"]):
+            assert load_config(out).signaling.s_phi1 == pytest.approx(median)
+        else:
+            assert "not identified" in s_phi1 and load_config(out).signaling.s_phi1 == 400.0

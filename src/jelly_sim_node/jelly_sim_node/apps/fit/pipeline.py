@@ -22,7 +22,6 @@ from jelly_sim_node.apps.fit.estimates import (
     ParameterEstimate,
     config_updates,
     estimate,
-    not_identified,
 )
 from jelly_sim_node.apps.fit.kinematics_fit import KinematicsFit, fit_kinematics
 from jelly_sim_node.apps.fit.tank import FitError, TwinTank, animals_per_frame, twin_tank
@@ -159,9 +158,11 @@ def collective_rows(collective, fitted: Config) -> list[ParameterEstimate]:
         method = (f"{METHOD}; {collective.total_simulations} simulations, "
                   f"{collective.generations} generations")
         if share > MAX_POSTERIOR_SHARE:
-            rows.append(not_identified(
-                table[key]["doc"], symbol, fitted.get(key), unit, method, key,
-                f"the {INTERVAL:.0%} posterior spans {share:.0%} of the prior {lo:g}..{hi:g}"))
+            rows.append(estimate(
+                table[key]["doc"], symbol, fitted.get(key), None, unit, method, key,
+                identified=False, confidence=INTERVAL,
+                reason=f"the {INTERVAL:.0%} posterior spans {share:.0%} of the prior "
+                       f"{lo:g}..{hi:g}"))
         else:
             rows.append(estimate(table[key]["doc"], symbol, e.median, e.interval, unit,
                                  method, key, confidence=INTERVAL))
