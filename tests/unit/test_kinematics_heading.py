@@ -1,5 +1,7 @@
 """The heading estimator recovers the simulator's swimming speed and heading noise from
-noisy, gappy tracks with id switches; naive finite differences cannot; bad input is named.
+noisy, gappy tracks with id switches, its 95 % intervals hold the truth; the state-space
+model it corrects its bias with moves as the theory says; naive finite differences cannot;
+bad input is named.
 
 Ground truth: the project's simulator in a 30 m grid-1 tank, still water, no tracer coupling
 (eps_phi0 = 0), a few agents far apart (repulsion rarely acts). Wall turning is kept out of
@@ -7,8 +9,8 @@ the data by discarding every frame within ``WALL_MARGIN`` of the tank's edge (th
 acts within about 1.1 m: the ring of solid cells plus the four-nearest-centres rule), and
 contacts by discarding the frames of an agent within ``CONTACT_MARGIN`` of another (one
 repulsive encounter, a sideways jump the heading model does not have, moves the pooled
-fit); the discarded frames are gaps that split segments. Then 1 cm position noise, 5 % of frames
-missing at random and two ids swapped once.
+fit); the discarded frames are gaps that split segments. Then 1 cm position noise, 5 % of
+frames missing at random and two ids swapped (`jelly_sim_node.apps.fit.synthetic`).
 """
 
 from __future__ import annotations
@@ -19,12 +21,14 @@ import numpy as np
 import pytest
 from scipy import special
 
+from jelly_analysis_node.kinematics import state_space
 from jelly_analysis_node.kinematics.heading import HeadingDynamics
 from jelly_analysis_node.kinematics.segments import split_segments
 from jelly_analysis_node.tracking.tracks import QAReport, Tracks
-from jelly_sim_node import Simulation, load_config
-from jelly_sim_node.physics import model
-from jelly_sim_node.simulation import TimeInterval
+from jelly_sim_node import load_config
+from jelly_sim_node.apps.fit.synthetic import tracked, without_walls_and_contacts
+from jelly_sim_node.apps.fit.twin_runs import frame_step
+from jelly_sim_node.apps.fit.twin_runs import simulate_tracks as twin_run
 
 NOISE = 0.01  # m, per axis
 MISSING = 0.05
@@ -37,28 +41,11 @@ def simulate_tracks(*, v0: float, lambda_theta: float, d_theta: float, fps: floa
                     duration: float, n: int = 24, seed: int = 4) -> Tracks:
     cfg = load_config(overrides={
         "agents.n": n, "agents.init_box": 20.0, "tank.size": TANK, "tank.cells": 41,
-        "run.dt": frame_step(fps), "run.seed": seed, "swimming.v0": v0, "noise.lambda_theta": lambda_theta,
+        "run.dt": frame_step(fps), "swimming.v0": v0, "noise.lambda_theta": lambda_theta,
         "noise.d_theta": d_theta, "signaling.eps_phi0": 0.0, "flow.kind": "none"})
-    sim = Simulation(cfg)
-    frames = []
-    sim.add_callback(lambda s: frames.append(s.state[[model.X, model.Y]].T.copy()),
-                     TimeInterval(1.0 / fps), name="record")
-    sim.run_until(duration)
-    true = np.array(frames)  # (n_frames, n, 2)
-    rng = np.random.default_rng(seed)
-    near_wall = ((true < WALL_MARGIN) | (true > TANK - WALL_MARGIN)).any(axis=2)
-    apart = np.linalg.norm(true[:, :, None] - true[:, None], axis=3)
-    apart[:, np.arange(n), np.arange(n)] = np.inf
-    near_other = apart.min(axis=2) < CONTACT_MARGIN
-    pos = true + rng.normal(0.0, NOISE, true.shape)
-    pos[near_wall | near_other | (rng.random(near_wall.shape) < MISSING)] = np.nan
-    swap_ids(pos, pos.shape[0] // 2)
-    return make_tracks(pos, fps)
-
-
-def frame_step(fps: float) -> float:
-    """The largest simulator step of at most 0.01 s (the paper's) that divides 1/fps."""
-    return 1.0 / fps / math.ceil(1.0 / fps / 0.01 - 1e-9)
+    true = without_walls_and_contacts(twin_run(cfg, fps, duration, seed=seed), TANK,
+                                      WALL_MARGIN, CONTACT_MARGIN)
+    return tracked(true, noise=NOISE, missing=MISSING, swaps=2, seed=seed)
 
 
 def make_tracks(pos: np.ndarray, fps: float | None) -> Tracks:
@@ -66,13 +53,6 @@ def make_tracks(pos: np.ndarray, fps: float | None) -> Tracks:
     return Tracks(frames=frames, time=frames / fps if fps else np.full(pos.shape[0], np.nan),
                   ids=np.arange(pos.shape[1]), positions=pos, fps=fps, units="m",
                   format="synthetic", source="synthetic", qa=QAReport("synthetic", "synthetic"))
-
-
-def swap_ids(pos: np.ndarray, frame: int) -> None:
-    """Two ids observed at ``frame`` and the one before swap identities from there on."""
-    seen = np.isfinite(pos[frame - 1:frame + 1, :, 0]).all(axis=0)
-    a, b = np.nonzero(seen)[0][:2]
-    pos[frame:, [a, b]] = pos[frame:, [b, a]]
 
 
 def mean_speed(v0: float) -> float:
@@ -97,26 +77,53 @@ def tracks():
 
 @pytest.fixture(scope="module")
 def fits(tracks):
-    return {name: HeadingDynamics(n_bootstrap=10, per_animal=name == "turning_2_at_10fps")
+    return {name: HeadingDynamics(n_bootstrap=8, n_calibration=6,
+                                  per_animal=name == "turning_2_at_10fps")
             .compute(t).result for name, t in tracks.items()}
 
 
-
 @pytest.mark.parametrize("name", CASES)
-def test_speed_and_persistence_time_are_recovered(fits, name):
+def test_the_intervals_hold_the_truth(fits, name):
     v0, lam, d, _, _ = CASES[name]
     fit = fits[name]
     assert fit.converged and fit.bootstrap_converged == fit.bootstrap_replicates
-    assert fit.position_noise.value == pytest.approx(NOISE, rel=0.05)
-    assert fit.lambda_theta.value == pytest.approx(lam, rel=0.3)
-    assert fit.d_theta.value == pytest.approx(d, rel=0.7)
-    assert fit.persistence_time.low < lam ** 2 / d * 1.25
-    assert fit.persistence_time.high > lam ** 2 / d * 0.75
+    assert fit.calibration_converged == fit.calibration_replicates
+    truths = {"swimming_speed": v0, "mean_speed": mean_speed(v0), "lambda_theta": lam,
+              "d_theta": d, "persistence_time": lam ** 2 / d}
+    for quantity, truth in truths.items():
+        estimate = getattr(fit, quantity)
+        assert estimate.contains(truth), f"{quantity}: {estimate} misses {truth}"
     assert fit.swimming_speed.value == pytest.approx(v0, rel=0.10)
     assert fit.persistence_time.value == pytest.approx(lam ** 2 / d, rel=0.25)
-    # the filter's approximations leave a bias far below the issue's 10 %, but larger than
-    # the bootstrap interval of V0, which holds sampling error alone
-    assert fit.mean_speed.value == pytest.approx(mean_speed(v0), rel=0.005)
+    assert fit.position_noise.value == pytest.approx(NOISE, rel=0.05)
+
+
+def test_the_state_space_simulation_moves_as_the_theory_says():
+    """Noise-free tracks of the model the bias correction simulates: one frame's step is
+    <V> dt, the heading spreads as the OU turning rate's integral, the along-heading random
+    walk spreads the progress as 2 D_a T, and the tracker's noise is white."""
+    speed, lam, d, dt = 0.07, 2.0, 0.05, 0.1
+    segments, frames = 400, 500
+    offsets = np.arange(segments + 1) * frames
+    observed = np.ones(segments * frames, bool)
+    clean = state_space.simulate(observed, offsets, dt, [speed, lam, d, 0.0, 0.0, 0.0], 1)
+    step = np.diff(clean.reshape(segments, frames, 2), axis=1)
+    assert np.hypot(step[..., 0], step[..., 1]).mean() == pytest.approx(speed * dt, rel=1e-3)
+    heading = np.unwrap(np.arctan2(step[..., 1], step[..., 0]), axis=1)
+    for lag in (10, 200):
+        t = lag * dt
+        theory = 2 * d / lam ** 2 * (t - (1 - math.exp(-lam * t)) / lam)
+        spread = np.var(heading[:, lag:] - heading[:, :-lag])
+        assert spread == pytest.approx(theory, rel=0.15)
+    d_along = 1e-4
+    straight = state_space.simulate(observed, offsets, dt, [speed, lam, 1e-12, 0.0, 0.0,
+                                                            d_along], 2)
+    chord = np.linalg.norm(straight.reshape(segments, frames, 2)[:, 100]
+                           - straight.reshape(segments, frames, 2)[:, 0], axis=1)
+    assert np.var(chord) == pytest.approx(2 * d_along * 100 * dt, rel=0.2)
+    noisy = state_space.simulate(observed, offsets, dt, [speed, lam, d, 0.01, 0.0, 0.0], 3)
+    second = np.diff(noisy.reshape(segments, frames, 2), n=2, axis=1)
+    assert np.var(second) == pytest.approx(6 * 0.01 ** 2, rel=0.02)  # white: 1, -2, 1
 
 
 def test_data_used_counts_every_frame_and_the_id_switch(tracks, fits):
@@ -125,7 +132,7 @@ def test_data_used_counts_every_frame_and_the_id_switch(tracks, fits):
         data.observed_frames_in_table)
     assert data.observed_frames_in_table == int(
         np.isfinite(tracks["turning_2_at_40fps"].positions[..., 0]).sum())
-    assert data.splits_at_switches >= 2  # the swap: one step of each of the two ids
+    assert data.splits_at_switches >= 2  # each swap: one step of each of its two ids
     assert data.animals == data.animals_in_table == 24
     assert data.segments > 24  # the wall margin and the swap split tracks
 

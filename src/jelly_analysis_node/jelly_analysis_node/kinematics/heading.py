@@ -1,51 +1,58 @@
 """Swimming speed and heading dynamics of tracked animals by maximum likelihood of a
-state-space model (``HeadingDynamics``), per animal, pooled, with a bootstrap over animals.
+state-space model, corrected for the filter's bias (``HeadingDynamics``), pooled over animals,
+with intervals from a bootstrap over animals.
 
-The model (MODEL.md, "Agents", away from walls and others in still water, no tracer; frames
-near walls and contacts must be cut out first, the repulsion's sideways jumps are not in
-it and a single one pulls lambda_theta up)::
+The model (`state_space`; MODEL.md, "Agents", away from walls and others in still water, no
+tracer; frames near walls and contacts must be cut out first, the repulsion's sideways jumps
+are not in it and a single one pulls lambda_theta up)::
 
-    dx/dt = V e(theta),  dtheta/dt = L,  dL = -lambda L dt + sqrt(2 D_theta) dW
-    observed x_k = x(t_k) + N(0, sigma^2 I)   (the tracker's position noise)
+    dx/dt = (V + a) e(theta),  dtheta/dt = L,  dL = -lambda L dt + sqrt(2 D_theta) dW
+    observed x_k = x(t_k) + N(0, sigma^2 I) + N(0, sigma_a^2) e(theta_k)
 
 Heading persistence: tau_p = lambda^2 / D_theta. The bell pulse makes V = V0 beta(varphi)
-oscillate at 1.2 Hz; this estimator does not resolve it. Its speed is the mean speed <V>,
-and the pulse's displacement about the mean-speed path (along the heading, periodic, near
-a centimetre) enters as extra observation noise along the heading, sigma_a, fitted. A
-random-walk speed state was the alternative; a periodic speed is not a random walk, and
-the along-heading noise leaves the sideways motion, which carries the turning, to the
-heading model. V0 = <V> / (e^-Jv I0(Jv)) with Jv given (default the base config's 1):
-Jv and Omega are not identified here.
+oscillate at 1.2 Hz; this estimator does not resolve it. Its speed is the mean speed <V>;
+the pulse's displacement about the mean-speed path (along the heading, periodic, near a
+centimetre) enters as white noise along the heading, sigma_a, and the speed's fluctuations
+as a random walk of the progress along the heading (diffusion D_a, the speed a's integral):
+without it the progress along the heading would be fixed by <V> alone and the filter's small
+errors there would pull <V> and the turning noise. V0 = <V> / (e^-Jv I0(Jv)) with Jv given
+(default the base config's 1): Jv and Omega are not identified here.
 
 Filter: an extended Kalman filter over (x, y, theta, L) per segment (``segments``), one
-prediction per frame interval dt (several across a bridged gap). The (theta, L) transition
-is the exact one of the OU process and its integral (a joint Gaussian), not an Euler step;
-the position moves by <V> dt along the mean heading of the interval. Each segment starts
-with the position of its first frame and the heading of the chord to the frame
-``init_seconds`` later; the log-likelihood is summed over the frames after that one (a
-likelihood conditional on the segment's start), so no frame informs the start and the sum
-twice. Parameters are fitted in logs with scipy's L-BFGS-B.
+prediction per frame interval dt (several across a bridged gap), with the exact OU transition
+of (theta, L); the log-likelihood is conditional on each segment's start (its first frame's
+position and the heading of the chord to the frame ``init_seconds`` later). Parameters are
+fitted in logs with scipy's L-BFGS-B, in coordinates where the log-likelihood's curvature is
+near one.
 
-Intervals (95 %): a bootstrap over animals (resample animals with replacement, refit the
-pooled likelihood from the pooled estimate), the interval in log space as estimate +- t
-quantile x bootstrap standard deviation (few replicates give a stable spread where their
-percentiles would not).
+Bias correction: at the tracker's noise of a centimetre against a step of millimetres the
+filter's Gaussian approximation biases the maximum (tau_p short, lambda_theta and D_theta
+high, <V> high by a fraction of a per cent: each more than its sampling error), however much
+data there is. So the estimate is calibrated by a parametric bootstrap (indirect inference):
+recordings simulated from the fitted model with the recording's own segments, gaps and frame
+interval (`state_space.simulate`) are refitted, and the estimate is moved by the mean
+difference between the refits and the parameters they were simulated at (in logs; optionally
+repeated at the corrected parameters). The refits' log-likelihoods also test the model: a
+recording far less likely than the model's own (``log_likelihood_excess``) is not described
+by it, and a note says so.
 
-Known limitation: at 1 cm noise and 0.07 m/s the fit is biased by about as much as the
-bootstrap interval of 24 animals over 5 min is wide (tau_p some 10 % short, D_theta high,
-lambda_theta less so), the bias shrinking with the noise; the intervals hold sampling error
-only.
+Intervals (95 %), in log space, estimate +- t quantile x spread: the spread is that of a
+bootstrap over animals (resample animals with replacement, refit the pooled likelihood),
+the sampling error, together with the bias correction's Monte-Carlo error (the refits'
+spread / sqrt(n)), degrees of freedom by Welch-Satterthwaite (few replicates give a stable
+spread where their percentiles would not).
 """
 
 from __future__ import annotations
 
+import copy
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
-import numba as nb
 import numpy as np
 from scipy import optimize, special, stats
 
+from jelly_analysis_node.kinematics import state_space
 from jelly_analysis_node.kinematics.segments import (
     CONFIDENCE,
     DataUsed,
@@ -57,107 +64,15 @@ from jelly_analysis_node.tracking.tracks import Tracks
 
 # fitted in logs, in this order
 _PARAMETERS = ("mean_speed", "persistence_time", "lambda_theta", "position_noise",
-               "along_heading_noise")
+               "along_heading_noise", "speed_diffusion")
 _LOG_BOUNDS_LAMBDA = (math.log(1e-2), math.log(1e2))  # 1/s
 _LOG_BOUNDS_PERSISTENCE = (math.log(0.1), math.log(1e5))  # s
-
-
-@nb.njit(cache=True, fastmath=False)
-def _segment_log_likelihoods(obs, offsets, dt, speed, lambda_theta, d_theta, sigma,
-                             sigma_along, n_init, out):
-    """Log-likelihood of each segment (``out`` (n_segments,)), obs (n_rows, 2) the segments
-    one after another (NaN rows: missing), offsets (n_segments + 1,)."""
-    a = math.exp(-lambda_theta * dt)
-    b = (1.0 - a) / lambda_theta  # theta gained per unit L over dt
-    c = (dt - b) / lambda_theta / dt  # mean-heading lag over dt per unit L
-    q_ll = d_theta / lambda_theta * (1.0 - a * a)
-    q_tl = d_theta / lambda_theta ** 2 * (1.0 - a) ** 2
-    q_tt = 2.0 * d_theta / lambda_theta ** 2 * (
-        dt - 2.0 * (1.0 - a) / lambda_theta + (1.0 - a * a) / (2.0 * lambda_theta))
-    step = speed * dt
-    var_l = d_theta / lambda_theta
-    s2, sa2 = sigma * sigma, sigma_along * sigma_along
-    m = np.empty(4)
-    p = np.empty((4, 4))
-    f = np.eye(4)
-    fp = np.empty((4, 4))  # F P in the prediction, then the gain K in its first columns
-    h0, h1 = np.empty(4), np.empty(4)
-    for s in range(offsets.size - 1):
-        j0, j1 = offsets[s], offsets[s + 1]
-        r = j0 + n_init
-        while r < j1 - 1 and not np.isfinite(obs[r, 0]):
-            r += 1
-        if r >= j1:
-            r = j1 - 1
-        dx, dy = obs[r, 0] - obs[j0, 0], obs[r, 1] - obs[j0, 1]
-        chord = math.hypot(dx, dy)
-        theta0 = math.atan2(dy, dx)
-        var_theta = min(2.0 * (s2 + sa2) / max(chord * chord, 1e-300), 4.0) + (
-            d_theta / lambda_theta ** 2 * (r - j0) * dt)
-        m[0], m[1], m[2], m[3] = obs[j0, 0], obs[j0, 1], theta0, 0.0
-        p[:, :] = 0.0
-        ex, ey = math.cos(theta0), math.sin(theta0)
-        p[0, 0], p[1, 1], p[0, 1] = s2 + sa2 * ex * ex, s2 + sa2 * ey * ey, sa2 * ex * ey
-        p[1, 0] = p[0, 1]
-        p[2, 2], p[3, 3] = var_theta, var_l
-        total = 0.0
-        for j in range(j0 + 1, j1):
-            # predict
-            mid = m[2] + c * m[3]
-            # E cos(mid) = e^(-var/2) cos(mean) for a Gaussian mid: without this factor the
-            # heading's uncertainty shortens the predicted step and biases the speed low
-            shrink = math.exp(-0.5 * (p[2, 2] + 2.0 * c * p[2, 3] + c * c * p[3, 3]))
-            cm, sm = shrink * math.cos(mid), shrink * math.sin(mid)
-            m[0] += step * cm
-            m[1] += step * sm
-            m[2] += b * m[3]
-            m[3] *= a
-            f[0, 2], f[0, 3] = -step * sm, -step * c * sm
-            f[1, 2], f[1, 3] = step * cm, step * c * cm
-            f[2, 3], f[3, 3] = b, a
-            for i in range(4):
-                for k in range(4):
-                    acc = 0.0
-                    for q in range(4):
-                        acc += f[i, q] * p[q, k]
-                    fp[i, k] = acc
-            for i in range(4):
-                for k in range(i, 4):
-                    acc = 0.0
-                    for q in range(4):
-                        acc += fp[i, q] * f[k, q]
-                    p[i, k] = acc
-                    p[k, i] = acc
-            p[2, 2] += q_tt
-            p[2, 3] += q_tl
-            p[3, 2] += q_tl
-            p[3, 3] += q_ll
-            if not np.isfinite(obs[j, 0]):
-                continue
-            # update with the observed position
-            ex, ey = math.cos(m[2]), math.sin(m[2])
-            s00 = p[0, 0] + s2 + sa2 * ex * ex
-            s11 = p[1, 1] + s2 + sa2 * ey * ey
-            s01 = p[0, 1] + sa2 * ex * ey
-            det = s00 * s11 - s01 * s01
-            i00, i11, i01 = s11 / det, s00 / det, -s01 / det
-            v0, v1 = obs[j, 0] - m[0], obs[j, 1] - m[1]
-            if j > r:
-                total += -0.5 * (v0 * (i00 * v0 + i01 * v1) + v1 * (i01 * v0 + i11 * v1)
-                                 + math.log(det)) - math.log(2.0 * math.pi)
-            for i in range(4):  # K = P H^T S^-1, H = [I 0]
-                k0 = p[i, 0] * i00 + p[i, 1] * i01
-                k1 = p[i, 0] * i01 + p[i, 1] * i11
-                fp[i, 0], fp[i, 1] = k0, k1
-            for i in range(4):
-                m[i] += fp[i, 0] * v0 + fp[i, 1] * v1
-            for k in range(4):  # P -= K H P, H P = the first two rows of P
-                h0[k], h1[k] = p[0, k], p[1, k]
-            for i in range(4):
-                for k in range(i, 4):
-                    p[i, k] -= fp[i, 0] * h0[k] + fp[i, 1] * h1[k]
-                    p[k, i] = p[i, k]
-        out[s] = total
+# the replicates' refits: this close to their maximum (in standard errors) is close enough,
+# and a recording the model fits badly must not make each of them cost a full fit
+_REPLICATE_FIT = {"tolerance": 1e-2, "max_iterations": 30}
+# a recording whose log-likelihood per frame falls this far [nats] below that of the fitted
+# model's own simulated recordings is not described by the model (a note says so)
+MISFIT_PER_FRAME = 0.5
 
 
 @dataclass(frozen=True)
@@ -200,6 +115,7 @@ class HeadingFit:
     persistence_time: Estimate  # tau_p = lambda^2 / D_theta [s]
     position_noise: Estimate  # sigma [units]
     along_heading_noise: Estimate  # sigma_a, the bell pulse's displacement [units]
+    speed_diffusion: Estimate  # D_a, the along-heading displacement's diffusion [units^2/s]
     jv: float  # Jv used for V0 (given, not estimated)
     units: str
     data: DataUsed
@@ -210,6 +126,12 @@ class HeadingFit:
     message: str
     bootstrap_replicates: int
     bootstrap_converged: int
+    calibration_replicates: int  # recordings simulated in the bias correction's last round
+    calibration_converged: int
+    uncorrected: dict[str, float]  # the filter's maximum-likelihood values, before correction
+    # log-likelihood per frame over that of recordings simulated from the fit (NaN: none):
+    # near 0 where the model describes the tracks, far below 0 where it does not
+    log_likelihood_excess: float
     not_identified: tuple[str, ...] = ("jv", "omega")  # the pulse: see the pulse estimator
     notes: tuple[str, ...] = field(default_factory=tuple)
 
@@ -217,11 +139,15 @@ class HeadingFit:
         """Flat values (estimate, low, high of each quantity, then the data used)."""
         out: dict[str, float | int | str] = {}
         for name in ("mean_speed", "swimming_speed", "lambda_theta", "d_theta",
-                     "persistence_time", "position_noise", "along_heading_noise"):
+                     "persistence_time", "position_noise", "along_heading_noise",
+                     "speed_diffusion"):
             e = getattr(self, name)
             out[name], out[name + "_low"], out[name + "_high"] = e.value, e.low, e.high
         out.update(jv=self.jv, log_likelihood=self.log_likelihood,
-                   converged=int(self.converged), bootstrap_replicates=self.bootstrap_replicates)
+                   converged=int(self.converged), bootstrap_replicates=self.bootstrap_replicates,
+                   calibration_replicates=self.calibration_replicates,
+                   log_likelihood_excess=self.log_likelihood_excess)
+        out.update({"uncorrected_" + k: v for k, v in self.uncorrected.items()})
         out.update({"data_" + k: v for k, v in self.data.summary().items()})
         return out
 
@@ -237,16 +163,19 @@ class _Likelihood:
         self.frames = np.array([_frames_after_start(s, n_init) for s in segments])
         self._out = np.empty(len(segments))
 
+    def with_positions(self, obs: np.ndarray) -> _Likelihood:
+        """The same segments with other positions (n_rows, 2), e.g. simulated ones."""
+        other = copy.copy(self)
+        other.obs, other._out = obs, np.empty_like(self._out)
+        return other
+
     def per_segment(self, z: np.ndarray) -> np.ndarray:
-        speed, persistence, lam, sigma, sigma_along = np.exp(z)
-        _segment_log_likelihoods(self.obs, self.offsets, self.dt, speed, lam,
-                                 lam * lam / persistence, sigma, sigma_along, self.n_init,
-                                 self._out)
-        return self._out.copy()
+        return state_space.log_likelihoods(self.obs, self.offsets, self.dt,
+                                           model_parameters(z), self.n_init, self._out).copy()
 
     def objective(self, weights: np.ndarray, bounds: np.ndarray):
         """-log-likelihood (weights per segment) at log-parameters z; outside ``bounds``
-        (5, 2) it is the value at the nearest bound plus a steep quadratic."""
+        (6, 2) it is the value at the nearest bound plus a steep quadratic."""
         def minus_log_likelihood(z: np.ndarray) -> float:
             inside = np.clip(z, bounds[:, 0], bounds[:, 1])
             value = -float(weights @ self.per_segment(inside))
@@ -255,13 +184,18 @@ class _Likelihood:
         return minus_log_likelihood
 
     def fit(self, z0: np.ndarray, weights: np.ndarray, bounds: np.ndarray,
-            whitening: np.ndarray) -> tuple[np.ndarray, float, bool, str]:
+            whitening: np.ndarray, tolerance: float = 1e-3, max_iterations: int = 200
+            ) -> tuple[np.ndarray, float, bool, str]:
         """(z, log-likelihood, converged, message) maximised from z0 in the coordinates u of
-        z = z0 + whitening @ u (where the curvature is near one in every direction)."""
+        z = z0 + whitening @ u (where the curvature is near one in every direction, so that
+        u's units are standard errors): it stops when the gradient in u is below
+        ``tolerance`` or a step gains less than tolerance^2 in log-likelihood, or after
+        ``max_iterations``."""
         f = self.objective(weights, bounds)
+        ftol = tolerance ** 2 / max(abs(f(z0)), 1.0)
         res = optimize.minimize(lambda u: f(z0 + whitening @ u), np.zeros(z0.size),
                                 method="L-BFGS-B",
-                                options={"maxiter": 200, "ftol": 1e-13, "gtol": 1e-3,
+                                options={"maxiter": max_iterations, "ftol": ftol, "gtol": tolerance,
                                          "eps": 1e-4})
         return z0 + whitening @ res.x, -float(res.fun), bool(res.success), str(res.message)
 
@@ -290,6 +224,12 @@ class _Likelihood:
         return v / np.sqrt(np.maximum(w, 1.0 / 9.0))
 
 
+def model_parameters(z: np.ndarray) -> np.ndarray:
+    """`state_space.PARAMETERS` from the fitted log-parameters z (`_PARAMETERS`)."""
+    speed, persistence, lam, sigma, sigma_along, speed_diffusion = np.exp(z)
+    return np.array([speed, lam, lam * lam / persistence, sigma, sigma_along, speed_diffusion])
+
+
 def _frames_after_start(segment: Segment, n_init: int) -> int:
     obs = np.isfinite(segment.positions[:, 0])
     r = n_init
@@ -299,19 +239,45 @@ def _frames_after_start(segment: Segment, n_init: int) -> int:
 
 
 def _start_values(segments: list[Segment], dt: float) -> np.ndarray:
-    """Log-parameters to start from: speed from 1 s chords, noise from one-frame steps."""
+    """Log-parameters to start from, by moments: sigma from second differences, <V> and D_a
+    from the median and the spread of 1 s chords (beyond the noise's), tau_p from how the
+    chords' headings decorrelate over 5 s (<cos> = e^(-var/2), var = 2 T / tau_p, less the
+    noise's), robust spreads (MAD) throughout."""
     lag = max(1, round(1.0 / dt))
-    chords, steps = [], []
+    far = 5 * lag
+    second, chords, cosines = [], [], []
     for s in segments:
         p = s.positions
+        second.append(np.diff(p, n=2, axis=0).ravel())
         if p.shape[0] > lag:
-            chords.append(np.hypot(*(p[lag:] - p[:-lag]).T) / (lag * dt))
-        steps.append(np.sum((p[1:] - p[:-1]) ** 2, axis=1))
-    speed = float(np.nanmedian(np.concatenate(chords))) if chords else 0.1
-    msd1 = float(np.nanmean(np.concatenate(steps)))
-    sigma = math.sqrt(max(msd1 - (speed * dt) ** 2, 1e-4 * msd1) / 4.0)
-    speed = max(speed, 1e-3 * sigma / dt)
-    return np.log([speed, 50.0, 1.0, sigma, 0.5 * sigma])
+            chord = p[lag:] - p[:-lag]
+            chords.append(np.hypot(chord[:, 0], chord[:, 1]))
+            heading = np.arctan2(chord[:, 1], chord[:, 0])
+            cosines.append(np.cos(heading[far:] - heading[:-far]))
+    second = _finite(np.concatenate(second))
+    sigma = max(_robust_spread(second) / math.sqrt(6.0), 1e-9)  # var x'' = 6 sigma^2
+    chord = _finite(np.concatenate(chords)) if chords else np.zeros(0)
+    if chord.size == 0:
+        return np.log([sigma / dt, 50.0, 1.0, sigma, 0.5 * sigma, sigma ** 2 / dt])
+    length = float(np.median(chord))
+    speed = max(length, 1e-3 * sigma) / (lag * dt)
+    along = max(_robust_spread(chord) ** 2 - 2.0 * sigma ** 2, 1e-2 * sigma ** 2)
+    cosines = _finite(np.concatenate(cosines))
+    persistence = 10.0 * far * dt
+    if cosines.size:
+        var = -2.0 * math.log(min(max(float(np.mean(cosines)), 0.05), 0.999))
+        var -= 4.0 * sigma ** 2 / max(length, sigma) ** 2  # two chords' heading noise
+        persistence = min(2.0 * far * dt / max(var, 0.01), persistence)
+    return np.log([speed, persistence, 1.0, sigma, 0.5 * sigma, along / (2.0 * lag * dt)])
+
+
+def _finite(x: np.ndarray) -> np.ndarray:
+    return x[np.isfinite(x)]
+
+
+def _robust_spread(x: np.ndarray) -> float:
+    """The standard deviation of x's bulk: 1.4826 x the median absolute deviation."""
+    return float(1.4826 * np.median(np.abs(x - np.median(x))))
 
 
 class HeadingDynamics(Estimator):
@@ -322,66 +288,99 @@ class HeadingDynamics(Estimator):
     - ``jv``: Jv of the bell's speed profile, for V0 = <V> / (e^-Jv I0(Jv)) (default 1.0).
     - ``n_bootstrap``: bootstrap replicates over animals for the intervals (default 20; more
       narrows the uncertainty of the interval itself). 0: no intervals.
-    - ``per_animal``: also fit each animal alone (default True).
+    - ``n_calibration``: recordings simulated from the fitted model per round of the bias
+      correction (default 10). 0: no correction (the filter's own estimates).
+    - ``calibration_rounds``: rounds of the bias correction (default 1; each further one
+      simulates at the corrected parameters, where the bias is nearer the truth's).
+    - ``max_animals``: fit at most this many animals, drawn at random (default 100, None:
+      all); the fit's cost grows with the frames, and a few hundred animals pin the pooled
+      parameters down. The draw is stated in ``result.notes``, ``result.data`` counts it.
+    - ``per_animal``: also fit each animal alone (default True; not bias-corrected).
     - ``min_seconds``: shortest segment used, in observed time (default 3 s; shorter
       segments are counted in ``result.data``, not used).
     - ``max_gap_seconds``: longest gap bridged inside a segment (default 0.5 s).
     - ``init_seconds``: the chord that sets a segment's starting heading (default 1 s).
-    - ``seed``: the bootstrap's random generator."""
+    - ``seed``: the random generator of both bootstraps."""
 
-    def __init__(self, *, jv: float = 1.0, n_bootstrap: int = 20, per_animal: bool = True,
+    def __init__(self, *, jv: float = 1.0, n_bootstrap: int = 20, n_calibration: int = 10,
+                 calibration_rounds: int = 1, max_animals: int | None = 100,
+                 per_animal: bool = True,
                  min_seconds: float = 3.0, max_gap_seconds: float = 0.5,
                  init_seconds: float = 1.0, seed: int = 0) -> None:
         if not (jv >= 0 and math.isfinite(jv)):
             raise ValueError(f"jv must be finite and >= 0, got {jv}")
         if n_bootstrap < 0 or n_bootstrap == 1:
             raise ValueError(f"n_bootstrap must be 0 or >= 2, got {n_bootstrap}")
+        if n_calibration < 0 or n_calibration == 1:
+            raise ValueError(f"n_calibration must be 0 or >= 2, got {n_calibration}")
+        if max_animals is not None and max_animals < 1:
+            raise ValueError(f"max_animals must be None or >= 1, got {max_animals}")
+        if calibration_rounds < 1:
+            raise ValueError(f"calibration_rounds must be >= 1, got {calibration_rounds}")
         if not init_seconds < min_seconds:
             raise ValueError(f"init_seconds ({init_seconds}) must be < min_seconds "
                              f"({min_seconds})")
         self.jv, self.n_bootstrap, self.per_animal = float(jv), int(n_bootstrap), per_animal
+        self.n_calibration, self.calibration_rounds = int(n_calibration), calibration_rounds
+        self.max_animals = max_animals
         self.min_seconds, self.max_gap_seconds = min_seconds, max_gap_seconds
         self.init_seconds, self.seed = init_seconds, seed
 
     def compute(self, tracks: Tracks) -> HeadingDynamics:
         """Fits ``tracks`` (positions in one length unit, a known frame rate). Raises
         ValueError, naming the problem, for tracks without usable segments."""
+        rng = np.random.default_rng(self.seed)
+        notes = []
+        if self.max_animals is not None and tracks.n_ids > self.max_animals:
+            keep = np.sort(rng.choice(tracks.n_ids, self.max_animals, replace=False))
+            notes.append(f"{self.max_animals} of the {tracks.n_ids} animals, drawn at random "
+                         "(max_animals)")
+            tracks = replace(tracks, ids=tracks.ids[keep],
+                            positions=tracks.positions[:, keep])
         segments, data = split_segments(
             tracks, min_observations=max(3, math.ceil(self.min_seconds * tracks.fps))
             if tracks.fps else 3,
             max_gap_frames=int(self.max_gap_seconds * tracks.fps) if tracks.fps else 0)
         dt = 1.0 / float(tracks.fps)
-        n_init = max(1, round(self.init_seconds / dt))
-        like = _Likelihood(segments, dt, n_init)
+        like = _Likelihood(segments, dt, max(1, round(self.init_seconds / dt)))
         z0 = _start_values(segments, dt)
         bounds = np.array([(z0[0] - 7.0, z0[0] + 5.0), _LOG_BOUNDS_PERSISTENCE,
                            _LOG_BOUNDS_LAMBDA, (z0[3] - 7.0, z0[3] + 4.0),
-                           (z0[3] - 9.0, z0[3] + 4.0)])
+                           (z0[3] - 9.0, z0[3] + 4.0), (z0[5] - 12.0, z0[5] + 5.0)])
         z = like.rough_fit(z0, bounds)
         whitening = like.whitening(z, bounds)
         ones = np.ones(len(segments))
         z, log_likelihood, converged, message = like.fit(z, ones, bounds, whitening)
-        notes = []
-        boot = []
-        n_conv = 0
+        boot, n_boot_conv = [], 0
         animals = np.unique(like.animal)
         if self.n_bootstrap and animals.size < 2:
-            notes.append("one animal: no bootstrap interval")
+            notes.append("one animal: the intervals hold the model's own spread (the "
+                         "simulated recordings'), no bootstrap over animals")
         elif self.n_bootstrap:
-            rng = np.random.default_rng(self.seed)
             for _ in range(self.n_bootstrap):
                 draw = rng.choice(animals, animals.size, replace=True)
                 counts = np.bincount(np.searchsorted(animals, draw), minlength=animals.size)
                 weights = counts[np.searchsorted(animals, like.animal)].astype(np.float64)
-                z_b, _, ok, _ = like.fit(z, weights, bounds, whitening)
-                n_conv += ok
+                z_b, _, ok, _ = like.fit(z, weights, bounds, whitening, **_REPLICATE_FIT)
+                n_boot_conv += ok
                 boot.append(z_b)
+        corrected, simulated, n_sim_conv, excess = z, np.empty((0, z.size)), 0, math.nan
+        if self.n_calibration:
+            corrected, simulated, n_sim_conv, own = _calibrate(
+                like, z, bounds, whitening, self.n_calibration, self.calibration_rounds, rng)
+            excess = (log_likelihood - float(np.mean(own))) / float(like.frames.sum())
+            if excess < -MISFIT_PER_FRAME:
+                notes.append(f"the model does not describe these tracks: their log-likelihood "
+                             f"is {-excess:.3g} nats per frame below that of recordings "
+                             "simulated from the fit (turns, stops or speed changes the "
+                             "model lacks); the estimates are its best fit, not the animals'")
         per_animal = (self._per_animal(segments, like, tracks, z, bounds, whitening)
                       if self.per_animal else ())
         self._result = _assemble(
-            z, np.array(boot).reshape(-1, len(_PARAMETERS)), self.jv, tracks.units, data,
-            per_animal, (log_likelihood, converged, message), int(like.frames.sum()), n_conv,
-            tuple(notes))
+            z, corrected, np.array(boot).reshape(-1, z.size), simulated,
+            self.n_bootstrap > 0, self.jv, tracks.units, data, per_animal,
+            (log_likelihood, converged, message), int(like.frames.sum()),
+            (n_boot_conv, n_sim_conv), excess, tuple(notes))
         return self
 
     def _per_animal(self, segments: list[Segment], like: _Likelihood, tracks: Tracks,
@@ -393,7 +392,7 @@ class HeadingDynamics(Estimator):
             share = float(like.frames.sum()) / max(float(mine.frames.sum()), 1.0)
             z_a, log_likelihood, ok, _ = mine.fit(z, np.ones(mine.frames.size), bounds,
                                                   whitening * math.sqrt(share))
-            speed, persistence, lam, sigma, _ = np.exp(z_a)
+            speed, persistence, lam, sigma, _, _ = np.exp(z_a)
             fits.append(AnimalFit(
                 animal=int(tracks.ids[a]), segments=int(mine.frames.size),
                 observed_frames=int(mine.frames.sum()), mean_speed=float(speed),
@@ -403,20 +402,73 @@ class HeadingDynamics(Estimator):
         return tuple(fits)
 
 
-def _assemble(z: np.ndarray, boot: np.ndarray, jv: float, units: str, data: DataUsed,
-              per_animal: tuple[AnimalFit, ...], pooled: tuple[float, bool, str],
-              frames: int, n_conv: int, notes: tuple[str, ...]) -> HeadingFit:
-    # log-parameter rows: speed, tau_p, lambda, sigma, sigma_a; D_theta = 2 log lambda - log tau
-    def derived(v):
-        return np.stack([v[..., 0], v[..., 1], v[..., 2], 2 * v[..., 2] - v[..., 1],
-                         v[..., 3], v[..., 4]], axis=-1)
+def _calibrate(like: _Likelihood, z: np.ndarray, bounds: np.ndarray, whitening: np.ndarray,
+               n: int, rounds: int, rng: np.random.Generator
+               ) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
+    """The bias-corrected log-parameters: z_c such that the filter's estimate from recordings
+    simulated at z_c (the recording's segments, gaps and frame interval) averages z, by the
+    fixed-point iteration z_c <- z_c + z - mean(refits at z_c), from z_c = z; every round
+    reuses the same ``n`` simulation seeds, so that the rounds differ by the parameters and
+    not by the draw. Returns z_c, the last round's refits (n, 6), how many converged and
+    their log-likelihoods (n,)."""
+    seeds = rng.integers(0, 2 ** 31 - 1, size=n)
+    observed = np.isfinite(like.obs[:, 0])
+    ones = np.ones(like.frames.size)
+    target = z.copy()
+    refits = np.tile(z, (n, 1))  # where each refit starts: last round's, moved with target
+    log_likelihoods = np.empty(n)
+    for _ in range(rounds):
+        parameters = model_parameters(target)
+        n_conv = 0
+        for i, seed in enumerate(seeds):
+            simulated = like.with_positions(state_space.simulate(
+                observed, like.offsets, like.dt, parameters, int(seed)))
+            refits[i], log_likelihoods[i], ok, _ = simulated.fit(
+                refits[i], ones, bounds, whitening, **_REPLICATE_FIT)
+            n_conv += ok
+        step = z - refits.mean(axis=0)
+        target = target + step
+        refits += step
+    return target, refits - step, n_conv, log_likelihoods
 
-    point = derived(z)
-    if boot.shape[0] >= 2:
-        spread = derived(boot).std(axis=0, ddof=1)
-        t = stats.t.ppf(0.5 + CONFIDENCE / 2, boot.shape[0] - 1)
-    else:
-        spread, t = np.full(point.shape, np.nan), math.nan
+
+def _derived(v: np.ndarray) -> np.ndarray:
+    """Log-parameter rows (speed, tau_p, lambda, sigma, sigma_a, D_a) -> the reported ones
+    (speed, tau_p, lambda, D_theta, sigma, sigma_a, D_a); D_theta = 2 log lambda - log tau."""
+    return np.stack([v[..., 0], v[..., 1], v[..., 2], 2 * v[..., 2] - v[..., 1],
+                     v[..., 3], v[..., 4], v[..., 5]], axis=-1)
+
+
+def _spread(boot: np.ndarray, simulated: np.ndarray, intervals: bool
+            ) -> tuple[np.ndarray, float]:
+    """The standard deviation of the corrected log-estimates and its t quantile: the animal
+    bootstrap's spread (the estimate's sampling error) plus the bias's Monte-Carlo error
+    (the refits' spread / sqrt(n)), degrees of freedom by Welch-Satterthwaite; without a
+    bootstrap over animals, the refits' own spread stands for the sampling error."""
+    nan = np.full(7, np.nan)
+    if not intervals:
+        return nan, math.nan
+    n_b, n_s = boot.shape[0], simulated.shape[0]
+    var_b = _derived(boot).var(axis=0, ddof=1) if n_b >= 2 else None
+    var_s = _derived(simulated).var(axis=0, ddof=1) if n_s >= 2 else None
+    if var_b is None and var_s is None:
+        return nan, math.nan
+    if var_b is None:
+        var_b, n_b = var_s, n_s
+    terms = [(var_b, n_b - 1)] + ([(var_s / n_s, n_s - 1)] if var_s is not None else [])
+    total = sum(v for v, _ in terms)
+    dof = total ** 2 / sum(v ** 2 / k for v, k in terms)
+    dof = float(np.min(np.where(np.isfinite(dof), dof, n_b - 1)))
+    return np.sqrt(total), float(stats.t.ppf(0.5 + CONFIDENCE / 2, dof))
+
+
+def _assemble(z: np.ndarray, corrected: np.ndarray, boot: np.ndarray, simulated: np.ndarray,
+              intervals: bool, jv: float, units: str, data: DataUsed,
+              per_animal: tuple[AnimalFit, ...], pooled: tuple[float, bool, str],
+              frames: int, converged: tuple[int, int], excess: float,
+              notes: tuple[str, ...]) -> HeadingFit:
+    point, raw = _derived(corrected), _derived(z)
+    spread, t = _spread(boot, simulated, intervals)
 
     def estimate(i: int, factor: float = 1.0) -> Estimate:
         return Estimate(float(factor * math.exp(point[i])),
@@ -424,11 +476,16 @@ def _assemble(z: np.ndarray, boot: np.ndarray, jv: float, units: str, data: Data
                         float(factor * math.exp(point[i] + t * spread[i])))
 
     profile_mean = float(special.i0e(jv))  # e^-Jv I0(Jv): the time mean of beta
+    names = ("mean_speed", "persistence_time", "lambda_theta", "d_theta", "position_noise",
+             "along_heading_noise", "speed_diffusion")
     return HeadingFit(
         mean_speed=estimate(0), swimming_speed=estimate(0, 1.0 / profile_mean),
         lambda_theta=estimate(2), d_theta=estimate(3), persistence_time=estimate(1),
-        position_noise=estimate(4), along_heading_noise=estimate(5), jv=jv, units=units,
+        position_noise=estimate(4), along_heading_noise=estimate(5),
+        speed_diffusion=estimate(6), jv=jv, units=units,
         data=data, per_animal=per_animal, log_likelihood=pooled[0],
         log_likelihood_frames=frames, converged=pooled[1], message=pooled[2],
-        bootstrap_replicates=int(boot.shape[0]),
-        bootstrap_converged=n_conv, notes=notes)
+        bootstrap_replicates=int(boot.shape[0]), bootstrap_converged=converged[0],
+        calibration_replicates=int(simulated.shape[0]), calibration_converged=converged[1],
+        uncorrected={k: float(math.exp(v)) for k, v in zip(names, raw)},
+        log_likelihood_excess=excess, notes=notes)
