@@ -43,9 +43,9 @@ Estimator (:class:`WallTurning`), in two steps:
 
 T grows by 2 / (normal speed) per unit of d*: at 5 cm/s a millimetre of d* is 0.04 s of a
 turn lasting 0.2 to 2 s, so kappa is only as good as d*, and the bootstrap re-estimates
-both. Turns faster than about 4 rad/s barely enter the zone (a 45-degree approach turns
-away within some millimetres at 1 cm noise), few passages go deeper than the guard, and the
-estimate is then short of data rather than of accuracy.
+both. Turns much faster than pi rad/s barely enter the zone (a 45-degree approach turns
+away within millimetres): few passages go deeper than the guard, those that do were partly
+taken there by the noise, and at 10 fps the rate comes out low.
 
 Intervals: 95 %, percentile bootstrap over animals, each replicate refitting d* and then
 kappa at its d*; the interval of d* reaches half a grid step beyond the replicates' grid
