@@ -24,6 +24,7 @@ from jelly_sim_node.apps.fit.twin_runs import frame_step, simulate_tracks
 FPS = 10.0
 TANK, CELLS = 10.0, 14
 DX = TANK / CELLS
+QUALITY_RUNS = 4
 TRUTH = {"agents.n": 20, "agents.init_box": 8.0, "tank.size": TANK, "tank.cells": CELLS,
          "swimming.v0": 0.2, "noise.lambda_theta": 1.0, "noise.d_theta": 0.02,
          "walls.turning_rate": 2.0, "signaling.eps_phi0": 0.0}
@@ -55,9 +56,11 @@ def fit_arguments(tmp) -> list[str]:
 
 @pytest.fixture(scope="module")
 def fitted(recording):
-    """Runs the fit once: (exit code, FIT.yaml, REPORT.nc, REPORT.png)."""
+    """Runs the fit once: (exit code, FIT.yaml, REPORT.nc, REPORT.png). Four quality runs:
+    with two, the wall-distance statistic of 20 agents varies from run to run by about its
+    difference between the fitted and the base config."""
     out, report, png = (recording / name for name in ("FIT.yaml", "REPORT.nc", "REPORT.png"))
-    code = main([*fit_arguments(recording), "--quality-runs", "2", "--out", str(out),
+    code = main([*fit_arguments(recording), "--quality-runs", str(QUALITY_RUNS), "--out", str(out),
                  "--report", str(report), "--png", str(png)])
     return code, out, report, png
 
@@ -113,7 +116,7 @@ def test_the_report_holds_every_estimate_and_the_quality(fitted):
         assert ds.attrs["heading_data_animals"] == 20
         assert "fitted_config" in ds.attrs
     with xr.open_dataset(fitted[2], group="quality") as q:
-        assert "distance_mean" in q and q["distance"].sizes["run"] == 2
+        assert "distance_mean" in q and q["distance"].sizes["run"] == QUALITY_RUNS
     assert fitted[3].stat().st_size > 10_000
 
 

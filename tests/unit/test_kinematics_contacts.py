@@ -1,20 +1,54 @@
 """The bell pulse, the interaction radius and the wall turning recovered from tracks the
-simulator made with known, changed parameters (kinematics.pulse, .contacts, .walls), sampled
-at 10 and 40 fps, with 1 cm position noise, 5 % of the frames missing and a few id switches,
-as a tracker delivers them (tests/synthetic_tracks.py)."""
+simulator made with known, changed parameters (kinematics.pulse, .contacts, .walls): twin
+runs of grid-1 configs (`jelly_sim_node.apps.fit.twin_runs`) sampled at 10 and 40 fps, with
+1 cm position noise, 5 % of the frames missing and three id switches, as a tracker delivers
+them (`jelly_sim_node.apps.fit.synthetic.tracked`)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
-from synthetic_tracks import from_positions, simulated, tracked
 
 from jelly_analysis_node.kinematics.contacts import InteractionRadius
 from jelly_analysis_node.kinematics.pulse import BellPulse, harmonic_ratio, jv_from_ratio
 from jelly_analysis_node.kinematics.walls import WallTurning, wall_distances
 from jelly_analysis_node.statistics import TankGeometry
+from jelly_analysis_node.tracking import QAReport, Tracks
+from jelly_sim_node import load_config
+from jelly_sim_node.apps.fit import synthetic
+from jelly_sim_node.apps.fit.twin_runs import frame_step, simulate_tracks
+
+NOISE = 0.01  # m, per axis
+MISSING = 0.05
+SWAPS = 3
+
+
+def simulated(overrides: dict, fps: float, duration: float, skip: float = 0.0) -> Tracks:
+    """Tracks of the default config (grid 1, still water) with ``overrides``, without tracer
+    coupling (the kinematics are an animal's own), at ``fps`` for ``duration`` s from ``skip``
+    s on, as a tracker delivers them."""
+    cfg = load_config(None, {"run.dt": frame_step(fps), "signaling.eps_phi0": 0.0,
+                             **overrides})
+    truth = simulate_tracks(cfg, fps, duration, seed=3)
+    first = round(skip * fps)
+    truth = dataclasses.replace(truth, frames=truth.frames[first:] - first,
+                                time=truth.time[first:] - truth.time[first],
+                                positions=truth.positions[first:])
+    return tracked(truth)
+
+
+def tracked(truth: Tracks, seed: int = 0) -> Tracks:
+    return synthetic.tracked(truth, noise=NOISE, missing=MISSING, swaps=SWAPS, seed=seed)
+
+
+def from_positions(positions: np.ndarray, fps: float) -> Tracks:
+    frames = np.arange(positions.shape[0])
+    return Tracks(frames=frames, time=frames / fps, ids=np.arange(positions.shape[1]),
+                  positions=positions, fps=fps, units="m", format="synthetic",
+                  source="synthetic", qa=QAReport("synthetic", "synthetic"))
 
 
 def inside(interval: tuple[float, float], truth: float) -> bool:
@@ -32,7 +66,7 @@ def constant_speed_tracks(fps: float, seed: int) -> np.ndarray:
     return 5.0 + np.cumsum(step, axis=0)
 
 
-def fish(fps: float, seed: int, offset: float = 0.0):
+def fish(fps: float, seed: int, offset: float = 0.0) -> Tracks:
     return tracked(from_positions(constant_speed_tracks(fps, seed) + offset, fps), seed=seed)
 
 
@@ -44,9 +78,9 @@ PULSES = {"paper_40fps": (40, 7.54, 1.0), "paper_10fps": (10, 7.54, 1.0),
           "changed_40fps": (40, 5.0, 1.5), "changed_10fps": (10, 5.0, 1.5)}
 
 
-def pulse_tracks(fps: float, omega: float, jv: float):
-    return tracked(simulated({"agents.n": 20, "agents.init_box": 20.0, "bell.omega": omega,
-                              "swimming.jv": jv}, fps, 60.0), seed=1)
+def pulse_tracks(fps: float, omega: float, jv: float) -> Tracks:
+    return simulated({"agents.n": 20, "agents.init_box": 20.0, "bell.omega": omega,
+                      "swimming.jv": jv}, fps, 60.0)
 
 
 def test_harmonic_ratio_inverts():
@@ -111,7 +145,7 @@ def crowd(request):
     radius, fps = request.param
     cfg = {"agents.n": 300, "agents.init_box": 8.0, "tank.size": 10.0, "tank.cells": 20,
            "repulsion.interaction_radius": radius}
-    return radius, tracked(simulated(cfg, fps, 60.0, skip=20.0))
+    return radius, simulated(cfg, fps, 60.0, skip=20.0)
 
 
 def test_interaction_radius_is_recovered(crowd):
@@ -144,7 +178,7 @@ def walled(request):
     fps, cells, rate = WALLS[request.param]
     cfg = {"agents.n": 100, "agents.init_box": 6.0, "tank.size": 8.0, "tank.cells": cells,
            "walls.turning_rate": rate}
-    return TankGeometry.walled(8.0, cells), rate, tracked(simulated(cfg, fps, 300.0))
+    return TankGeometry.walled(8.0, cells), rate, simulated(cfg, fps, 300.0)
 
 
 def test_wall_distance_is_to_the_nearest_solid_face():

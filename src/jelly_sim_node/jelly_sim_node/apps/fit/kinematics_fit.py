@@ -163,8 +163,10 @@ def _contact_row(c: ContactEstimate, base: Config) -> ParameterEstimate:
 
 
 def _wall_rows(w: WallTurningEstimate, base: Config) -> list[ParameterEstimate]:
-    onset_method = "step model of the turning rate against the wall distance"
-    rate_method = "passages through the turning zone (tan(|psi|/2) ~ e^(kappa t))"
+    onset_method = ("the turning rate against the share of its window closer than d* "
+                    "to a wall")
+    rate_method = ("passages through the turning zone (tan(psi_in/2) tan(chi_out/2) = "
+                   "e^(-kappa T))")
     if not w.identified:
         return [not_identified("wall-turning onset distance", "d*",
                                base.tank.size / base.tank.cells / 2, "m", onset_method,
