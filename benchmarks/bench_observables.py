@@ -15,12 +15,12 @@ from __future__ import annotations
 import json
 import os
 import sys
-import time
 from pathlib import Path
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np
+from timing import sample_seconds
 
 from jelly_analysis_node.observables import COLLECTIVE, Observables
 from jelly_analysis_node.statistics import TankGeometry
@@ -40,12 +40,7 @@ FPS = 10.0
 
 
 def _time_s(fn, repeats: int) -> dict[str, float]:
-    fn()  # warm up (numba compiles or loads its cache)
-    samples = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        samples.append(time.perf_counter() - start)
+    samples = sample_seconds(fn, repeats)
     return {"median_s": round(float(np.median(samples)), 5),
             "min_s": round(float(np.min(samples)), 5)}
 

@@ -17,12 +17,12 @@ from __future__ import annotations
 import json
 import os
 import platform
-import time
 from pathlib import Path
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np
+from timing import sample_seconds
 
 from jelly_analysis_node.statistics import (
     SwarmStatistics,
@@ -50,13 +50,7 @@ def _frames() -> dict[str, tuple[np.ndarray, TankGeometry]]:
 
 
 def _time_ms(fn, repeats: int) -> dict[str, float]:
-    fn()  # warm up (numba compiles or loads its cache)
-    samples = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        samples.append(time.perf_counter() - start)
-    samples = np.array(samples) * 1e3
+    samples = sample_seconds(fn, repeats) * 1e3
     return {"median_ms": round(float(np.median(samples)), 4),
             "min_ms": round(float(samples.min()), 4)}
 

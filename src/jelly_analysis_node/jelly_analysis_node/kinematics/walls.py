@@ -233,8 +233,9 @@ class WallTurning(Estimator):
                       f"one wall (need {MIN_PASSAGES})")
         elif not lo_rate > 0:
             reason = "no turning away from walls: the turning rate's interval reaches 0"
-        elif best in (0, grid.size - 1):
-            reason = "the onset distance lies at the edge of its search"
+        elif best in (0, grid.size - 1) or first >= coarse[-1]:
+            reason = (f"the onset distance lies at the edge of its search (up to "
+                      f"{self.max_distance:g} m): the animals turn as much far from walls")
         identified = not reason
         self._result = WallTurningEstimate(
             onset_distance=onset if identified else math.nan,
