@@ -33,6 +33,9 @@ CONTACT_MARGIN = 3.0
 #: Free swimming: farther from the walls than the onset distance plus this many seconds of
 #: swimming (the heading window of the wall estimate).
 WALL_MARGIN_SECONDS = 1.0
+#: Longest gap the heading fit bridges, in frames: across longer ones trackers swap ids
+#: without a jump the switch test can see (a jump over a long gap looks like swimming).
+MAX_GAP_FRAMES = 2
 #: Fewer free points than this fraction: the heading fit takes every point (and says so).
 MIN_FREE_FRACTION = 0.1
 
@@ -108,9 +111,9 @@ def fit_kinematics(tracks: Tracks, inner_size: float, base: Config, *, seed: int
                      "include the animals' interactions")
         free, free_fraction = tracks, 1.0
     log(f"speed and heading dynamics ({free_fraction:.0%} of the points) ...")
-    heading = HeadingDynamics(jv=jv, n_bootstrap=n_bootstrap, per_animal=False,
-                              seed=seed).compute(free).result
-    rows = (_heading_rows(heading, pulse, base) + _pulse_rows(pulse, base)
+    heading = HeadingDynamics(jv=jv, n_bootstrap=n_bootstrap, per_animal=False, seed=seed,
+                              max_gap_seconds=MAX_GAP_FRAMES / tracks.fps).compute(free).result
+    rows = (_heading_rows(heading, pulse, base, tracks.fps) + _pulse_rows(pulse, base)
             + [_contact_row(contacts, base)] + _wall_rows(walls, base))
     return KinematicsFit(walls, contacts, pulse, heading, free_fraction, rows, notes)
 
@@ -119,22 +122,42 @@ def _interval(e) -> tuple[float, float]:
     return (e.low, e.high)
 
 
-def _heading_rows(h: HeadingFit, pulse: PulseEstimate, base: Config) -> list[ParameterEstimate]:
+def _heading_rows(h: HeadingFit, pulse: PulseEstimate, base: Config,
+                  fps: float) -> list[ParameterEstimate]:
     method = "state-space likelihood (Kalman filter), bootstrap over animals"
     jv_source = "fitted" if pulse.jv_identified else "the base config's"
-    return [
+    rows = [
         estimate("swimming speed", "V0", h.swimming_speed.value, _interval(h.swimming_speed),
                  "m/s", f"{method}; V0 = <V> / (e^-Jv I0(Jv)), Jv {jv_source}",
                  "swimming.v0"),
         estimate("mean speed", "<V>", h.mean_speed.value, _interval(h.mean_speed), "m/s",
                  method, None),
-        estimate("turning-rate damping", "lambda_theta", h.lambda_theta.value,
-                 _interval(h.lambda_theta), "1/s", method, "noise.lambda_theta"),
-        estimate("turning-rate noise", "D_theta", h.d_theta.value, _interval(h.d_theta),
-                 "rad^2/s^3", method, "noise.d_theta"),
-        estimate("heading persistence time", "tau_p", h.persistence_time.value,
-                 _interval(h.persistence_time), "s", f"{method}; tau_p = lambda^2 / D_theta",
-                 None),
+    ]
+    tau = h.persistence_time
+    if h.lambda_theta.value > fps / 2:
+        # the turning rate decorrelates within two frames: only tau_p = lambda^2 / D_theta
+        # is seen; the base's lambda_theta is kept and D_theta keeps the fitted tau_p
+        lam = base.noise.lambda_theta
+        rows += [
+            not_identified("turning-rate damping", "lambda_theta", lam, "1/s", method,
+                           "noise.lambda_theta",
+                           f"{h.lambda_theta.value:.3g} 1/s, faster than the frame rate "
+                           f"resolves (> fps/2 = {fps / 2:g} 1/s)"),
+            estimate("turning-rate noise", "D_theta", lam ** 2 / tau.value,
+                     (lam ** 2 / tau.high, lam ** 2 / tau.low), "rad^2/s^3",
+                     f"{method}; D_theta = lambda_theta^2 / tau_p with the base's "
+                     "lambda_theta", "noise.d_theta"),
+        ]
+    else:
+        rows += [
+            estimate("turning-rate damping", "lambda_theta", h.lambda_theta.value,
+                     _interval(h.lambda_theta), "1/s", method, "noise.lambda_theta"),
+            estimate("turning-rate noise", "D_theta", h.d_theta.value, _interval(h.d_theta),
+                     "rad^2/s^3", method, "noise.d_theta"),
+        ]
+    return rows + [
+        estimate("heading persistence time", "tau_p", tau.value, _interval(tau), "s",
+                 f"{method}; tau_p = lambda^2 / D_theta", None),
         estimate("tracker position noise", "sigma", h.position_noise.value,
                  _interval(h.position_noise), "m", method, None),
     ]
