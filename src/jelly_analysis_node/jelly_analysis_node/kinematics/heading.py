@@ -178,7 +178,8 @@ class _Likelihood:
         (6, 2) it is the value at the nearest bound plus a steep quadratic."""
         def minus_log_likelihood(z: np.ndarray) -> float:
             inside = np.clip(z, bounds[:, 0], bounds[:, 1])
-            value = -float(weights @ self.per_segment(inside))
+            used = weights > 0  # a segment left out must not count, even if impossible
+            value = -float(weights[used] @ self.per_segment(inside)[used])
             value += 1e3 * float(weights @ self.frames) * float(np.sum((z - inside) ** 2))
             return value if math.isfinite(value) else 1e300
         return minus_log_likelihood
