@@ -244,7 +244,10 @@ def main(argv=None) -> int:
         results[name] = fn()
         if name != "core":
             print(json.dumps(results[name], indent=1)[:4000])
-    Path(args.out).write_text(json.dumps(results, indent=2) + "\n")
+    out = Path(args.out)
+    if args.only and out.exists():  # the other sections keep their last figures
+        results = {**json.loads(out.read_text()), **results}
+    out.write_text(json.dumps(results, indent=2) + "\n")
     print(f"wrote {args.out}")
     return 0
 
