@@ -23,7 +23,7 @@ pytestmark = pytest.mark.skipif(not SHARED_TRACKING.is_dir(),
 
 def fit(tmp_path, source, *options) -> tuple[int, xr.Dataset]:
     out, report = tmp_path / "fit.yaml", tmp_path / "fit.nc"
-    code = main(["fit", str(source), *options, "--bootstrap", "4", "--quality-runs", "0",
+    code = main(["fit", str(source), *map(str, options), "--bootstrap", "4", "--quality-runs", "0",
                  "--out", str(out), "--report", str(report), "--quiet"])
     return code, xr.load_dataset(report) if report.exists() else None
 
