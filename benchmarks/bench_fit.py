@@ -2,14 +2,16 @@
 synthetic data sets, the 95 % intervals of V0 and tau_p contain the truth in at least 85 % of
 them; recorded in benchmarks/results.json with the cost of a fit").
 
-Replicates: the simulator with different seeds, a grid-1-like 30 m tank, 24 agents far apart
+Replicates: the simulator with different seeds (100, 101, ...: not those the method was
+developed on), a grid-1-like 30 m tank, 24 agents far apart
 (no tracer coupling, still water), V0 = 0.15 m/s, lambda_theta = 2 1/s, D_theta = 0.05
 rad^2/s^3 (tau_p = 80 s), 300 s at 10 fps and 200 s at 40 fps; the frames near walls and
 other agents cut out (the heading model has neither), then 1 cm position noise, 5 % of the
 frames missing and two id swaps. Each is fitted by `HeadingDynamics` with its defaults. Per
 frame rate: the fraction of the 95 % intervals that hold the truth (V0, tau_p, lambda_theta,
 D_theta), the median relative error of the estimates (signed: the bias, and absolute) and of
-the filter's uncorrected ones, and the seconds per fit (one core).
+the filter's uncorrected ones, the intervals' median relative half width, the log-likelihood
+excess (the model's goodness of fit) and the seconds per fit (one core).
 
 Then the cost of a real fit: the whole-swarm TRex recording (~900 fish per frame, 2000
 frames at 40 fps), a random subset of animals (``HeadingDynamics.max_animals``), if the
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import time
 from pathlib import Path
@@ -46,6 +49,7 @@ TREX_CALIBRATION = HERE.parent / "config" / "calibration_trex_demo.yaml"
 V0, LAMBDA_THETA, D_THETA = 0.15, 2.0, 0.05
 TANK = 30.0
 DURATION = {10.0: 300.0, 40.0: 200.0}  # s
+FIRST_SEED = 100
 
 
 def recording(fps: float, seed: int):
@@ -66,17 +70,20 @@ def coverage(fps: float, replicates: int) -> dict:
     held = {k: [] for k in truth}
     error = {k: [] for k in truth}
     raw_error = {k: [] for k in truth}
-    seconds, frames = [], []
-    for seed in range(replicates):
+    width = {k: [] for k in truth}
+    seconds, frames, excess = [], [], []
+    for seed in range(FIRST_SEED, FIRST_SEED + replicates):
         tracks = recording(fps, seed)
         start = time.perf_counter()
         fit = HeadingDynamics(per_animal=False, seed=seed).compute(tracks).result
         seconds.append(time.perf_counter() - start)
         frames.append(fit.data.observed_frames)
+        excess.append(fit.log_likelihood_excess)
         for k, x in truth.items():
             e = getattr(fit, k)
             held[k].append(e.contains(x))
-            error[k].append(e.value / x - 1.0)
+            error[k].append(e.value / x - 1.0)  # NaN where not identified
+            width[k].append(math.sqrt(e.high / e.low) - 1.0)  # relative half width
             raw = fit.uncorrected[raw_names.get(k, k)]
             if k == "swimming_speed":
                 raw /= float(special.i0e(fit.jv))
@@ -88,11 +95,16 @@ def coverage(fps: float, replicates: int) -> dict:
         "replicates": replicates, "duration_s": DURATION[fps], "animals": 24,
         "observed_frames_per_fit": int(np.median(frames)),
         "coverage_95": {k: round(float(np.mean(v)), 3) for k, v in held.items()},
-        "median_relative_error": {k: round(float(np.median(v)), 4) for k, v in error.items()},
-        "median_abs_relative_error": {k: round(float(np.median(np.abs(v))), 4)
+        "median_relative_error": {k: round(float(np.nanmedian(v)), 4)
+                                  for k, v in error.items()},
+        "median_abs_relative_error": {k: round(float(np.nanmedian(np.abs(v))), 4)
                                       for k, v in error.items()},
         "uncorrected_median_relative_error": {k: round(float(np.median(v)), 4)
                                               for k, v in raw_error.items()},
+        "median_interval_half_width": {k: round(float(np.nanmedian(v)), 4)
+                                       for k, v in width.items()},
+        "not_identified": {k: int(np.sum(np.isnan(v))) for k, v in width.items()},
+        "median_log_likelihood_excess_per_frame": round(float(np.median(excess)), 4),
         "seconds_per_fit": round(float(np.median(seconds)), 1),
         "seconds_per_fit_max": round(float(np.max(seconds)), 1),
     }
@@ -107,15 +119,20 @@ def whole_swarm(path: Path = TREX) -> dict:
     fit = HeadingDynamics(per_animal=False).compute(tracks).result
     wall = time.perf_counter() - start
     return {"seconds_per_fit": round(wall, 1), "animals_in_recording": tracks.n_ids,
+            "log_likelihood_excess_per_frame": _rounded(fit.log_likelihood_excess, 3),
+            "converged": fit.converged,
             "animals_used": fit.data.animals, "observed_frames": fit.data.observed_frames,
-            "segments": fit.data.segments,
-            "swimming_speed_m_s": [round(fit.swimming_speed.value, 4),
-                                   round(fit.swimming_speed.low, 4),
-                                   round(fit.swimming_speed.high, 4)],
-            "persistence_time_s": [round(fit.persistence_time.value, 2),
-                                   round(fit.persistence_time.low, 2),
-                                   round(fit.persistence_time.high, 2)],
+            "segments": fit.data.segments, "not_identified": list(fit.not_identified),
+            "swimming_speed_m_s": [_rounded(x, 4) for x in (
+                fit.swimming_speed.value, fit.swimming_speed.low, fit.swimming_speed.high)],
+            "persistence_time_s": [_rounded(x, 2) for x in (
+                fit.persistence_time.value, fit.persistence_time.low,
+                fit.persistence_time.high)],
             "notes": list(fit.notes)}
+
+
+def _rounded(x: float, digits: int) -> float | None:
+    return round(x, digits) if math.isfinite(x) else None  # JSON has no NaN
 
 
 def run(replicates: int = 20, rates: tuple[float, ...] = (10.0, 40.0),

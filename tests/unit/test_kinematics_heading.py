@@ -146,6 +146,26 @@ def test_per_animal_fits_scatter_about_the_pooled_one(fits):
     assert sum(a.observed_frames for a in fit.per_animal) == fit.log_likelihood_frames
 
 
+def test_one_animal_gets_the_models_own_spread_and_a_subset_is_stated(tracks):
+    v0, lam, d, _, _ = CASES["slow_turning_at_10fps"]
+    full = tracks["slow_turning_at_10fps"]
+    one = HeadingDynamics(n_bootstrap=4, n_calibration=4, per_animal=False, max_animals=1,
+                          seed=2).compute(full).result
+    assert one.data.animals == one.data.animals_in_table == 1
+    assert any("1 of the 24 animals" in note for note in one.notes)
+    assert any("one animal" in note for note in one.notes)
+    assert one.bootstrap_replicates == 0 and one.calibration_replicates == 4
+    assert one.persistence_time.contains(lam ** 2 / d)
+    assert one.swimming_speed.contains(v0)
+
+
+@pytest.mark.parametrize("setting", [{"n_calibration": 1}, {"calibration_rounds": 0},
+                                     {"max_animals": 0}, {"n_bootstrap": -1}])
+def test_bad_settings_are_named(setting):
+    with pytest.raises(ValueError, match=next(iter(setting))):
+        HeadingDynamics(**setting)
+
+
 def test_naive_finite_differences_are_dominated_by_noise_at_40fps(tracks, fits):
     v0, lam, d, fps, _ = CASES["turning_2_at_40fps"]
     pos = tracks["turning_2_at_40fps"].positions

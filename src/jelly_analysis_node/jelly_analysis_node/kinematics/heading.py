@@ -33,14 +33,16 @@ recordings simulated from the fitted model with the recording's own segments, ga
 interval (`state_space.simulate`) are refitted, and the estimate is moved by the mean
 difference between the refits and the parameters they were simulated at (in logs; optionally
 repeated at the corrected parameters). The refits' log-likelihoods also test the model: a
-recording far less likely than the model's own (``log_likelihood_excess``) is not described
-by it, and a note says so.
+recording far less likely than the model's own (``log_likelihood_excess`` below
+-MISFIT_PER_FRAME) is not described by it, and nothing is identified (the fit stays in
+``uncorrected``); nor are lambda_theta and D_theta when the fit ends at a bound of
+lambda_theta's range (a turning rate faster than the tracks resolve).
 
-Intervals (95 %), in log space, estimate +- t quantile x spread: the spread is that of a
-bootstrap over animals (resample animals with replacement, refit the pooled likelihood),
-the sampling error, together with the bias correction's Monte-Carlo error (the refits'
-spread / sqrt(n)), degrees of freedom by Welch-Satterthwaite (few replicates give a stable
-spread where their percentiles would not).
+Intervals (95 %), in log space, estimate +- t quantile x spread (few replicates give a
+stable spread where their percentiles would not): the spread of a bootstrap over animals
+(resample animals with replacement, refit the pooled likelihood) and that of the simulated
+recordings' refits added, with the bias correction's Monte-Carlo error (see `_spread`: the
+sum is an empirical calibration, as neither alone holds the truth often enough).
 """
 
 from __future__ import annotations
@@ -71,8 +73,11 @@ _LOG_BOUNDS_PERSISTENCE = (math.log(0.1), math.log(1e5))  # s
 # and a recording the model fits badly must not make each of them cost a full fit
 _REPLICATE_FIT = {"tolerance": 1e-2, "max_iterations": 30}
 # a recording whose log-likelihood per frame falls this far [nats] below that of the fitted
-# model's own simulated recordings is not described by the model (a note says so)
-MISFIT_PER_FRAME = 0.5
+# model's own simulated recordings is not described by the model: nothing is identified
+MISFIT_PER_FRAME = 0.1
+# the reported quantities, in the order of `_derived`
+_REPORTED = ("mean_speed", "persistence_time", "lambda_theta", "d_theta", "position_noise",
+             "along_heading_noise", "speed_diffusion")
 
 
 @dataclass(frozen=True)
@@ -132,7 +137,8 @@ class HeadingFit:
     # log-likelihood per frame over that of recordings simulated from the fit (NaN: none):
     # near 0 where the model describes the tracks, far below 0 where it does not
     log_likelihood_excess: float
-    not_identified: tuple[str, ...] = ("jv", "omega")  # the pulse: see the pulse estimator
+    # the pulse (see the pulse estimator), and any heading quantity the tracks do not resolve
+    not_identified: tuple[str, ...] = ("jv", "omega")
     notes: tuple[str, ...] = field(default_factory=tuple)
 
     def summary(self) -> dict[str, float | int | str]:
@@ -351,12 +357,28 @@ class HeadingDynamics(Estimator):
         whitening = like.whitening(z, bounds)
         ones = np.ones(len(segments))
         z, log_likelihood, converged, message = like.fit(z, ones, bounds, whitening)
+        unresolved = _unresolved(z, bounds)
+        if unresolved:
+            notes.append(f"{' and '.join(unresolved)} not identified: the likelihood rises to "
+                         "the end of the range searched (a turning rate that decorrelates "
+                         "faster, or a heading that keeps longer, than the tracks resolve)")
+        corrected, simulated, n_sim_conv, excess = z, np.empty((0, z.size)), 0, math.nan
+        if self.n_calibration:
+            corrected, simulated, n_sim_conv, own = _calibrate(
+                like, z, bounds, whitening, self.n_calibration, self.calibration_rounds, rng)
+            excess = (log_likelihood - float(np.mean(own))) / float(like.frames.sum())
+        if excess < -MISFIT_PER_FRAME:
+            unresolved = _REPORTED
+            notes.append(f"not identified: the model does not describe these tracks, their "
+                         f"log-likelihood is {-excess:.3g} nats per frame below that of "
+                         "recordings simulated from its fit (turns, stops or speed changes "
+                         "it lacks); its fit is in `uncorrected`")
         boot, n_boot_conv = [], 0
         animals = np.unique(like.animal)
         if self.n_bootstrap and animals.size < 2:
-            notes.append("one animal: the intervals hold the model's own spread (the "
-                         "simulated recordings'), no bootstrap over animals")
-        elif self.n_bootstrap:
+            notes.append("one animal: no bootstrap over animals, the simulated recordings' "
+                         "spread stands in for it")
+        elif self.n_bootstrap and unresolved != _REPORTED:
             for _ in range(self.n_bootstrap):
                 draw = rng.choice(animals, animals.size, replace=True)
                 counts = np.bincount(np.searchsorted(animals, draw), minlength=animals.size)
@@ -364,23 +386,13 @@ class HeadingDynamics(Estimator):
                 z_b, _, ok, _ = like.fit(z, weights, bounds, whitening, **_REPLICATE_FIT)
                 n_boot_conv += ok
                 boot.append(z_b)
-        corrected, simulated, n_sim_conv, excess = z, np.empty((0, z.size)), 0, math.nan
-        if self.n_calibration:
-            corrected, simulated, n_sim_conv, own = _calibrate(
-                like, z, bounds, whitening, self.n_calibration, self.calibration_rounds, rng)
-            excess = (log_likelihood - float(np.mean(own))) / float(like.frames.sum())
-            if excess < -MISFIT_PER_FRAME:
-                notes.append(f"the model does not describe these tracks: their log-likelihood "
-                             f"is {-excess:.3g} nats per frame below that of recordings "
-                             "simulated from the fit (turns, stops or speed changes the "
-                             "model lacks); the estimates are its best fit, not the animals'")
         per_animal = (self._per_animal(segments, like, tracks, z, bounds, whitening)
                       if self.per_animal else ())
         self._result = _assemble(
             z, corrected, np.array(boot).reshape(-1, z.size), simulated,
             self.n_bootstrap > 0, self.jv, tracks.units, data, per_animal,
             (log_likelihood, converged, message), int(like.frames.sum()),
-            (n_boot_conv, n_sim_conv), excess, tuple(notes))
+            (n_boot_conv, n_sim_conv), excess, unresolved, tuple(notes))
         return self
 
     def _per_animal(self, segments: list[Segment], like: _Likelihood, tracks: Tracks,
@@ -432,6 +444,19 @@ def _calibrate(like: _Likelihood, z: np.ndarray, bounds: np.ndarray, whitening: 
     return target, refits - step, n_conv, log_likelihoods
 
 
+def _unresolved(z: np.ndarray, bounds: np.ndarray, margin: float = 0.05) -> tuple[str, ...]:
+    """The heading quantities whose fit ends at a bound of its range (in logs): lambda_theta
+    there leaves lambda_theta and D_theta unidentified (tau_p, along the likelihood's ridge,
+    stays), tau_p there all three."""
+    def at_bound(i: int) -> bool:
+        return bool(min(z[i] - bounds[i, 0], bounds[i, 1] - z[i]) < margin)
+    if at_bound(1):
+        return ("persistence_time", "lambda_theta", "d_theta")
+    if at_bound(2):
+        return ("lambda_theta", "d_theta")
+    return ()
+
+
 def _derived(v: np.ndarray) -> np.ndarray:
     """Log-parameter rows (speed, tau_p, lambda, sigma, sigma_a, D_a) -> the reported ones
     (speed, tau_p, lambda, D_theta, sigma, sigma_a, D_a); D_theta = 2 log lambda - log tau."""
@@ -441,24 +466,31 @@ def _derived(v: np.ndarray) -> np.ndarray:
 
 def _spread(boot: np.ndarray, simulated: np.ndarray, intervals: bool
             ) -> tuple[np.ndarray, float]:
-    """The standard deviation of the corrected log-estimates and its t quantile: the animal
-    bootstrap's spread (the estimate's sampling error) plus the bias's Monte-Carlo error
-    (the refits' spread / sqrt(n)), degrees of freedom by Welch-Satterthwaite; without a
-    bootstrap over animals, the refits' own spread stands for the sampling error."""
+    """The standard deviation of the corrected log-estimates and its t quantile, degrees of
+    freedom by Welch-Satterthwaite. Three terms: the spread of the bootstrap over animals,
+    that of the refits of the simulated recordings (the model's own sampling error at the
+    recording's layout), and the bias's Monte-Carlo error (the refits' spread / sqrt(n)).
+    The first two estimate much the same sampling error, but across recordings of the full
+    simulator the estimates scatter wider than either says: part of the error is shared by
+    all animals of a recording (fits of two halves of the animals err together), which
+    resampling animals cannot see and the model's own recordings do not have. Their sum, an
+    empirical calibration, is wide enough for it in the coverage benchmark."""
     nan = np.full(7, np.nan)
-    if not intervals:
+    if not intervals or simulated.shape[0] < 2 and boot.shape[0] < 2:
         return nan, math.nan
-    n_b, n_s = boot.shape[0], simulated.shape[0]
-    var_b = _derived(boot).var(axis=0, ddof=1) if n_b >= 2 else None
-    var_s = _derived(simulated).var(axis=0, ddof=1) if n_s >= 2 else None
-    if var_b is None and var_s is None:
-        return nan, math.nan
-    if var_b is None:
-        var_b, n_b = var_s, n_s
-    terms = [(var_b, n_b - 1)] + ([(var_s / n_s, n_s - 1)] if var_s is not None else [])
+    terms = []
+    if simulated.shape[0] >= 2:
+        n = simulated.shape[0]
+        model = _derived(simulated).var(axis=0, ddof=1)
+        terms.append((model * (1.0 + 1.0 / n), n - 1))
+    if boot.shape[0] >= 2:
+        terms.append((_derived(boot).var(axis=0, ddof=1), boot.shape[0] - 1))
+    else:  # one animal: the model's spread stands in for the animals'
+        terms.append((model, n - 1))
     total = sum(v for v, _ in terms)
-    dof = total ** 2 / sum(v ** 2 / k for v, k in terms)
-    dof = float(np.min(np.where(np.isfinite(dof), dof, n_b - 1)))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        dof = total ** 2 / sum(v ** 2 / k for v, k in terms)
+    dof = float(np.min(np.where(np.isfinite(dof), dof, min(k for _, k in terms))))
     return np.sqrt(total), float(stats.t.ppf(0.5 + CONFIDENCE / 2, dof))
 
 
@@ -466,18 +498,19 @@ def _assemble(z: np.ndarray, corrected: np.ndarray, boot: np.ndarray, simulated:
               intervals: bool, jv: float, units: str, data: DataUsed,
               per_animal: tuple[AnimalFit, ...], pooled: tuple[float, bool, str],
               frames: int, converged: tuple[int, int], excess: float,
-              notes: tuple[str, ...]) -> HeadingFit:
+              unresolved: tuple[str, ...], notes: tuple[str, ...]) -> HeadingFit:
     point, raw = _derived(corrected), _derived(z)
     spread, t = _spread(boot, simulated, intervals)
+    names = _REPORTED
 
     def estimate(i: int, factor: float = 1.0) -> Estimate:
+        if names[i] in unresolved:
+            return Estimate(math.nan)
         return Estimate(float(factor * math.exp(point[i])),
                         float(factor * math.exp(point[i] - t * spread[i])),
                         float(factor * math.exp(point[i] + t * spread[i])))
 
     profile_mean = float(special.i0e(jv))  # e^-Jv I0(Jv): the time mean of beta
-    names = ("mean_speed", "persistence_time", "lambda_theta", "d_theta", "position_noise",
-             "along_heading_noise", "speed_diffusion")
     return HeadingFit(
         mean_speed=estimate(0), swimming_speed=estimate(0, 1.0 / profile_mean),
         lambda_theta=estimate(2), d_theta=estimate(3), persistence_time=estimate(1),
@@ -487,5 +520,6 @@ def _assemble(z: np.ndarray, corrected: np.ndarray, boot: np.ndarray, simulated:
         log_likelihood_frames=frames, converged=pooled[1], message=pooled[2],
         bootstrap_replicates=int(boot.shape[0]), bootstrap_converged=converged[0],
         calibration_replicates=int(simulated.shape[0]), calibration_converged=converged[1],
-        uncorrected={k: float(math.exp(v)) for k, v in zip(names, raw)},
-        log_likelihood_excess=excess, notes=notes)
+        uncorrected={k: float(math.exp(v)) for k, v in zip(names, raw, strict=True)},
+        log_likelihood_excess=excess, not_identified=("jv", "omega", *unresolved),
+        notes=notes)

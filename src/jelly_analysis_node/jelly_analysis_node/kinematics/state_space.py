@@ -34,7 +34,7 @@ PARAMETERS = ("mean_speed", "lambda_theta", "d_theta", "position_noise",
 _SIMULATION_STEP = 0.025  # s
 
 
-@nb.njit(cache=True, fastmath=False)
+@nb.njit(cache=True, fastmath=False, error_model="numpy")
 def _ou_transition(lambda_theta, d_theta, dt):
     """The exact (theta, L) transition of the OU turning rate over dt: a = e^-lambda dt,
     b = theta gained per unit L, c = the interval's mean-heading lag per unit L, and the
@@ -49,7 +49,9 @@ def _ou_transition(lambda_theta, d_theta, dt):
     return a, b, c, q_tt, q_tl, q_ll
 
 
-@nb.njit(cache=True, fastmath=False)
+# numpy's error model: a singular innovation covariance, met by the optimiser far from the
+# maximum, gives a non-finite log-likelihood (which the objective rejects), not an exception
+@nb.njit(cache=True, fastmath=False, error_model="numpy")
 def _segment_log_likelihoods(obs, offsets, dt, parameters, n_init, out):
     """Log-likelihood of each segment into ``out`` (n_segments,), conditional on its start:
     the position of its first frame, the heading of the chord to the first observed frame
