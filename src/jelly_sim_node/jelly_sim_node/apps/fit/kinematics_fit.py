@@ -13,6 +13,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy import special
 from scipy.spatial import cKDTree
 
 from jelly_analysis_node.kinematics.contacts import ContactEstimate, InteractionRadius
@@ -124,42 +125,47 @@ def _interval(e) -> tuple[float, float]:
 
 def _heading_rows(h: HeadingFit, pulse: PulseEstimate, base: Config,
                   fps: float) -> list[ParameterEstimate]:
-    method = "state-space likelihood (Kalman filter), bootstrap over animals"
+    method = "state-space likelihood (Kalman filter), bias-corrected, bootstrap over animals"
     jv_source = "fitted" if pulse.jv_identified else "the base config's"
-    rows = [
-        estimate("swimming speed", "V0", h.swimming_speed.value, _interval(h.swimming_speed),
-                 "m/s", f"{method}; V0 = <V> / (e^-Jv I0(Jv)), Jv {jv_source}",
-                 "swimming.v0"),
-        estimate("mean speed", "<V>", h.mean_speed.value, _interval(h.mean_speed), "m/s",
-                 method, None),
-    ]
+    why = "; ".join(n for n in h.notes if n.startswith("not identified")) or (
+        "the fit ends at a bound of its range")
+
+    def row(name, symbol, e, unit, key, kept, extra=""):
+        if not math.isfinite(e.value):  # the estimator's verdict: not identified
+            return not_identified(name, symbol, kept, unit, method, key, why)
+        return estimate(name, symbol, e.value, _interval(e), unit, method + extra, key)
+
+    base_tau = base.noise.lambda_theta ** 2 / base.noise.d_theta
+    rows = [row("swimming speed", "V0", h.swimming_speed, "m/s", "swimming.v0",
+                base.swimming.v0, f"; V0 = <V> / (e^-Jv I0(Jv)), Jv {jv_source}"),
+            row("mean speed", "<V>", h.mean_speed, "m/s", None,
+                base.swimming.v0 * float(special.i0e(base.swimming.jv)))]
     tau = h.persistence_time
-    if h.lambda_theta.value > fps / 2:
-        # the turning rate decorrelates within two frames: only tau_p = lambda^2 / D_theta
-        # is seen; the base's lambda_theta is kept and D_theta keeps the fitted tau_p
+    lam_value = h.lambda_theta.value
+    if math.isfinite(tau.value) and not (math.isfinite(lam_value) and lam_value <= fps / 2):
+        # the turning rate decorrelates too fast for the frame rate (or at the fit's bound):
+        # only tau_p = lambda^2 / D_theta is seen; the base's lambda_theta is kept and
+        # D_theta keeps the fitted tau_p
         lam = base.noise.lambda_theta
+        reason = (f"{lam_value:.3g} 1/s, faster than the frame rate resolves (> fps/2 = "
+                  f"{fps / 2:g} 1/s)" if math.isfinite(lam_value) else why)
         rows += [
             not_identified("turning-rate damping", "lambda_theta", lam, "1/s", method,
-                           "noise.lambda_theta",
-                           f"{h.lambda_theta.value:.3g} 1/s, faster than the frame rate "
-                           f"resolves (> fps/2 = {fps / 2:g} 1/s)"),
+                           "noise.lambda_theta", reason),
             estimate("turning-rate noise", "D_theta", lam ** 2 / tau.value,
                      (lam ** 2 / tau.high, lam ** 2 / tau.low), "rad^2/s^3",
                      f"{method}; D_theta = lambda_theta^2 / tau_p with the base's "
                      "lambda_theta", "noise.d_theta"),
         ]
     else:
-        rows += [
-            estimate("turning-rate damping", "lambda_theta", h.lambda_theta.value,
-                     _interval(h.lambda_theta), "1/s", method, "noise.lambda_theta"),
-            estimate("turning-rate noise", "D_theta", h.d_theta.value, _interval(h.d_theta),
-                     "rad^2/s^3", method, "noise.d_theta"),
-        ]
+        rows += [row("turning-rate damping", "lambda_theta", h.lambda_theta, "1/s",
+                     "noise.lambda_theta", base.noise.lambda_theta),
+                 row("turning-rate noise", "D_theta", h.d_theta, "rad^2/s^3", "noise.d_theta",
+                     base.noise.d_theta)]
     return rows + [
-        estimate("heading persistence time", "tau_p", tau.value, _interval(tau), "s",
-                 f"{method}; tau_p = lambda^2 / D_theta", None),
-        estimate("tracker position noise", "sigma", h.position_noise.value,
-                 _interval(h.position_noise), "m", method, None),
+        row("heading persistence time", "tau_p", tau, "s", None, base_tau,
+            "; tau_p = lambda^2 / D_theta"),
+        row("tracker position noise", "sigma", h.position_noise, "m", None, math.nan),
     ]
 
 
