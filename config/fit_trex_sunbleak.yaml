@@ -6,7 +6,7 @@
 #   note: frame rate 40.04 fps from the 'time' key (1/median step)
 #   note: calibrated from trex_cm to m (scale_offset); median_step/jump_threshold stay in trex_cm
 #   collective parameters: not inferred (kept from --base; add --collective)
-# date: 2026-12-20 00:15 UTC, jelly-twin 0.1.0; command: jelly-sim fit ../shared/data/tracking/trex_sunbleak1024/swarm_all_frames0-1999 --calibration config/calibration_trex_demo.yaml --out config/fit_trex_sunbleak.yaml --report /work/scratch/trexrel/fit_trex_sunbleak.nc --png docs/figures/fit_trex_sunbleak.png
+# date: 2026-12-20 00:36 UTC, jelly-twin 0.1.0; command: jelly-sim fit ../shared/data/tracking/trex_sunbleak1024/swarm_all_frames0-1999 --calibration config/calibration_trex_demo.yaml --out config/fit_trex_sunbleak.yaml --report /work/scratch/trexrel/fit_trex_sunbleak.nc --png docs/figures/fit_trex_sunbleak.png --force
 # keys commented 'fitted' carry their interval; 'not identified' keys keep the base config's value
 agents:
   n: 894  # from the tracks: median per frame of the animals seen (663-952)
@@ -22,15 +22,15 @@ run:
 bell:
   omega: 7.54  # not identified, kept from --base: no significant peak in the speed spectrum between 0.2 and 5 Hz (peak/background 1.61, threshold 3): no pulse the frame rate resolves
 swimming:
-  v0: 0.32079085780519506  # fitted, 0.3056 .. 0.3367 (95%), state-space likelihood (Kalman filter), bootstrap over animals; V0 = <V> / (e^-Jv I0(Jv)), Jv the base config's
+  v0: 0.32077207392504126  # fitted, 0.3056 .. 0.3368 (95%), state-space likelihood (Kalman filter), bias-corrected, bootstrap over animals; V0 = <V> / (e^-Jv I0(Jv)), Jv the base config's
   v1: 0.5
   v2: 0.6
   jv: 1.0  # not identified, kept from --base: no significant peak in the speed spectrum between 0.2 and 5 Hz (peak/background 1.61, threshold 3): no pulse the frame rate resolves
 repulsion:
   interaction_radius: 0.15  # not identified, kept from --base: no contact peak in g(r): hole level 0.748 (needs < 0.3), peak 1.33 (needs > 1.2); the animals show no short-range repulsion within max_radius
 noise:
-  lambda_theta: 5.0  # not identified, kept from --base: 100 1/s, faster than the frame rate resolves (> fps/2 = 20.0202 1/s)
-  d_theta: 2.795306872809633  # fitted, 2.328 .. 3.357 (95%), state-space likelihood (Kalman filter), bootstrap over animals; D_theta = lambda_theta^2 / tau_p with the base's lambda_theta
+  lambda_theta: 5.0  # not identified, kept from --base: the fit ends at a bound of its range
+  d_theta: 2.808799837770267  # fitted, 2.423 .. 3.255 (95%), state-space likelihood (Kalman filter), bias-corrected, bootstrap over animals; D_theta = lambda_theta^2 / tau_p with the base's lambda_theta
 counter_current:
   eps_u0: 0.16
   s_u1: 400.0
