@@ -30,7 +30,7 @@ import numpy as np
 PARAMETERS = ("mean_speed", "lambda_theta", "d_theta", "position_noise",
               "along_heading_noise", "speed_diffusion")
 
-# the position integral in `simulate` takes this many steps per frame interval at least
+# the longest step of `simulate`'s position integral (and at least two per frame interval)
 _SIMULATION_STEP = 0.025  # s
 
 
@@ -124,9 +124,6 @@ def _segment_log_likelihoods(obs, offsets, dt, parameters, n_init, out):
             s11 = p11 + s2 + sa2 * uy * uy
             s01 = p01 + sa2 * ux * uy
             det = s00 * s11 - s01 * s01
-            if not det > 0.0:  # a degenerate innovation (round-off at extreme parameters)
-                total = -math.inf
-                break
             i00, i11, i01 = s11 / det, s00 / det, -s01 / det
             v0, v1 = obs[j, 0] - x, obs[j, 1] - y
             if j > r:
