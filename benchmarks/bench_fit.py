@@ -38,7 +38,8 @@ from scipy import special
 from jelly_analysis_node import load_tracks
 from jelly_analysis_node.kinematics.heading import HeadingDynamics
 from jelly_sim_node import load_config
-from jelly_sim_node.apps.fit.synthetic import tracked, without_walls_and_contacts
+from jelly_sim_node.apps.fit.kinematics_fit import free_swimming
+from jelly_sim_node.apps.fit.synthetic import tracked
 from jelly_sim_node.apps.fit.twin_runs import frame_step, simulate_tracks
 
 HERE = Path(__file__).resolve().parent
@@ -58,8 +59,7 @@ def recording(fps: float, seed: int):
         "run.dt": frame_step(fps), "swimming.v0": V0, "noise.lambda_theta": LAMBDA_THETA,
         "noise.d_theta": D_THETA, "signaling.eps_phi0": 0.0, "flow.kind": "none"})
     true = simulate_tracks(cfg, fps, DURATION[fps], seed=seed, source=f"seed {seed}")
-    return tracked(without_walls_and_contacts(true, TANK, wall_margin=2.0,
-                                              contact_margin=0.5),
+    return tracked(free_swimming(true, wall_margin=2.0, contact_margin=0.5, inner_size=TANK),
                    noise=0.01, missing=0.05, swaps=2, seed=seed)
 
 

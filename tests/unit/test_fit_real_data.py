@@ -8,11 +8,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import xarray as xr
+from paths import REPO, SHARED_TRACKING
 
 from jelly_analysis_node import load_tracks
 from jelly_sim_node import Simulation, load_config
 from jelly_sim_node.apps.cli import main
-from paths import REPO, SHARED_TRACKING
 
 TREX_SWARM = SHARED_TRACKING / "trex_sunbleak1024" / "swarm_all_frames0-1999"
 IDTRACKER_100 = SHARED_TRACKING / "idtrackerai_trajectorytools" / "test_trajectories.npy"

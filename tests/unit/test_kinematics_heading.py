@@ -26,7 +26,8 @@ from jelly_analysis_node.kinematics.heading import HeadingDynamics
 from jelly_analysis_node.kinematics.segments import split_segments
 from jelly_analysis_node.tracking.tracks import QAReport, Tracks
 from jelly_sim_node import load_config
-from jelly_sim_node.apps.fit.synthetic import tracked, without_walls_and_contacts
+from jelly_sim_node.apps.fit.kinematics_fit import free_swimming
+from jelly_sim_node.apps.fit.synthetic import tracked
 from jelly_sim_node.apps.fit.twin_runs import frame_step
 from jelly_sim_node.apps.fit.twin_runs import simulate_tracks as twin_run
 
@@ -43,8 +44,8 @@ def simulate_tracks(*, v0: float, lambda_theta: float, d_theta: float, fps: floa
         "agents.n": n, "agents.init_box": 20.0, "tank.size": TANK, "tank.cells": 41,
         "run.dt": frame_step(fps), "swimming.v0": v0, "noise.lambda_theta": lambda_theta,
         "noise.d_theta": d_theta, "signaling.eps_phi0": 0.0, "flow.kind": "none"})
-    true = without_walls_and_contacts(twin_run(cfg, fps, duration, seed=seed), TANK,
-                                      WALL_MARGIN, CONTACT_MARGIN)
+    true = free_swimming(twin_run(cfg, fps, duration, seed=seed), WALL_MARGIN, CONTACT_MARGIN,
+                         TANK)
     return tracked(true, noise=NOISE, missing=MISSING, swaps=2, seed=seed)
 
 

@@ -66,20 +66,22 @@ def every_nth_frame(tracks: Tracks, fps: float) -> Tracks:
 
 def free_swimming(tracks: Tracks, wall_margin: float, contact_margin: float,
                   inner_size: float) -> Tracks:
-    """``tracks`` with the points within ``wall_margin`` of a wall, or within
-    ``contact_margin`` of another animal, set missing (gaps the segments split at)."""
-    geometry, shift = measurement_geometry(inner_size)
-    pos = tracks.positions.copy()
-    for k in range(pos.shape[0]):
-        seen = np.nonzero(np.isfinite(pos[k, :, 0]))[0]
-        if seen.size == 0:
-            continue
-        points = pos[k, seen]
-        near = wall_distances(points + shift, geometry)[0] < wall_margin
-        if seen.size > 1 and contact_margin > 0:
-            dist, _ = cKDTree(points).query(points, k=2)
-            near |= dist[:, 1] < contact_margin
-        pos[k, seen[near]] = np.nan
+    """``tracks`` (walls at 0 and ``inner_size``) with the points within ``wall_margin`` of a
+    wall, or within ``contact_margin`` of another animal, set missing (gaps the segments
+    split at)."""
+    pos = np.array(tracks.positions, dtype=np.float64)
+    seen = np.isfinite(pos[..., 0])
+    near = np.zeros(seen.shape, bool)
+    if wall_margin > 0:  # one query for every point: the wall does not move
+        geometry, shift = measurement_geometry(inner_size)
+        near[seen] = wall_distances(pos[seen] + shift, geometry)[0] < wall_margin
+    if contact_margin > 0:
+        for k in range(pos.shape[0]):
+            ids = np.nonzero(seen[k])[0]
+            if ids.size > 1:
+                dist, _ = cKDTree(pos[k, ids]).query(pos[k, ids], k=2)
+                near[k, ids] |= dist[:, 1] < contact_margin
+    pos[near] = np.nan
     return replace(tracks, positions=pos)
 
 

@@ -1,7 +1,7 @@
 """Synthetic recordings with known parameters, the ground truth of the fit's tests and
 benchmarks: a twin run (`twin_runs.simulate_tracks`) as a tracker delivers it (position
-noise, missing frames, identities swapped) and, for an estimator whose model leaves walls
-and encounters out, without the frames near walls and near other animals."""
+noise, missing frames, identities swapped); `kinematics_fit.free_swimming` cuts the frames
+near walls and other animals for an estimator whose model leaves them out."""
 
 from __future__ import annotations
 
@@ -10,21 +10,6 @@ import dataclasses
 import numpy as np
 
 from jelly_analysis_node.tracking.tracks import Tracks
-
-
-def without_walls_and_contacts(tracks: Tracks, tank_size: float, wall_margin: float,
-                               contact_margin: float) -> Tracks:
-    """``tracks`` with every position within ``wall_margin`` of the tank's edge or within
-    ``contact_margin`` of another animal set missing (by the positions given: cut the true
-    ones, before `tracked` adds the tracker's faults)."""
-    pos = np.array(tracks.positions, dtype=np.float64)
-    near_wall = ((pos < wall_margin) | (pos > tank_size - wall_margin)).any(axis=2)
-    apart = np.linalg.norm(pos[:, :, None] - pos[:, None], axis=3)
-    n = pos.shape[1]
-    apart[:, np.arange(n), np.arange(n)] = np.inf  # no animal is its own neighbour
-    near_other = apart.min(axis=2) < contact_margin
-    pos[near_wall | near_other] = np.nan
-    return dataclasses.replace(tracks, positions=pos)
 
 
 def tracked(tracks: Tracks, *, noise: float, missing: float, swaps: int,
