@@ -1,4 +1,4 @@
-"""Throughput of the collective fit (`apps.fit.collective`) and the wall time of its ABC
+"""Throughput of the collective fit (`twin.fit.collective`) and the wall time of its ABC
 recovery (section ``collective`` of results.json).
 
 - ``one_call``: one forward simulation in this process, one core: building the
@@ -32,10 +32,10 @@ import cloudpickle
 import numpy as np
 
 from jelly_sim_node import load_config
-from jelly_sim_node.apps.dask_cluster import local_cluster
-from jelly_sim_node.apps.fit import collective as co
-from jelly_sim_node.apps.fit.collective_model import CollectiveModel, tank_of
-from jelly_sim_node.apps.fit.twin_runs import simulate_tracks
+from jelly_sim_node.dask_cluster import local_cluster
+from jelly_sim_node.twin.fit import collective as co
+from jelly_sim_node.twin.fit.collective_model import CollectiveModel, tank_of
+from jelly_sim_node.twin.fit.twin_runs import simulate_tracks
 from jelly_sim_node.simulation import Simulation
 
 cloudpickle.register_pickle_by_value(sys.modules[__name__])  # workers need not import this file

@@ -38,9 +38,9 @@ from scipy import special
 from jelly_analysis_node import load_tracks
 from jelly_analysis_node.kinematics.heading import HeadingDynamics
 from jelly_sim_node import load_config
-from jelly_sim_node.apps.fit.kinematics_fit import free_swimming
-from jelly_sim_node.apps.fit.synthetic import tracked
-from jelly_sim_node.apps.fit.twin_runs import frame_step, simulate_tracks
+from jelly_sim_node.twin.fit.kinematics_fit import free_swimming
+from jelly_sim_node.twin.fit.synthetic import tracked
+from jelly_sim_node.twin.fit.twin_runs import frame_step, simulate_tracks
 
 HERE = Path(__file__).resolve().parent
 TREX = (HERE.parent / ".." / "shared" / "data" / "tracking" / "trex_sunbleak1024"

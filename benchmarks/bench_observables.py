@@ -25,8 +25,8 @@ from timing import sample_seconds
 from jelly_analysis_node.observables import COLLECTIVE, Observables
 from jelly_analysis_node.statistics import TankGeometry
 from jelly_sim_node import load_config
-from jelly_sim_node.apps.fit.quality import fit_quality
-from jelly_sim_node.apps.fit.twin_runs import frame_step, simulate_tracks
+from jelly_sim_node.twin.fit.quality import fit_quality
+from jelly_sim_node.twin.fit.twin_runs import frame_step, simulate_tracks
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent

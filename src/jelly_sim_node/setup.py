@@ -26,6 +26,8 @@ setup(
         "console_scripts": [
             "jelly-sim = jelly_sim_node.apps.cli:main",
             "jelly-sim-node = jelly_sim_node.ros.sim_node:main",
+            "jelly-fit-node = jelly_sim_node.ros.fit_node:main",
+            "jelly-forecast-node = jelly_sim_node.ros.forecast_node:main",
             "jelly-twin-demo = jelly_sim_node.apps.twin_demo:main",
         ],
     },

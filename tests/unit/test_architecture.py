@@ -8,7 +8,8 @@ Layers, low to high:
   1 jelly_sim_node.physics        2 jelly_sim_node.flow
   3 the simulation loop: jelly_sim_node.simulation and any other top-level jelly_sim_node module
   4 the analysis library: jelly_analysis_node (but .ros)
-  5 jelly_sim_node.io (writes the run-file layout the analysis defines and reads)
+  5 jelly_sim_node.io (writes the run-file layout the analysis defines and reads) and
+    jelly_sim_node.twin (the twin library: fit, assimilation, forecasts)
   6 ROS adapters: jelly_msgs_py, jelly_sim_node.ros, jelly_analysis_node.ros
   7 apps: jelly_sim_node.apps
 Across packages: jelly_msgs_py imports neither of the others, and jelly_analysis_node does
@@ -29,7 +30,7 @@ MAX_LINES = 600
 PACKAGES = ("jelly_sim_node", "jelly_analysis_node", "jelly_msgs_py")
 ROS_LAYER, APPS_LAYER = 6, 7
 LAYER_NAMES = {0: "ROS-free names", 1: "physics", 2: "flow", 3: "simulation loop",
-               4: "analysis library", 5: "io", 6: "ROS adapters", 7: "apps"}
+               4: "analysis library", 5: "io and twin library", 6: "ROS adapters", 7: "apps"}
 # ROS 2 client libraries and message packages (message packages by their name's ending).
 ROS_PACKAGES = {"rclpy", "rcl_interfaces", "builtin_interfaces", "rosidl_runtime_py",
                 "rosidl_parser", "ament_index_python", "launch", "launch_ros",
@@ -44,7 +45,7 @@ def layer(module: str) -> int:
     if top == "jelly_sim_node":
         if sub in (None, "params"):
             return 0
-        return {"physics": 1, "flow": 2, "io": 5, "ros": 6, "apps": 7}.get(sub, 3)
+        return {"physics": 1, "flow": 2, "io": 5, "twin": 5, "ros": 6, "apps": 7}.get(sub, 3)
     if top == "jelly_analysis_node":
         return 6 if sub == "ros" else 4
     if top == "jelly_msgs_py":

@@ -1,4 +1,4 @@
-"""The collective fit (apps.fit.collective): ABC-SMC on dask recovers a known tracer coupling,
+"""The collective fit (twin.fit.collective): ABC-SMC on dask recovers a known tracer coupling,
 its sampling is reproducible whatever the cluster, its summaries measure what they claim, and
 bad priors are refused with one line naming the key.
 
@@ -23,9 +23,9 @@ import pytest
 
 from jelly_analysis_node.tracking.tracks import QAReport, Tracks
 from jelly_sim_node import params
-from jelly_sim_node.apps.fit import collective as co
-from jelly_sim_node.apps.fit.collective_model import SUMMARY_WINDOWS, swarm_summaries, tank_of
-from jelly_sim_node.apps.fit.twin_runs import simulate_tracks
+from jelly_sim_node.twin.fit import collective as co
+from jelly_sim_node.twin.fit.collective_model import SUMMARY_WINDOWS, swarm_summaries, tank_of
+from jelly_sim_node.twin.fit.twin_runs import simulate_tracks
 
 TRUE_EPS_PHI0 = 0.1  # rad/s, where the summaries change fastest with it
 FPS, DURATION = 2.0, 60.0
@@ -39,7 +39,7 @@ def bloom(config_dir, n: int = 64) -> params.Config:
 @pytest.fixture(scope="module")
 def scheduler():
     """One loopback LocalCluster of two workers for the module (workers are slow to start)."""
-    from jelly_sim_node.apps.dask_cluster import local_cluster
+    from jelly_sim_node.dask_cluster import local_cluster
 
     with local_cluster(2) as cluster:
         yield cluster.scheduler_address

@@ -19,7 +19,7 @@ import yaml
 
 from jelly_sim_node import Simulation, load_config
 from jelly_sim_node.apps.cli import main
-from jelly_sim_node.apps.fit.twin_runs import frame_step, simulate_tracks
+from jelly_sim_node.twin.fit.twin_runs import frame_step, simulate_tracks
 
 FPS = 10.0
 TANK, CELLS = 10.0, 14

@@ -13,8 +13,8 @@ from jelly_analysis_node.figures.fit_quality import fit_quality_figure
 from jelly_analysis_node.observables import NAMES, Observables
 from jelly_analysis_node.statistics import TankGeometry
 from jelly_sim_node import load_config
-from jelly_sim_node.apps.fit.quality import distance_table, fit_quality
-from jelly_sim_node.apps.fit.twin_runs import frame_step, simulate_tracks
+from jelly_sim_node.twin.fit.quality import distance_table, fit_quality
+from jelly_sim_node.twin.fit.twin_runs import frame_step, simulate_tracks
 
 FPS = 10.0
 NOISE = 0.01  # m, per axis

@@ -1,8 +1,8 @@
 """The bell pulse, the interaction radius and the wall turning recovered from tracks the
 simulator made with known, changed parameters (kinematics.pulse, .contacts, .walls): twin
-runs of grid-1 configs (`jelly_sim_node.apps.fit.twin_runs`) sampled at 10 and 40 fps, with
+runs of grid-1 configs (`jelly_sim_node.twin.fit.twin_runs`) sampled at 10 and 40 fps, with
 1 cm position noise, 5 % of the frames missing and three id switches, as a tracker delivers
-them (`jelly_sim_node.apps.fit.synthetic.tracked`)."""
+them (`jelly_sim_node.twin.fit.synthetic.tracked`)."""
 
 from __future__ import annotations
 
@@ -18,8 +18,8 @@ from jelly_analysis_node.kinematics.walls import WallTurning, wall_distances
 from jelly_analysis_node.statistics import TankGeometry
 from jelly_analysis_node.tracking import QAReport, Tracks
 from jelly_sim_node import load_config
-from jelly_sim_node.apps.fit import synthetic
-from jelly_sim_node.apps.fit.twin_runs import frame_step, simulate_tracks
+from jelly_sim_node.twin.fit import synthetic
+from jelly_sim_node.twin.fit.twin_runs import frame_step, simulate_tracks
 
 NOISE = 0.01  # m, per axis
 MISSING = 0.05

@@ -10,7 +10,7 @@ acts within about 1.1 m: the ring of solid cells plus the four-nearest-centres r
 contacts by discarding the frames of an agent within ``CONTACT_MARGIN`` of another (one
 repulsive encounter, a sideways jump the heading model does not have, moves the pooled
 fit); the discarded frames are gaps that split segments. Then 1 cm position noise, 5 % of
-frames missing at random and two ids swapped (`jelly_sim_node.apps.fit.synthetic`).
+frames missing at random and two ids swapped (`jelly_sim_node.twin.fit.synthetic`).
 """
 
 from __future__ import annotations
@@ -26,10 +26,10 @@ from jelly_analysis_node.kinematics.heading import HeadingDynamics
 from jelly_analysis_node.kinematics.segments import split_segments
 from jelly_analysis_node.tracking.tracks import QAReport, Tracks
 from jelly_sim_node import load_config
-from jelly_sim_node.apps.fit.kinematics_fit import free_swimming
-from jelly_sim_node.apps.fit.synthetic import tracked
-from jelly_sim_node.apps.fit.twin_runs import frame_step
-from jelly_sim_node.apps.fit.twin_runs import simulate_tracks as twin_run
+from jelly_sim_node.twin.fit.kinematics_fit import free_swimming
+from jelly_sim_node.twin.fit.synthetic import tracked
+from jelly_sim_node.twin.fit.twin_runs import frame_step
+from jelly_sim_node.twin.fit.twin_runs import simulate_tracks as twin_run
 
 NOISE = 0.01  # m, per axis
 MISSING = 0.05

@@ -100,7 +100,7 @@ def test_persistent_random_walk_msd_and_heading_autocorrelation():
 
 def test_heading_autocorrelation_of_the_simulator_decays_with_its_persistence_time():
     from jelly_sim_node import load_config
-    from jelly_sim_node.apps.fit.twin_runs import frame_step, simulate_tracks
+    from jelly_sim_node.twin.fit.twin_runs import frame_step, simulate_tracks
 
     lam, d_theta = 2.0, 0.4  # tau_p = lambda^2 / D_theta = 10 s
     tau_p = lam ** 2 / d_theta

@@ -37,6 +37,11 @@ OBSERVED_AGENTS = "/jelly/observed/agents"
 OBSERVED_POSES = "/jelly/observed/poses"
 OBSERVED_METRICS = "/jelly/observed/metrics"
 COMPARISON = "/jelly/comparison"
+FIT = "/jelly/fit"
+FORECAST_METRICS = "/jelly/forecast/metrics"
+FORECAST_DENSITY = "/jelly/forecast/density"
+FORECAST_SKILL = "/jelly/forecast/skill"
+TWIN_EVENTS = "/jelly/twin/events"
 DIAGNOSTICS = "/diagnostics"
 # Default inputs of the bridge node when it relays a live tracker (remap to the tracker's topic).
 TRACKER_POSES = "/jelly/tracker/poses"
@@ -78,6 +83,23 @@ TOPICS: tuple[TopicSpec, ...] = (
               "jelly_analysis_node", "metrics of the observed swarm (same names as sim)"),
     TopicSpec(COMPARISON, "sensor_msgs/msg/JointState", "METRICS_QOS", "1 Hz",
               "jelly_analysis_node", "sim vs observed: differences / distances by name"),
+    TopicSpec(FIT, "sensor_msgs/msg/JointState", "METRICS_QOS", "every fit of the window",
+              "jelly_fit_node", "kinematic estimates by config key (swimming.v0, ...), with "
+              "<key>_lo / <key>_hi: the interval"),
+    TopicSpec(FORECAST_METRICS, "sensor_msgs/msg/JointState", "METRICS_QOS",
+              "every forecast (stamp = t0 + horizon)", "jelly_forecast_node",
+              "ensemble forecast: <metric> (mean), <metric>_spread (sd), <metric>_lo/_hi "
+              "(ensemble range), t0, horizon, members"),
+    TopicSpec(FORECAST_DENSITY, "sensor_msgs/msg/Image", "METRICS_QOS",
+              "every forecast (stamp = t0 + horizon)", "jelly_forecast_node",
+              "forecast density map (ensemble mean, agents per m^2), 32FC1 on the tank grid"),
+    TopicSpec(FORECAST_SKILL, "sensor_msgs/msg/JointState", "METRICS_QOS",
+              "every scored forecast (stamp = t0 + horizon)", "jelly_forecast_node",
+              "<metric>_crps, <metric>_crps_persistence, <metric>_crps_uncalibrated, "
+              "<metric>_skill_persistence, <metric>_skill_uncalibrated"),
+    TopicSpec(TWIN_EVENTS, "std_msgs/msg/String", "METRICS_QOS", "on each event",
+              "jelly_sim_node, jelly_fit_node, jelly_forecast_node",
+              "one line per twin event: sync, calibration, forecast issued, forecast scored"),
     TopicSpec(DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", "DIAGNOSTICS_QOS", "1 Hz",
               "all nodes", "health and data-quality counts (gaps, inf, malformed rows, id switches)"),
     TopicSpec(TRACKER_POSES, "geometry_msgs/msg/PoseArray", "SENSOR_QOS", "tracker's rate",

@@ -9,8 +9,7 @@ import time
 from pathlib import Path
 
 from jelly_sim_node import params
-from jelly_sim_node.apps import analysis_commands, flow_command, sweep
-from jelly_sim_node.apps.fit import command as fit_command
+from jelly_sim_node.apps import analysis_commands, fit_command, flow_command, sweep
 from jelly_sim_node.apps.run import run_to_file
 
 

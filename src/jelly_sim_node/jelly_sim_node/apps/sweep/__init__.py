@@ -15,14 +15,14 @@ Modules, each one concern:
 - :mod:`.tasks`: one task: its seed, its status on disk, running it, reading its files back;
 - :mod:`.aggregate`: the output layout and ``results.nc``;
 - :mod:`.cluster`: :func:`run_sweep` on the dask client of
-  :mod:`jelly_sim_node.apps.dask_cluster`;
+  :mod:`jelly_sim_node.dask_cluster`;
 - :mod:`.command`: the command line.
 
 Importing the package loads neither dask nor numba: a worker imports it to unpickle a task,
 and :func:`run_task` sets the worker's thread counts before numba is loaded.
 """
 
-from jelly_sim_node.apps.dask_cluster import LOOPBACK_HTTP, WORKER_ENV, local_cluster
+from jelly_sim_node.dask_cluster import LOOPBACK_HTTP, WORKER_ENV, local_cluster
 from jelly_sim_node.apps.sweep.aggregate import aggregate
 from jelly_sim_node.apps.sweep.cluster import SweepReport, run_sweep
 from jelly_sim_node.apps.sweep.command import add_arguments, cmd_sweep, main, register_cli

@@ -1,7 +1,7 @@
 """Running a sweep's tasks on dask.distributed: the client, the submission of every unfinished
 task, the failure report, and the gathering of the results at the end.
 
-By default a LocalCluster on this machine (:mod:`jelly_sim_node.apps.dask_cluster`);
+By default a LocalCluster on this machine (:mod:`jelly_sim_node.dask_cluster`);
 ``--scheduler ADDRESS`` uses an existing dask scheduler instead.
 Tasks read their configs from the task itself but write their files into DIR on the worker,
 so workers of a remote cluster must share DIR's file system. Tasks run in any order; a failed
@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from jelly_sim_node.apps.dask_cluster import dask_client
+from jelly_sim_node.dask_cluster import dask_client
 from jelly_sim_node.apps.sweep.aggregate import aggregate
 from jelly_sim_node.apps.sweep.plan import Sweep
 from jelly_sim_node.apps.sweep.spec import SweepError

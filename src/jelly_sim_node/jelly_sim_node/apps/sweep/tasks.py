@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from jelly_sim_node import __version__, params
-from jelly_sim_node.apps.dask_cluster import set_worker_env
+from jelly_sim_node.dask_cluster import set_worker_env
 
 SEED_BITS = 63
 #: The analysis settings that shape a task's per-frame series; the snapshot at tau*_R also

@@ -19,7 +19,7 @@ from jelly_analysis_node.observables import COLLECTIVE, Observables
 from jelly_analysis_node.statistics import TankGeometry
 from jelly_analysis_node.tracking.tracks import Tracks
 from jelly_sim_node import params
-from jelly_sim_node.apps.dask_cluster import set_worker_env
+from jelly_sim_node.dask_cluster import set_worker_env
 
 #: summary statistics of a recording: (tracks in tank metres, the tank) -> {name: value}
 Summaries = Callable[[Tracks, TankGeometry], dict[str, float]]
@@ -96,7 +96,7 @@ class CollectiveModel:
 
     def __call__(self, parameters: Mapping[str, float]) -> dict[str, float]:
         set_worker_env()  # before the simulation loads numba
-        from jelly_sim_node.apps.fit.twin_runs import simulate_tracks
+        from jelly_sim_node.twin.fit.twin_runs import simulate_tracks
 
         cfg = _config(self.base).updated({k: float(v) for k, v in parameters.items()})
         seed = int(np.random.randint(0, 2**62))

@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from jelly_sim_node.apps.fit.estimates import rows_as_arrays
-from jelly_sim_node.apps.fit.pipeline import TankFit
+from jelly_sim_node.twin.fit.estimates import rows_as_arrays
+from jelly_sim_node.twin.fit.pipeline import TankFit
 
 
 def _attrs(prefix: str, values: dict) -> dict:

@@ -10,7 +10,7 @@ from pathlib import Path
 from jelly_analysis_node.tracking import FORMATS, load_tracks
 from jelly_analysis_node.tracking.calibration import Calibration, CalibrationError
 from jelly_sim_node import params
-from jelly_sim_node.apps.fit.tank import FitError
+from jelly_sim_node.twin.fit.tank import FitError
 
 
 def register_cli(sub) -> None:
@@ -81,9 +81,9 @@ def load_for_fit(args) -> tuple:
 
 
 def cmd_fit(args) -> int:
-    from jelly_sim_node.apps.fit.fit_file import write_fit_config
-    from jelly_sim_node.apps.fit.pipeline import fit_tracks
-    from jelly_sim_node.apps.fit.report import write_report
+    from jelly_sim_node.twin.fit.fit_file import write_fit_config
+    from jelly_sim_node.twin.fit.pipeline import fit_tracks
+    from jelly_sim_node.twin.fit.report import write_report
 
     log = (lambda message: None) if args.quiet else (
         lambda message: print(f"fit: {message}", file=sys.stderr))
@@ -97,7 +97,7 @@ def cmd_fit(args) -> int:
         base = params.load_config(args.base, params.parse_set(args.set or []))
         priors = None
         if args.collective or args.infer:
-            from jelly_sim_node.apps.fit.collective import (
+            from jelly_sim_node.twin.fit.collective import (
                 DEFAULT_PRIORS,
                 parse_infer,
                 prior_ranges,
@@ -139,7 +139,7 @@ def summary(fit) -> str:
         status = r.interval_text() if r.identified else f"not identified ({r.reason})"
         lines.append(f"  {(r.symbol or r.name):>14} = {r.value:<10.4g} {r.unit:<10} {status}")
     if fit.quality is not None:
-        from jelly_sim_node.apps.fit.quality import distance_table
+        from jelly_sim_node.twin.fit.quality import distance_table
 
         lines += ["fit quality (distance to the observed tracks; 0 = identical):",
                   distance_table(fit.quality)]

@@ -18,14 +18,14 @@ from jelly_analysis_node.observables import COLLECTIVE, Observables
 from jelly_analysis_node.statistics.clusters import default_cluster_radius
 from jelly_analysis_node.tracking.tracks import Tracks
 from jelly_sim_node import __version__
-from jelly_sim_node.apps.fit.estimates import (
+from jelly_sim_node.twin.fit.estimates import (
     ParameterEstimate,
     config_updates,
     estimate,
 )
-from jelly_sim_node.apps.fit.kinematics_fit import KinematicsFit, fit_kinematics
-from jelly_sim_node.apps.fit.tank import FitError, TwinTank, animals_per_frame, twin_tank
-from jelly_sim_node.apps.fit.twin_runs import frame_step
+from jelly_sim_node.twin.fit.kinematics_fit import KinematicsFit, fit_kinematics
+from jelly_sim_node.twin.fit.tank import FitError, TwinTank, animals_per_frame, twin_tank
+from jelly_sim_node.twin.fit.twin_runs import frame_step
 from jelly_sim_node.params import Config, ConfigError, parameter_table
 
 #: A posterior interval wider than this share of its prior's range identifies nothing.
@@ -117,7 +117,7 @@ def fit_tracks(tracks: Tracks, inner_size: float, base: Config, *,
                   notes=[*tracks.qa.notes, *kinematics.notes])
     twin_tracks = tank.to_twin(tracks)
     if collective:
-        from jelly_sim_node.apps.fit.collective import infer_collective, summaries_of
+        from jelly_sim_node.twin.fit.collective import infer_collective, summaries_of
 
         log(f"collective parameters by ABC-SMC: {', '.join(collective)} ...")
         fit.collective = infer_collective(
@@ -126,7 +126,7 @@ def fit_tracks(tracks: Tracks, inner_size: float, base: Config, *,
         fit.rows += collective_rows(fit.collective, fitted)
         fit.config = fitted.updated(config_updates(fit.rows))
     if quality:
-        from jelly_sim_node.apps.fit.quality import fit_quality
+        from jelly_sim_node.twin.fit.quality import fit_quality
 
         log("fit quality: twin runs of the fitted and the base config ...")
         fit.quality = fit_quality(
@@ -147,7 +147,7 @@ def collective_rows(collective, fitted: Config) -> list[ParameterEstimate]:
     """The posterior of each inferred key as a row: its median and 90 % interval; not
     identified (the config keeps its value) when the interval spans more than
     ``MAX_POSTERIOR_SHARE`` of the prior's range."""
-    from jelly_sim_node.apps.fit.collective import INTERVAL, METHOD
+    from jelly_sim_node.twin.fit.collective import INTERVAL, METHOD
 
     table = parameter_table()
     rows = []

@@ -35,7 +35,7 @@ import numpy as np
 
 from jelly_analysis_node.tracking.tracks import Tracks
 from jelly_sim_node import params
-from jelly_sim_node.apps.fit.collective_model import (
+from jelly_sim_node.twin.fit.collective_model import (
     CollectiveModel,
     Summaries,
     swarm_summaries,
@@ -268,8 +268,8 @@ def infer_collective(observed: Mapping[str, float], base: params.Config,
     the first generation already falls below ``min_acceptance_rate``."""
     import pyabc
 
-    from jelly_sim_node.apps.dask_cluster import dask_client
-    from jelly_sim_node.apps.fit.abc_sampler import SeededDaskSampler
+    from jelly_sim_node.dask_cluster import dask_client
+    from jelly_sim_node.twin.fit.abc_sampler import SeededDaskSampler
 
     ranges = prior_ranges(DEFAULT_PRIORS if priors is None else priors, base)
     observed = _checked_observed(observed)

@@ -24,7 +24,7 @@ from jelly_analysis_node.observables import (
 )
 from jelly_analysis_node.statistics import TankGeometry
 from jelly_analysis_node.tracking.tracks import Tracks
-from jelly_sim_node.apps.fit.twin_runs import frame_step, simulate_tracks
+from jelly_sim_node.twin.fit.twin_runs import frame_step, simulate_tracks
 from jelly_sim_node.params import Config
 
 #: What the kinematic fit targets: the individual statistics, and the nearest-neighbour

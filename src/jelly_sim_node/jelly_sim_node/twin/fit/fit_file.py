@@ -10,7 +10,7 @@ from pathlib import Path
 
 import yaml
 
-from jelly_sim_node.apps.fit.pipeline import TankFit
+from jelly_sim_node.twin.fit.pipeline import TankFit
 from jelly_sim_node.params import from_dict
 
 
