@@ -33,10 +33,10 @@ import numpy as np
 
 from jelly_sim_node import load_config
 from jelly_sim_node.dask_cluster import local_cluster
+from jelly_sim_node.simulation import Simulation
 from jelly_sim_node.twin.fit import collective as co
 from jelly_sim_node.twin.fit.collective_model import CollectiveModel, tank_of
 from jelly_sim_node.twin.fit.twin_runs import simulate_tracks
-from jelly_sim_node.simulation import Simulation
 
 cloudpickle.register_pickle_by_value(sys.modules[__name__])  # workers need not import this file
 HERE = Path(__file__).resolve().parent

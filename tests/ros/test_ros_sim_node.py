@@ -16,6 +16,7 @@ from rcl_interfaces.msg import ParameterType
 from ros_helpers import REPO, DomainIds, NodeProcess, Probe
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image, PointCloud2
+from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
 from jelly_msgs_py import conversions as cv
@@ -226,6 +227,63 @@ def test_reset_from_observed_restarts_the_swarm_at_the_observed_positions(contro
                                   np.delete(expected, moved, 0))
     np.testing.assert_allclose(first.positions[moved], (1.5 * dx, 20.5 * dx), rtol=1e-6)
     assert probe.get_parameters(NODE, ["agents.n"]) == [29]
+
+
+def test_sync_restarts_from_the_observed_frame_with_headings_from_the_tracks_motion():
+    """``sync_period``: the episode restarts from the latest observed frame, each agent
+    heading where its track went (the message has no theta) and turning as it turned; each
+    sync is an event; unreadable and empty frames are counted and change nothing."""
+    domain = DOMAINS.next()
+    with NodeProcess("jelly_sim_node.ros.sim_node", domain,
+                     ["-p", "agents.n:=100", "-p", "real_time_factor:=1.0",
+                      "-p", "sync_period:=30.0", "-p", "start_paused:=true"]) as proc, \
+            Probe(domain) as probe:
+        agents = probe.collect(PointCloud2, topics.SIM_AGENTS, qos.SENSOR_QOS)
+        events = probe.collect(String, topics.TWIN_EVENTS, qos.METRICS_QOS, lambda m: m.data)
+        diag = probe.collect(DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS_QOS)
+        pub = probe.publisher(PointCloud2, topics.OBSERVED_AGENTS, qos.SENSOR_QOS)
+        assert probe.spin_until(lambda: diag, STARTUP), proc.output()  # paused: no frames
+        assert probe.wait_for_subscribers(pub)
+        rng = np.random.default_rng(5)
+        n = 20
+        start = rng.uniform(8.0, 22.0, (n, 2))
+        heading = rng.uniform(-3.0, 3.0, n)
+        turning = rng.uniform(-0.3, 0.3, n)  # [rad/s], within 4 sd of L's law (0.14)
+        speed = 0.5  # [m/s]
+        frames = []
+        for k in range(11):  # a circle arc per animal, 1 s of frames at 10 Hz
+            t = 0.1 * k
+            angle = heading + turning * t
+            xy = start + speed / turning[:, None] * np.column_stack(
+                [np.sin(angle) - np.sin(heading), np.cos(heading) - np.cos(angle)])
+            frames.append(cv.agents_to_cloud(xy, stamp=t))
+        empty = cv.agents_to_cloud(np.full((5, 2), np.nan), stamp=1.0)
+        malformed = PointCloud2(width=3, height=1)  # no fields at all
+        for msg in frames[:-1]:
+            pub.publish(msg)
+            probe.spin_for(0.05)
+        counted = lambda: any(
+            int(cv.diagnostic_values(m.status[0]).get("observed_malformed", 0)) >= 1
+            and int(cv.diagnostic_values(m.status[0]).get("observed_empty", 0)) >= 1
+            for _, m in diag)
+        assert probe.publish_until([(pub, frames[-1]), (pub, malformed), (pub, empty)],
+                                   counted, timeout=10.0), proc.output()
+        assert proc.alive()
+        n_before = len(agents)
+        assert probe.call(SetBool, f"/{NODE}/pause", SetBool.Request(data=False)).success
+        assert probe.spin_until(lambda: any(m.width == n for _, m in agents[n_before:]),
+                                10.0), proc.output()
+        first = cv.cloud_to_agents(next(m for _, m in agents[n_before:] if m.width == n))
+        np.testing.assert_allclose(first.positions, cv.cloud_to_agents(frames[-1]).positions,
+                                   rtol=1e-6)
+        chord = heading + turning * 0.5  # the direction of the last second's chord of the arc
+        np.testing.assert_allclose(np.angle(np.exp(1j * (first.theta - chord))), 0.0,
+                                   atol=1e-4)
+        assert probe.spin_until(lambda: any("sync at" in e for _, e in events), 5.0)
+        line = next(e for _, e in events if "sync at" in e)
+        assert f"{n} agents" in line and f"headings from motion {n}" in line, line
+        assert f"turning rates {n}" in line, line
+        assert probe.get_parameters(NODE, ["agents.n"]) == [n]
 
 
 def test_an_invalid_params_file_stops_the_node_with_the_reason(tmp_path):

@@ -28,6 +28,12 @@ Parameters
     ``tank.*``, ``run.*``, ``flow.*``, ``output.*``) are accepted and take effect at the next
     ``~/reset`` (listed as ``pending_reset`` on /diagnostics until then).
 
+    Assimilation: ``sync_period`` (s of sim time, 0 = off) re-initialises the simulation
+    from the latest observed frame that often (as ``~/reset_from_observed``), and
+    ``motion_window`` (1 s) is how much of the recent observed frames the headings and
+    turning rates come from (`twin.assimilation`). Each sync is a line on
+    /jelly/twin/events.
+
     Node parameters: ``real_time_factor`` (1.0; 0 = as fast as possible), ``publish_rate``
     (agents and poses, Hz of sim time, 10), ``grid_rate`` (tracer and flow, Hz of sim time,
     2; both to the nearest whole number of steps), ``publish_poses`` (true), ``stop_time``
@@ -38,7 +44,9 @@ Topics (``jelly_msgs_py.topics``; every stamp is sim time)
     /clock, /jelly/sim/agents (PointCloud2: x, y, theta in (-pi, pi], bell_phase in
     [0, 2 pi), id), /jelly/sim/poses, /jelly/sim/tracer (Image 32FC1), /jelly/sim/flow (Image
     32FC2), /jelly/tank (OccupancyGrid, latched; again after each reset), /diagnostics.
-    Subscribes to /jelly/observed/agents (for ``~/reset_from_observed``).
+    /jelly/twin/events (std_msgs/String: one line per sync). Subscribes to
+    /jelly/observed/agents (for syncs and ``~/reset_from_observed``; frames that cannot be
+    read, or hold no finite position, are counted on /diagnostics).
 
     /clock never goes back: a reset starts a new episode (the simulation's own time restarts
     at 0) and the published time continues from where it was.
@@ -47,10 +55,11 @@ Services
     ``~/reset`` (std_srvs/Trigger): a new episode with a fresh random state from ``run.seed``
     (pending structural changes applied). ``~/pause`` (std_srvs/SetBool): true pauses, false
     resumes. ``~/reset_from_observed`` (std_srvs/Trigger): a new episode whose agents start at
-    the positions (and headings, where known) of the latest observed frame; lost tracks are
+    the positions of the latest observed frame, headings from the message where it has them,
+    else from the tracks' recent motion, and turning rates from that motion; lost tracks are
     skipped, agents in walls or outside the tank are moved to the nearest fluid cell centre,
-    unknown headings and bell phases are drawn at random; ``agents.n`` becomes the number of
-    agents used.
+    what the tracks do not tell is drawn from the model; ``agents.n`` becomes the number of
+    agents observed.
 """
 
 from __future__ import annotations
@@ -70,6 +79,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Image, PointCloud2
+from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
 from jelly_msgs_py import conversions as cv
@@ -80,16 +90,12 @@ from jelly_sim_node import params
 from jelly_sim_node.physics import model
 from jelly_sim_node.ros.parameters import ModelParameters, StartupError, is_live
 from jelly_sim_node.simulation import IterationInterval, Simulation, SimulationError
+from jelly_sim_node.twin.assimilation import ObservedMotion, state_from_observed, wrap_angle
 
 NODE_NAME = "jelly_sim_node"
 TICK_BUDGET = 0.05  # [s] of wall time per timer tick, so services stay responsive
 MAX_LAG = 0.5  # [s] of wall time behind schedule before the schedule is re-anchored
 _FLOAT_MAX = sys.float_info.max
-
-
-def wrap_angle(a: np.ndarray) -> np.ndarray:
-    """Angles to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
 
 
 class SimNode(Node):
@@ -107,7 +113,13 @@ class SimNode(Node):
         self.paused = bool(self.get_parameter("start_paused").value)
         self.stopped = False
         self.error = ""
-        self._observed: PointCloud2 | None = None
+        self._observed: cv.AgentArrays | None = None
+        self._observed_stamp = math.nan
+        self._motion = ObservedMotion(float(self.get_parameter("motion_window").value))
+        self._observed_counts = {"observed_frames": 0, "observed_malformed": 0,
+                                 "observed_empty": 0}
+        self._syncs = self._sync_failures = 0
+        self._last_sync = -math.inf  # /clock time of the last sync
         self._overruns = 0
         self._last_clock_wall = -math.inf
         self._last_clock_time = -math.inf
@@ -121,6 +133,7 @@ class SimNode(Node):
         self.pub_tank = self.create_publisher(OccupancyGrid, topics.TANK, qos.LATCHED_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS_QOS)
+        self.pub_events = self.create_publisher(String, topics.TWIN_EVENTS, qos.METRICS_QOS)
         self.create_subscription(PointCloud2, topics.OBSERVED_AGENTS, self._on_observed,
                                  qos.SENSOR_QOS)
         self.create_service(Trigger, "~/reset", self._srv_reset)
@@ -166,6 +179,12 @@ class SimNode(Node):
             "start paused (resume with ~/pause false)", boolean, read_only=True))
         self.declare_parameter("clock_rate", 100.0, descriptor(
             "timer and /clock rate [Hz of wall time]", dbl, 1.0, 1000.0, read_only=True))
+        self.declare_parameter("sync_period", 0.0, descriptor(
+            "re-initialise from the latest observed frame every this many seconds of sim "
+            "time [s]; 0 = never", dbl, 0.0, _FLOAT_MAX))
+        self.declare_parameter("motion_window", 1.0, descriptor(
+            "observed frames the headings and turning rates of a sync come from [s]", dbl,
+            0.01, 60.0, read_only=True))
         self._read_node_parameters()
 
     def _read_node_parameters(self) -> None:
@@ -175,6 +194,7 @@ class SimNode(Node):
         self.grid_rate = float(get("grid_rate"))
         self.publish_poses = bool(get("publish_poses"))
         self.stop_time = float(get("stop_time"))
+        self.sync_period = float(get("sync_period"))
 
     def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         try:
@@ -264,6 +284,7 @@ class SimNode(Node):
             self.get_logger().info(f"stop_time {self.stop_time:g} s reached: paused")
         if sim.step_count != start or now - self._last_clock_wall > 0.1:
             self._publish_clock()
+        self._sync_if_due()
 
     def _publish_grids(self, sim: Simulation) -> None:
         t0 = self._before_publishing()
@@ -356,13 +377,46 @@ class SimNode(Node):
         return response
 
     def _on_observed(self, msg: PointCloud2) -> None:
-        self._observed = msg
+        counts = self._observed_counts
+        counts["observed_frames"] += 1
+        try:
+            agents = cv.cloud_to_agents(msg)
+        except (ValueError, TypeError, KeyError) as err:
+            counts["observed_malformed"] += 1
+            self.get_logger().warning(f"{topics.OBSERVED_AGENTS}: frame ignored: {err}",
+                                      throttle_duration_sec=5.0)
+            return
+        if not np.isfinite(agents.positions).all(axis=1).any():
+            counts["observed_empty"] += 1
+            return
+        stamp = cv.stamp_to_sec(msg.header.stamp)
+        self._motion.add(stamp, agents.ids, agents.positions)
+        self._observed, self._observed_stamp = agents, stamp
+
+    def _sync_if_due(self) -> None:
+        """Re-initialise from the latest observed frame when ``sync_period`` has passed."""
+        if self.sync_period <= 0 or self.clock_time - self._last_sync < self.sync_period:
+            return
+        if self.paused or self.stopped or self.error or self._observed is None:
+            return
+        self._last_sync = self.clock_time
+        ok, message = self._reset_from_observed()
+        if ok:
+            self._syncs += 1
+            self.pub_events.publish(String(data=f"sync at {self.clock_time:.2f} s: {message}"))
+        else:
+            self._sync_failures += 1
+            self.get_logger().warning(message, throttle_duration_sec=5.0)
 
     def _srv_reset_from_observed(self, request: Trigger.Request, response: Trigger.Response):
+        response.success, response.message = self._reset_from_observed()
+        if response.success:
+            self.get_logger().info(response.message)
+        return response
+
+    def _reset_from_observed(self) -> tuple[bool, str]:
         if self._observed is None:
-            response.success = False
-            response.message = f"no frame received on {topics.OBSERVED_AGENTS} yet"
-            return response
+            return False, f"no frame received on {topics.OBSERVED_AGENTS} yet"
         try:
             state, note = self._state_from_observed(self._observed)
             cfg = self.pending_cfg.updated({"agents.n": int(state.shape[1])})
@@ -370,43 +424,16 @@ class SimNode(Node):
             if int(self.get_parameter("agents.n").value) != cfg.agents.n:
                 self.set_parameters([Parameter("agents.n", value=cfg.agents.n)])
         except (ValueError, params.ConfigError, SimulationError) as err:
-            response.success, response.message = False, f"reset_from_observed failed: {err}"
-            return response
-        response.success = True
-        response.message = (f"episode {self.episodes} from the observed frame stamped "
-                            f"{cv.stamp_to_sec(self._observed.header.stamp):.3f} s: {note}; "
-                            f"clock at {self.clock_time:.3f} s")
-        self.get_logger().info(response.message)
-        return response
+            return False, f"reset_from_observed failed: {err}"
+        return True, (f"episode {self.episodes} from the observed frame stamped "
+                      f"{self._observed_stamp:.3f} s: {note}; clock at {self.clock_time:.3f} s")
 
-    def _state_from_observed(self, msg: PointCloud2) -> tuple[np.ndarray, str]:
-        from scipy.spatial import cKDTree
-
-        a = cv.cloud_to_agents(msg)
-        ok = np.isfinite(a.positions).all(axis=1)
-        if not ok.any():
-            raise ValueError("the observed frame has no agent with a finite position")
-        p = a.positions[ok].copy()
-        g = self.sim.grid
-        bad = g.in_solid(p[:, 0], p[:, 1])
-        if bad.any():
-            jj, ii = np.nonzero(g.fluid)
-            centres = np.column_stack([g.x_centres[ii], g.y_centres[jj]])
-            _, nearest = cKDTree(centres).query(p[bad])
-            p[bad] = centres[nearest]
-        n = p.shape[0]
-        cfg = self.pending_cfg
-        rng = np.random.default_rng(cfg.run.seed + self.episodes)
-        theta, bell = a.theta[ok], a.bell_phase[ok]
-        theta = np.where(np.isfinite(theta), theta, rng.uniform(-np.pi, np.pi, n))
-        bell = np.where(np.isfinite(bell), bell, rng.uniform(0.0, 2.0 * np.pi, n))
-        noise = rng.normal(0.0, math.sqrt(cfg.noise.d_theta / cfg.noise.lambda_theta), n)
-        state = np.empty((model.N_VARS, n))
-        state[model.X], state[model.Y] = p[:, 0], p[:, 1]
-        state[model.THETA], state[model.NOISE], state[model.BELL] = theta, noise, bell
-        note = (f"{n} agents ({int((~ok).sum())} lost tracks skipped, {int(bad.sum())} moved "
-                f"out of walls, {int((~np.isfinite(a.theta[ok])).sum())} headings drawn)")
-        return state, note
+    def _state_from_observed(self, a: cv.AgentArrays) -> tuple[np.ndarray, str]:
+        motion = self._motion.motion(a.ids)
+        theta = np.where(np.isfinite(a.theta), a.theta, motion.theta)
+        rng = np.random.default_rng(self.pending_cfg.run.seed + self.episodes)
+        return state_from_observed(a.positions, theta, motion.turning_rate, self.sim.grid,
+                                   self.pending_cfg, rng, bell_phase=a.bell_phase)
 
     # -- diagnostics ------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
@@ -435,6 +462,8 @@ class SimNode(Node):
             "real_time_factor": self.rtf,
             "achieved_real_time_factor": self._achieved_rtf if running else 0.0,
             "overruns": self._overruns, "paused": self.paused, "stopped": self.stopped,
+            "syncs": self._syncs, "sync_failures": self._sync_failures,
+            **self._observed_counts,
             "bell_closures": int(self.sim.counters[0]), "wall_resets": int(self.sim.counters[1]),
             "tracer_mean": float(tracer.mean()) if tracer.size else math.nan,
             "publish_cost_ms": 1e3 * self._publish_cost[2],

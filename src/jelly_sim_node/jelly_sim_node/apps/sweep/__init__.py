@@ -22,7 +22,6 @@ Importing the package loads neither dask nor numba: a worker imports it to unpic
 and :func:`run_task` sets the worker's thread counts before numba is loaded.
 """
 
-from jelly_sim_node.dask_cluster import LOOPBACK_HTTP, WORKER_ENV, local_cluster
 from jelly_sim_node.apps.sweep.aggregate import aggregate
 from jelly_sim_node.apps.sweep.cluster import SweepReport, run_sweep
 from jelly_sim_node.apps.sweep.command import add_arguments, cmd_sweep, main, register_cli
@@ -35,6 +34,7 @@ from jelly_sim_node.apps.sweep.tasks import (
     task_seed,
     task_status,
 )
+from jelly_sim_node.dask_cluster import LOOPBACK_HTTP, WORKER_ENV, local_cluster
 
 __all__ = [
     "LOOPBACK_HTTP", "WORKER_ENV", "Analysis", "Axis", "Point", "Sweep", "SweepError",

@@ -21,11 +21,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from jelly_sim_node.dask_cluster import dask_client
 from jelly_sim_node.apps.sweep.aggregate import aggregate
 from jelly_sim_node.apps.sweep.plan import Sweep
 from jelly_sim_node.apps.sweep.spec import SweepError
 from jelly_sim_node.apps.sweep.tasks import Task, format_value, run_task, task_status
+from jelly_sim_node.dask_cluster import dask_client
 
 
 @dataclass

@@ -35,13 +35,13 @@ import numpy as np
 
 from jelly_analysis_node.tracking.tracks import Tracks
 from jelly_sim_node import params
+from jelly_sim_node.simulation import LIVE_SECTIONS, TimeInterval
 from jelly_sim_node.twin.fit.collective_model import (
     CollectiveModel,
     Summaries,
     swarm_summaries,
     tank_of,
 )
-from jelly_sim_node.simulation import LIVE_SECTIONS, TimeInterval
 
 #: The tracer coupling the fit estimates unless told otherwise: S_phi2 over its validated
 #: range, eps_phi0 (validated only >= 0) up to the largest value of the paper's scans.

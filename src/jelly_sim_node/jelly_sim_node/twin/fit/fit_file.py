@@ -10,8 +10,8 @@ from pathlib import Path
 
 import yaml
 
-from jelly_sim_node.twin.fit.pipeline import TankFit
 from jelly_sim_node.params import from_dict
+from jelly_sim_node.twin.fit.pipeline import TankFit
 
 
 def header(fit: TankFit, command: str = "") -> list[str]:

@@ -21,9 +21,9 @@ from jelly_analysis_node.kinematics.heading import HeadingDynamics, HeadingFit
 from jelly_analysis_node.kinematics.pulse import BellPulse, PulseEstimate
 from jelly_analysis_node.kinematics.walls import WallTurning, WallTurningEstimate, wall_distances
 from jelly_analysis_node.tracking.tracks import Tracks
+from jelly_sim_node.params import Config
 from jelly_sim_node.twin.fit.estimates import ParameterEstimate, estimate, not_identified
 from jelly_sim_node.twin.fit.tank import measurement_geometry, shifted
-from jelly_sim_node.params import Config
 
 #: Frames per second the pair correlation reads (pairs of nearby frames repeat each other).
 CONTACT_FPS = 4.0

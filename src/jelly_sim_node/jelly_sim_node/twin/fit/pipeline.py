@@ -18,6 +18,7 @@ from jelly_analysis_node.observables import COLLECTIVE, Observables
 from jelly_analysis_node.statistics.clusters import default_cluster_radius
 from jelly_analysis_node.tracking.tracks import Tracks
 from jelly_sim_node import __version__
+from jelly_sim_node.params import Config, ConfigError, parameter_table
 from jelly_sim_node.twin.fit.estimates import (
     ParameterEstimate,
     config_updates,
@@ -26,7 +27,6 @@ from jelly_sim_node.twin.fit.estimates import (
 from jelly_sim_node.twin.fit.kinematics_fit import KinematicsFit, fit_kinematics
 from jelly_sim_node.twin.fit.tank import FitError, TwinTank, animals_per_frame, twin_tank
 from jelly_sim_node.twin.fit.twin_runs import frame_step
-from jelly_sim_node.params import Config, ConfigError, parameter_table
 
 #: A posterior interval wider than this share of its prior's range identifies nothing.
 MAX_POSTERIOR_SHARE = 0.5

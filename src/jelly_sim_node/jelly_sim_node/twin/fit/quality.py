@@ -24,8 +24,8 @@ from jelly_analysis_node.observables import (
 )
 from jelly_analysis_node.statistics import TankGeometry
 from jelly_analysis_node.tracking.tracks import Tracks
-from jelly_sim_node.twin.fit.twin_runs import frame_step, simulate_tracks
 from jelly_sim_node.params import Config
+from jelly_sim_node.twin.fit.twin_runs import frame_step, simulate_tracks
 
 #: What the kinematic fit targets: the individual statistics, and the nearest-neighbour
 #: distances through the repulsion radius R_i. The collective inference adds the rest.
