@@ -10,7 +10,9 @@ setup(
     version="0.1.0",
     packages=find_packages(exclude=["test", "test.*"]),
     # installed inside the package, where jelly_analysis_node.data finds them
-    package_data={"jelly_analysis_node.data": ["trex_demo/*", "calibration_trex_demo.yaml"]},
+    package_data={"jelly_analysis_node.data": ["trex_demo/*", "calibration_trex_demo.yaml",
+                                              "trex_swarm/*",
+                                              "calibration_trex_swarm_twin.yaml"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
