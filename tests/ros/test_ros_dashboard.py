@@ -7,6 +7,7 @@ import numpy as np
 from ros_helpers import NodeProcess, Probe
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, PointCloud2
+from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
 from jelly_analysis_node.statistics import SwarmStatistics, TankGeometry
@@ -70,7 +71,10 @@ def test_dashboard_node_records_the_live_twin(tmp_path, ros_domain):
         observed = probe.publisher(PointCloud2, topics.OBSERVED_AGENTS, qos.SENSOR_QOS)
         metrics = probe.publisher(JointState, topics.OBSERVED_METRICS, qos.METRICS_QOS)
         comparison = probe.publisher(JointState, topics.COMPARISON, qos.METRICS_QOS)
-        for pub in (observed, metrics, comparison):
+        forecast = probe.publisher(JointState, topics.FORECAST_METRICS, qos.METRICS_QOS)
+        skill = probe.publisher(JointState, topics.FORECAST_SKILL, qos.METRICS_QOS)
+        events = probe.publisher(String, topics.TWIN_EVENTS, qos.METRICS_QOS)
+        for pub in (observed, metrics, comparison, forecast, skill, events):
             assert probe.wait_for_subscribers(pub, timeout=STARTUP), dash.output()
         assert probe.spin_until(lambda: all(  # the dashboard listens: start the sim
             probe.node.count_subscribers(t) >= n for t, n in (
@@ -81,7 +85,11 @@ def test_dashboard_node_records_the_live_twin(tmp_path, ros_domain):
         assert probe.publish_until(
             [(observed, cv.agents_to_cloud(xy, stamp=1.0)),
              (metrics, cv.metrics_to_msg({"R": 0.5, "hex": 0.25}, stamp=1.0)),
-             (comparison, cv.metrics_to_msg({"R_difference": 0.125}, stamp=1.0))],
+             (comparison, cv.metrics_to_msg({"R_difference": 0.125}, stamp=1.0)),
+             (forecast, cv.metrics_to_msg({"R": 0.75, "R_lo": 0.5, "R_hi": 1.0,
+                                           "R_spread": 0.2, "horizon": 2.0}, stamp=3.0)),
+             (skill, cv.metrics_to_msg({"R_skill_persistence": 0.25}, stamp=3.0)),
+             (events, String(data="forecast scored: a test event"))],
             lambda: clock and clock[-1][1] >= 4.0, timeout=STARTUP, period=0.5)
         probe.spin_for(0.5)
         assert dash.stop() == 0, dash.output()
@@ -95,6 +103,12 @@ def test_dashboard_node_records_the_live_twin(tmp_path, ros_domain):
     np.testing.assert_array_equal(np.array(obs[0][1], np.float32)[:, :2],
                                   xy[[0, 1, 3]].astype(np.float32))
     assert rows(rec, "/comparison/R_difference", "Scalars:scalars")[0] == (10**9, [0.125])
+    for entity, value in (("/metrics/R/forecast", 0.75), ("/metrics/R/forecast_lo", 0.5),
+                          ("/metrics/R/forecast_hi", 1.0), ("/skill/R_skill_persistence", 0.25)):
+        assert rows(rec, entity, "Scalars:scalars")[0] == (3 * 10**9, [value]), entity
+    assert not {"/metrics/R_spread/forecast", "/metrics/horizon/forecast"} & set(rec)
+    texts = [str(c) for _, c in rec["/events"]]
+    assert any("a test event" in t for t in texts), texts
     recorded = dict(rows(rec, "/tank/sim/agents", "Points3D:positions"))
     sent = {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec: m for _, m in sim_agents}
     common = sorted(set(recorded) & set(sent))

@@ -13,8 +13,10 @@ message stamps::
 
 Topics: /jelly/tank (walls), /jelly/sim/agents, /jelly/observed/agents (points with heading
 arrows, coloured by cluster), /jelly/sim/tracer (heat map), /jelly/sim/flow (arrows),
-/jelly/sim/metrics, /jelly/observed/metrics, /jelly/comparison (time series), /diagnostics
-(status changes to the event log).
+/jelly/sim/metrics, /jelly/observed/metrics, /jelly/comparison (time series),
+/jelly/forecast/metrics (the forecast's mean and range in the plot of each metric, at its
+valid time), /jelly/forecast/skill (time series), /jelly/twin/events (syncs, calibrations,
+forecasts) and /diagnostics (status changes), both to the event log.
 
 Parameters: ``cluster_radius`` [m] (0: 0.5 m up to a 60 m tank, else 1 m), ``tracer_scale``
 (phi at the top of the colour map, 1), ``flow_scale`` [s] (arrow length per speed; 0 = ten
@@ -35,6 +37,7 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, Paramete
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import Image, JointState, PointCloud2
+from std_msgs.msg import String
 
 from jelly_analysis_node.viz.rerun_log import TwinLogger
 from jelly_msgs_py import conversions as cv
@@ -72,7 +75,8 @@ class DashboardNode(Node):
             cluster_radius=get("cluster_radius") or None, tracer_scale=get("tracer_scale"),
             flow_scale=get("flow_scale") or None)
         self.counts = {"tank": 0, "sim": 0, "observed": 0, "tracer": 0, "flow": 0,
-                       "metrics": 0, "comparison": 0, "errors": 0}
+                       "metrics": 0, "comparison": 0, "forecasts": 0, "skills": 0,
+                       "events": 0, "errors": 0}
         self._last_agents = {"sim": -math.inf, "observed": -math.inf}
         self._diag_levels: dict[str, int] = {}
 
@@ -91,6 +95,12 @@ class DashboardNode(Node):
                                      qos.METRICS_QOS)
         self.create_subscription(JointState, topics.COMPARISON, self._on_comparison,
                                  qos.METRICS_QOS)
+        for topic, log, count in ((topics.FORECAST_METRICS, self.rerun.log_forecast, "forecasts"),
+                                  (topics.FORECAST_SKILL, self.rerun.log_skill, "skills")):
+            self.create_subscription(JointState, topic,
+                                     lambda m, t=topic, f=log, c=count: self._on_values(t, f, c, m),
+                                     qos.METRICS_QOS)
+        self.create_subscription(String, topics.TWIN_EVENTS, self._on_event, qos.METRICS_QOS)
         self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics,
                                  qos.DIAGNOSTICS_QOS)
 
@@ -149,6 +159,19 @@ class DashboardNode(Node):
             return self._failed(topics.COMPARISON, err)
         self.rerun.log_comparison(cv.stamp_to_sec(msg.header.stamp), values)
         self.counts["comparison"] += 1
+
+    def _on_values(self, topic: str, log, count: str, msg: JointState) -> None:
+        try:
+            values = cv.msg_to_metrics(msg)
+        except ValueError as err:
+            return self._failed(topic, err)
+        log(cv.stamp_to_sec(msg.header.stamp), values)
+        self.counts[count] += 1
+
+    def _on_event(self, msg: String) -> None:
+        # Events carry no stamp: they go on the timeline at the newest agent frame's.
+        self.rerun.log_event(max(0.0, *self._last_agents.values()), msg.data)
+        self.counts["events"] += 1
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         t = cv.stamp_to_sec(msg.header.stamp)

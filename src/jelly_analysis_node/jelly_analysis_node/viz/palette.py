@@ -18,7 +18,7 @@ CLUSTER_COLOURS = np.array([(214, 39, 40), (44, 160, 44), (148, 103, 189), (140,
 #: Agents alone (K = 1) and lost tracks.
 SOLITARY_GREY = (170, 170, 170)
 #: The twin's two streams: the simulation and the observed (tracked) swarm.
-STREAM_COLOURS = {"sim": (31, 119, 180), "observed": (255, 127, 14)}
+STREAM_COLOURS = {"sim": (31, 119, 180), "observed": (255, 127, 14), "forecast": (0, 140, 130)}
 #: The fit report's data sets: the observed tracks, twin runs of the fitted config (the
 #: simulation's colour) and of the config the fit started from.
 FIT_COLOURS = {"observed": STREAM_COLOURS["observed"], "fitted": STREAM_COLOURS["sim"],

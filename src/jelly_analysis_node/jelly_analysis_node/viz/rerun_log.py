@@ -23,7 +23,10 @@ Entities:
   ``.../headings``: ``Arrows3D`` along theta (only where theta is known).
 - ``/metrics/<name>/sim`` and ``/metrics/<name>/observed``: ``Scalars``, one plot per metric
   with both streams; ``/comparison/<name>``: sim-vs-observed values. NaN values are skipped.
-- ``/events``: ``TextLog`` (resets, parameter changes, warnings).
+- ``/metrics/<name>/forecast``: the ensemble forecast's mean at its valid time t0 + H, in the
+  plot of the metric it forecasts, with ``.../forecast_lo`` and ``.../forecast_hi`` (the
+  ensemble's range); ``/skill/<name>``: the scores and skills of scored forecasts.
+- ``/events``: ``TextLog`` (resets, syncs, calibrations, forecasts, warnings).
 
 Grid maps: rerun's ``GridMap`` puts the *last* image row at its translation (the lower-left
 corner) and its first row at the top, as rerun's own ROS 2 ``OccupancyGrid`` importer shows
@@ -55,6 +58,8 @@ from jelly_analysis_node.viz.palette import STREAM_COLOURS, cluster_colours
 TIMELINE = "sim_time"
 APPLICATION_ID = "jelly_twin"
 STREAMS = ("sim", "observed")
+#: Suffixes of a forecast's published values (the rest of each name is the metric's).
+FORECAST_BOUNDS = ("_lo", "_hi")
 WALL_COLOUR = (60, 60, 60, 255)
 #: Metrics given their own plot in the blueprint (the rest go into tabs).
 MAIN_METRICS = ("R", "hex", "mean_cluster_size", "tracer_ratio")
@@ -81,6 +86,7 @@ def blueprint(tank_size: float, metric_names: Iterable[str] = MAIN_METRICS) -> r
                                       "+ /tank/observed/**"])
     main = [rrb.TimeSeriesView(name=name, origin=f"/metrics/{name}") for name in MAIN_METRICS]
     main.append(rrb.TimeSeriesView(name="sim vs observed", origin="/comparison"))
+    main.append(rrb.TimeSeriesView(name="forecast skill", origin="/skill"))
     others = [rrb.TimeSeriesView(name=name, origin=f"/metrics/{name}")
               for name in metric_names if name not in MAIN_METRICS]
     plots: list[Any] = [rrb.Grid(*main)]
@@ -275,6 +281,22 @@ class TwinLogger:
             self._send_blueprint()
         self._log_scalars(f"/metrics/{{}}/{stream}", time, metrics, STREAM_COLOURS[stream],
                           stream)
+
+    def log_forecast(self, time: float, values: Mapping[str, float]) -> None:
+        """An ensemble forecast valid at ``time``: each metric's mean (``<name>``) and range
+        (``<name>_lo``, ``<name>_hi``) into the plot of that metric; other values (spreads,
+        t0, horizon) are not drawn."""
+        colour = STREAM_COLOURS["forecast"]
+        means = {k: v for k, v in values.items() if k in self._metric_names}
+        self._log_scalars("/metrics/{}/forecast", time, means, colour, "forecast")
+        for bound in FORECAST_BOUNDS:
+            self._log_scalars("/metrics/{}/forecast" + bound, time,
+                              {k: values[k + bound] for k in means if k + bound in values},
+                              colour, f"forecast {bound[1:]}")
+
+    def log_skill(self, time: float, values: Mapping[str, float]) -> None:
+        """Scores and skills of a forecast scored at ``time``, at ``/skill/<name>``."""
+        self._log_scalars("/skill/{}", time, values, STREAM_COLOURS["forecast"], None)
 
     def log_comparison(self, time: float, values: Mapping[str, float]) -> None:
         """Sim-vs-observed values at ``/comparison/<name>``."""
