@@ -12,6 +12,8 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(exclude=["test", "test.*"]),
+    # installed inside the package, where jelly_sim_node.data finds it
+    package_data={"jelly_sim_node.data": ["fit_trex_sunbleak.yaml"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),

@@ -133,7 +133,7 @@ def fit_tracks(tracks: Tracks, inner_size: float, base: Config, *,
             twin_tracks, tank.geometry(), fit.config, base_in_tank, runs=quality_runs,
             seed=seed, targeted=targeted_statistics(fit),
             observables=Observables(tank.geometry(),
-                                    cluster_radius=cluster_radius(twin_tracks, tank)))
+                                    cluster_radius=cluster_radius(twin_tracks, tank.size)))
         worse = [name for name, better in fit.quality.improved.items() if not better]
         if worse:
             fit.notes.append(f"the fitted twin is not closer to the tracks than the base on "
@@ -191,17 +191,17 @@ def targeted_statistics(fit: TankFit) -> tuple[str, ...]:
     return tuple(names)
 
 
-def cluster_radius(tracks: Tracks, tank: TwinTank, frames: int = 20) -> float:
-    """R_c of the fit's statistics: the paper's for its tank size, or 1.5 x the animals'
-    median nearest-neighbour distance when that is smaller (a school of fish is packed far
-    more densely than the paper's swarms)."""
+def cluster_radius(tracks: Tracks, tank_size: float, frames: int = 20) -> float:
+    """R_c of the fit's statistics: the paper's for a tank of ``tank_size`` [m], or 1.5 x the
+    animals' median nearest-neighbour distance when that is smaller (a school of fish is
+    packed far more densely than the paper's swarms)."""
     picks = np.linspace(0, tracks.n_frames - 1, min(frames, tracks.n_frames)).astype(int)
     nearest = []
     for k in picks:
         points = tracks.positions[k][np.isfinite(tracks.positions[k, :, 0])]
         if points.shape[0] > 1:
             nearest.append(cKDTree(points).query(points, k=2)[0][:, 1])
-    radius = default_cluster_radius(tank.size)
+    radius = default_cluster_radius(tank_size)
     if nearest:
         radius = min(radius, 1.5 * float(np.median(np.concatenate(nearest))))
     return radius
