@@ -271,3 +271,28 @@ def test_turning_shock_on_a_closed_contour_keeps_only_the_upstream_arc():
     np.testing.assert_allclose(np.hypot(arc[:, 0] - 7.5, arc[:, 1] - 7.5), radius, atol=0.03)
     assert (arc[:, 0] < 7.5 + 0.2).all()  # upstream half only
     assert arc[:, 1].min() < 7.5 - 0.9 * radius and arc[:, 1].max() > 7.5 + 0.9 * radius
+
+
+def test_the_twin_figure_draws_both_tanks_at_one_scale_and_the_forecasts(tmp_path):
+    from matplotlib.image import imread
+
+    from jelly_analysis_node.figures.twin import ForecastPoint, TankView, twin_figure
+
+    rng = np.random.default_rng(0)
+    solid = np.zeros((6, 6), bool)
+    solid[[0, -1]] = solid[:, [0, -1]] = True
+    sim = TankView(rng.uniform(1, 3.5, (50, 2)), rng.uniform(-3, 3, 50), 12.0)
+    observed = TankView(np.vstack([rng.uniform(1, 3.5, (40, 2)), np.full((5, 2), np.nan)]),
+                        None, 12.0)
+    series = {"sim": [(0.0, 0.3), (12.0, 0.35)], "observed": [(0.0, 0.3), (12.0, 0.25)]}
+    forecasts = [ForecastPoint(10.0, 0.32, 0.3, 0.36)]
+    fig = twin_figure(tmp_path / "twin.png", solid, 4.5, 0.1,
+                      {"sim": sim, "observed": observed}, series, forecasts, dpi=50)
+    tanks, curve = fig.axes[:2], fig.axes[2]
+    assert [ax.get_xlim() for ax in tanks] == [(0.0, 4.5)] * 2
+    assert [ax.get_ylim() for ax in tanks] == [(0.0, 4.5)] * 2
+    assert tanks[1].get_title() == "observed: 40 animals at t = 12.0 s"  # the lost are not drawn
+    assert [t.get_text() for t in curve.get_legend().get_texts()] == [
+        "sim", "observed", "forecast (ensemble mean, range)"]
+    image = imread(tmp_path / "twin.png")
+    assert image.shape[1] > 2 * image.shape[0] and image[..., :3].std() > 0.05

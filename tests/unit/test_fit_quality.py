@@ -109,3 +109,4 @@ def test_bad_input_is_named(observed, configs):
     without_rate = type(observed)(**{**observed.__dict__, "fps": None})
     with pytest.raises(ValueError, match="frame rate"):
         fit_quality(without_rate, TANK, true, wrong)
+

@@ -38,10 +38,10 @@ class ForecastPoint(NamedTuple):
 def twin_figure(path: str | Path, solid: np.ndarray, size: float, cluster_radius: float,
                 views: Mapping[str, TankView], series: Mapping[str, Sequence[tuple[float, float]]],
                 forecasts: Sequence[ForecastPoint] = (), metric: str = "R_6 [m]",
-                title: str = "") -> Path:
-    """PNG: one tank panel per stream of ``views`` ("sim", "observed"), all on the tank's
-    extent [0, ``size``]^2, then ``metric`` over time per stream of ``series`` ((t, value)
-    pairs) with ``forecasts``."""
+                title: str = "", dpi: float = DPI):
+    """PNG ``path``: one tank panel per stream of ``views`` ("sim", "observed"), all on the
+    tank's extent [0, ``size``]^2, then ``metric`` over time per stream of ``series`` ((t,
+    value) pairs) with ``forecasts``. Returns the figure."""
     fig = new_figure(6.0 * len(views) + 6.5, 6.0, layout="tight")
     axes = fig.subplots(1, len(views) + 1)
     extent = (0, size, 0, size)
@@ -74,4 +74,5 @@ def twin_figure(path: str | Path, solid: np.ndarray, size: float, cluster_radius
     ax.legend(loc="best", fontsize=8)
     if title:
         fig.suptitle(title, fontsize=10)
-    return save_figure(fig, path, DPI)
+    save_figure(fig, path, dpi)
+    return fig
