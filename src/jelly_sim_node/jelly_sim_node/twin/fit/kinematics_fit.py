@@ -17,13 +17,13 @@ from scipy import special
 from scipy.spatial import cKDTree
 
 from jelly_analysis_node.kinematics.contacts import ContactEstimate, InteractionRadius
-from jelly_analysis_node.kinematics.heading import HeadingDynamics, HeadingFit
+from jelly_analysis_node.kinematics.heading import Estimate, HeadingDynamics, HeadingFit
 from jelly_analysis_node.kinematics.pulse import BellPulse, PulseEstimate
 from jelly_analysis_node.kinematics.walls import WallTurning, WallTurningEstimate, wall_distances
 from jelly_analysis_node.tracking.tracks import Tracks
+from jelly_sim_node.params import Config
 from jelly_sim_node.twin.fit.estimates import ParameterEstimate, estimate, not_identified
 from jelly_sim_node.twin.fit.tank import measurement_geometry, shifted
-from jelly_sim_node.params import Config
 
 #: Frames per second the pair correlation reads (pairs of nearby frames repeat each other).
 CONTACT_FPS = 4.0
@@ -128,7 +128,7 @@ def _interval(e) -> tuple[float, float]:
 def _heading_rows(h: HeadingFit, pulse: PulseEstimate, base: Config,
                   fps: float) -> list[ParameterEstimate]:
     method = "state-space likelihood (Kalman filter), bias-corrected, bootstrap over animals"
-    jv_source = "fitted" if pulse.jv_identified else "the base config's"
+    jv_source = "fitted (its interval included)" if pulse.jv_identified else "the base config's"
     why = "; ".join(n for n in h.notes if n.startswith("not identified")) or (
         "the fit ends at a bound of its range")
 
@@ -138,8 +138,8 @@ def _heading_rows(h: HeadingFit, pulse: PulseEstimate, base: Config,
         return estimate(name, symbol, e.value, _interval(e), unit, method + extra, key)
 
     base_tau = base.noise.lambda_theta ** 2 / base.noise.d_theta
-    rows = [row("swimming speed", "V0", h.swimming_speed, "m/s", "swimming.v0",
-                base.swimming.v0, f"; V0 = <V> / (e^-Jv I0(Jv)), Jv {jv_source}"),
+    rows = [row("swimming speed", "V0", _with_jv_uncertainty(h.swimming_speed, pulse), "m/s",
+                "swimming.v0", base.swimming.v0, f"; V0 = <V> / (e^-Jv I0(Jv)), Jv {jv_source}"),
             row("mean speed", "<V>", h.mean_speed, "m/s", None,
                 base.swimming.v0 * float(special.i0e(base.swimming.jv)))]
     tau = h.persistence_time
@@ -169,6 +169,22 @@ def _heading_rows(h: HeadingFit, pulse: PulseEstimate, base: Config,
             "; tau_p = lambda^2 / D_theta"),
         row("tracker position noise", "sigma", h.position_noise, "m", None, math.nan),
     ]
+
+
+def _with_jv_uncertainty(v0: Estimate, pulse: PulseEstimate) -> Estimate:
+    """V0 = <V> / (e^-Jv I0(Jv)) with a fitted Jv: its interval also carries Jv's, each side's
+    relative half-width of <V> and of the profile mean e^-Jv I0(Jv) added in quadrature (in
+    logs; the speed spectrum and the heading fit are independent estimates)."""
+    low, high = pulse.jv_interval
+    if not (pulse.jv_identified and math.isfinite(v0.low) and math.isfinite(low)
+            and math.isfinite(high)):
+        return v0
+    log_profile = lambda jv: math.log(special.i0e(jv))  # falls with Jv: V0 rises with it
+    below = log_profile(low) - log_profile(pulse.jv)
+    above = log_profile(pulse.jv) - log_profile(high)
+    log_v0 = math.log(v0.value)
+    return Estimate(v0.value, math.exp(log_v0 - math.hypot(log_v0 - math.log(v0.low), below)),
+                    math.exp(log_v0 + math.hypot(math.log(v0.high) - log_v0, above)))
 
 
 def _pulse_rows(p: PulseEstimate, base: Config) -> list[ParameterEstimate]:
