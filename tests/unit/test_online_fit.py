@@ -6,7 +6,7 @@ whose current value the estimate's interval excludes.
 
 Truth: the simulator's grid-1 tank (30 m, 41 cells) with 40 agents at V0 = 0.25 m/s (the base
 config's 0.15) and D_theta = 1 rad^2/s^3 (tau_p = 25 s, the base's 250 s), no tracer coupling,
-recorded at 10 fps with 1 cm tracker noise."""
+recorded for 40 s at 10 fps with 1 cm tracker noise."""
 
 from __future__ import annotations
 
@@ -38,7 +38,7 @@ T0 = 1000.0  # [s] stamp of the recording's first frame
 def recording():
     """(the recording in twin coordinates, the config it was simulated with)."""
     cfg = load_config(overrides=TRUTH)
-    tracks = simulate_tracks(cfg, FPS, 30.0, seed=1)
+    tracks = simulate_tracks(cfg, FPS, 40.0, seed=1)
     return tracked(tracks, noise=0.01, missing=0.02, swaps=0, seed=2), cfg
 
 
@@ -137,24 +137,28 @@ def test_moved_beyond_moves_only_what_the_interval_excludes():
 
 
 def test_a_window_fit_recovers_the_truth_and_keeps_the_rest(recording):
-    """Two overlapping 20 s windows: V0's interval (which carries J_v's: V0 = <V> / (e^-Jv
-    I0(Jv)) with a fitted J_v) holds the truth in both, each holds the other's estimate (a
-    calibration from the first is not undone by the second), the base's V0 and D_theta are
-    moved; what is not identified is named with its reason."""
+    """The first and the last 20 s, the first with 30 of the 40 tracks: V0's interval (which
+    carries J_v's: V0 = <V> / (e^-Jv I0(Jv)) with a fitted J_v) and tau_p's hold the truth
+    in both (the frames near walls are cut though the wall turning is not identified: turns
+    left in shorten tau_p), the second holds the first's V0 (a calibration from the first is
+    not undone by the second), the base's V0 and D_theta are moved; what is not identified
+    is named with its reason."""
     tracks, cfg = recording
     dx = cfg.tank.size / cfg.tank.cells
     base = load_config()
     fits = []
-    for first in (0, 100):
+    for first, animals in ((0, 30), (200, None)):
         window = ObservedWindow(20.0)
         feed(window, tracks, range(first, first + 201))
         fits.append(fit_window(window.tracks((dx, dx)), cfg.tank.size - 2 * dx, base,
-                               n_bootstrap=4, max_animals=30))
+                               n_bootstrap=4, max_animals=animals))
+    assert fits[0].fitted_animals == 30 and fits[1].fitted_animals == 40
+    assert "30 of the 40 tracks fitted" in "; ".join(fits[0].notes)
     for fit in fits:
         assert fit.animals == 39  # 40 agents, 2 % of the points lost
-        assert fit.fitted_animals == 30 and fit.fps == pytest.approx(FPS)
-        assert fit.span == pytest.approx(20.0)
-        assert "30 of the 40 tracks fitted" in "; ".join(fit.notes)
+        assert fit.fps == pytest.approx(FPS) and fit.span == pytest.approx(20.0)
+        tau = next(r for r in fit.rows if r.symbol == "tau_p")
+        assert tau.low <= 25.0 <= tau.high
         assert set(fit.estimates) <= {r.config_key for r in fit.rows if r.identified}
         v0, jv = fit.estimates["swimming.v0"], fit.estimates["swimming.jv"]
         assert v0.low <= 0.25 <= v0.high and jv.low <= 1.0 <= jv.high

@@ -32,7 +32,9 @@ CONTACT_RANGE = 0.2
 #: Free swimming: farther than this many interaction radii from every other animal.
 CONTACT_MARGIN = 3.0
 #: Free swimming: farther from the walls than the onset distance plus this many seconds of
-#: swimming (the heading window of the wall estimate).
+#: swimming (the heading window of the wall estimate). The onset distance is the estimate's,
+#: or where the data do not identify it the one the twin keeps (the base's dx / 2): wall turns
+#: left in the heading data shorten tau_p (by a third in 20 s of 40 agents in the 30 m tank).
 WALL_MARGIN_SECONDS = 1.0
 #: Longest gap the heading fit bridges, in frames: across longer ones trackers swap ids
 #: without a jump the switch test can see (a jump over a long gap looks like swimming).
@@ -102,7 +104,8 @@ def fit_kinematics(tracks: Tracks, inner_size: float, base: Config, *, seed: int
     jv = pulse.jv if pulse.jv_identified else base.swimming.jv
     speed = walls.mean_speed if math.isfinite(walls.mean_speed) else 0.0
     free = free_swimming(
-        tracks, walls.onset_distance + WALL_MARGIN_SECONDS * speed if walls.identified else 0.0,
+        tracks, (walls.onset_distance if walls.identified else base_onset_distance(base))
+        + WALL_MARGIN_SECONDS * speed,
         CONTACT_MARGIN * contacts.interaction_radius if contacts.identified else 0.0,
         inner_size)
     seen = np.isfinite(tracks.positions[..., 0]).sum()
@@ -119,6 +122,11 @@ def fit_kinematics(tracks: Tracks, inner_size: float, base: Config, *, seed: int
     rows = (_heading_rows(heading, pulse, base, tracks.fps) + _pulse_rows(pulse, base)
             + [_contact_row(contacts, base)] + _wall_rows(walls, base))
     return KinematicsFit(walls, contacts, pulse, heading, free_fraction, rows, notes)
+
+
+def base_onset_distance(base: Config) -> float:
+    """The wall-turning onset distance of ``base``'s tank: dx / 2 (see `tank`)."""
+    return base.tank.size / base.tank.cells / 2
 
 
 def _interval(e) -> tuple[float, float]:
@@ -216,7 +224,7 @@ def _wall_rows(w: WallTurningEstimate, base: Config) -> list[ParameterEstimate]:
                    "e^(-kappa T))")
     if not w.identified:
         return [not_identified("wall-turning onset distance", "d*",
-                               base.tank.size / base.tank.cells / 2, "m", onset_method,
+                               base_onset_distance(base), "m", onset_method,
                                None, w.reason),
                 not_identified("wall turning rate", "kappa", base.walls.turning_rate, "rad/s",
                                rate_method, "walls.turning_rate", w.reason)]
