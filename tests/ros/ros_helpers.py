@@ -55,6 +55,7 @@ DOMAIN_BLOCKS = {
     "test_ros_bridge_node": 130,
     "test_ros_dashboard": 140,
     "test_ros_twin_demo": 150,
+    "test_ros_fit_node": 160,
     "bench_ros": 190,
 }
 
