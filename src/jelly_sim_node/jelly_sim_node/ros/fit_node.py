@@ -17,8 +17,9 @@ Run beside the twin (the bridge replaying or relaying tracks, the sim node)::
     jelly-fit-node --ros-args -p tank_size:=3.0     # tracks in tank metres, no /jelly/tank
 
 Subscribes
-    /jelly/observed/agents (PointCloud2, best effort: x, y and id; the stamps are tank time,
-    their median interval the frame rate), /jelly/tank (latched OccupancyGrid: the box of
+    /jelly/observed/agents (PointCloud2, best effort: x, y and id, an identity per track;
+    without ids the points' order is taken as one; the stamps are tank time, their median
+    interval the frame rate), /jelly/tank (latched OccupancyGrid: the box of
     its fluid cells is the tank between its walls, and its south-west corner the origin of
     the tank metres the fit reads).
 
