@@ -17,7 +17,7 @@ from scipy import special
 from scipy.spatial import cKDTree
 
 from jelly_analysis_node.kinematics.contacts import ContactEstimate, InteractionRadius
-from jelly_analysis_node.kinematics.heading import HeadingDynamics, HeadingFit
+from jelly_analysis_node.kinematics.heading import Estimate, HeadingDynamics, HeadingFit
 from jelly_analysis_node.kinematics.pulse import BellPulse, PulseEstimate
 from jelly_analysis_node.kinematics.walls import WallTurning, WallTurningEstimate, wall_distances
 from jelly_analysis_node.tracking.tracks import Tracks
@@ -32,7 +32,9 @@ CONTACT_RANGE = 0.2
 #: Free swimming: farther than this many interaction radii from every other animal.
 CONTACT_MARGIN = 3.0
 #: Free swimming: farther from the walls than the onset distance plus this many seconds of
-#: swimming (the heading window of the wall estimate).
+#: swimming (the heading window of the wall estimate). The onset distance is the estimate's,
+#: or where the data do not identify it the one the twin keeps (the base's dx / 2): wall turns
+#: left in the heading data shorten tau_p (by a third in 20 s of 40 agents in the 30 m tank).
 WALL_MARGIN_SECONDS = 1.0
 #: Longest gap the heading fit bridges, in frames: across longer ones trackers swap ids
 #: without a jump the switch test can see (a jump over a long gap looks like swimming).
@@ -102,7 +104,8 @@ def fit_kinematics(tracks: Tracks, inner_size: float, base: Config, *, seed: int
     jv = pulse.jv if pulse.jv_identified else base.swimming.jv
     speed = walls.mean_speed if math.isfinite(walls.mean_speed) else 0.0
     free = free_swimming(
-        tracks, walls.onset_distance + WALL_MARGIN_SECONDS * speed if walls.identified else 0.0,
+        tracks, (walls.onset_distance if walls.identified else base_onset_distance(base))
+        + WALL_MARGIN_SECONDS * speed,
         CONTACT_MARGIN * contacts.interaction_radius if contacts.identified else 0.0,
         inner_size)
     seen = np.isfinite(tracks.positions[..., 0]).sum()
@@ -121,6 +124,11 @@ def fit_kinematics(tracks: Tracks, inner_size: float, base: Config, *, seed: int
     return KinematicsFit(walls, contacts, pulse, heading, free_fraction, rows, notes)
 
 
+def base_onset_distance(base: Config) -> float:
+    """The wall-turning onset distance of ``base``'s tank: dx / 2 (see `tank`)."""
+    return base.tank.size / base.tank.cells / 2
+
+
 def _interval(e) -> tuple[float, float]:
     return (e.low, e.high)
 
@@ -128,7 +136,7 @@ def _interval(e) -> tuple[float, float]:
 def _heading_rows(h: HeadingFit, pulse: PulseEstimate, base: Config,
                   fps: float) -> list[ParameterEstimate]:
     method = "state-space likelihood (Kalman filter), bias-corrected, bootstrap over animals"
-    jv_source = "fitted" if pulse.jv_identified else "the base config's"
+    jv_source = "fitted (its interval included)" if pulse.jv_identified else "the base config's"
     why = "; ".join(n for n in h.notes if n.startswith("not identified")) or (
         "the fit ends at a bound of its range")
 
@@ -138,8 +146,8 @@ def _heading_rows(h: HeadingFit, pulse: PulseEstimate, base: Config,
         return estimate(name, symbol, e.value, _interval(e), unit, method + extra, key)
 
     base_tau = base.noise.lambda_theta ** 2 / base.noise.d_theta
-    rows = [row("swimming speed", "V0", h.swimming_speed, "m/s", "swimming.v0",
-                base.swimming.v0, f"; V0 = <V> / (e^-Jv I0(Jv)), Jv {jv_source}"),
+    rows = [row("swimming speed", "V0", _with_jv_uncertainty(h.swimming_speed, pulse), "m/s",
+                "swimming.v0", base.swimming.v0, f"; V0 = <V> / (e^-Jv I0(Jv)), Jv {jv_source}"),
             row("mean speed", "<V>", h.mean_speed, "m/s", None,
                 base.swimming.v0 * float(special.i0e(base.swimming.jv)))]
     tau = h.persistence_time
@@ -171,6 +179,22 @@ def _heading_rows(h: HeadingFit, pulse: PulseEstimate, base: Config,
     ]
 
 
+def _with_jv_uncertainty(v0: Estimate, pulse: PulseEstimate) -> Estimate:
+    """V0 = <V> / (e^-Jv I0(Jv)) with a fitted Jv: its interval also carries Jv's, each side's
+    relative half-width of <V> and of the profile mean e^-Jv I0(Jv) added in quadrature (in
+    logs; the speed spectrum and the heading fit are independent estimates)."""
+    low, high = pulse.jv_interval
+    if not (pulse.jv_identified and math.isfinite(v0.low) and math.isfinite(low)
+            and math.isfinite(high)):
+        return v0
+    log_profile = lambda jv: math.log(special.i0e(jv))  # falls with Jv: V0 rises with it
+    below = log_profile(low) - log_profile(pulse.jv)
+    above = log_profile(pulse.jv) - log_profile(high)
+    log_v0 = math.log(v0.value)
+    return Estimate(v0.value, math.exp(log_v0 - math.hypot(log_v0 - math.log(v0.low), below)),
+                    math.exp(log_v0 + math.hypot(math.log(v0.high) - log_v0, above)))
+
+
 def _pulse_rows(p: PulseEstimate, base: Config) -> list[ParameterEstimate]:
     method = "peak of the pooled speed spectrum, bootstrap over animals"
     rows = []
@@ -200,7 +224,7 @@ def _wall_rows(w: WallTurningEstimate, base: Config) -> list[ParameterEstimate]:
                    "e^(-kappa T))")
     if not w.identified:
         return [not_identified("wall-turning onset distance", "d*",
-                               base.tank.size / base.tank.cells / 2, "m", onset_method,
+                               base_onset_distance(base), "m", onset_method,
                                None, w.reason),
                 not_identified("wall turning rate", "kappa", base.walls.turning_rate, "rad/s",
                                rate_method, "walls.turning_rate", w.reason)]
