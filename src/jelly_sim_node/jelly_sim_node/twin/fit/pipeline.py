@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 import time as wallclock
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 
@@ -192,13 +192,20 @@ def targeted_statistics(fit: TankFit) -> tuple[str, ...]:
 
 
 def cluster_radius(tracks: Tracks, tank_size: float, frames: int = 20) -> float:
-    """R_c of the fit's statistics: the paper's for a tank of ``tank_size`` [m], or 1.5 x the
-    animals' median nearest-neighbour distance when that is smaller (a school of fish is
-    packed far more densely than the paper's swarms)."""
+    """R_c of the fit's statistics (`cluster_radius_of`) from ``frames`` frames spread over
+    the recording, in a tank of ``tank_size`` [m]."""
     picks = np.linspace(0, tracks.n_frames - 1, min(frames, tracks.n_frames)).astype(int)
+    return cluster_radius_of([tracks.positions[k] for k in picks], tank_size)
+
+
+def cluster_radius_of(frames: Iterable[np.ndarray], tank_size: float) -> float:
+    """R_c [m] of frames of positions (n, 2) (NaN rows: lost tracks) in a tank of edge
+    ``tank_size`` [m]: the paper's for its tank size, or 1.5 x the animals' median
+    nearest-neighbour distance when that is smaller (a school of fish is packed far more
+    densely than the paper's swarms)."""
     nearest = []
-    for k in picks:
-        points = tracks.positions[k][np.isfinite(tracks.positions[k, :, 0])]
+    for frame in frames:
+        points = frame[np.isfinite(frame).all(axis=1)]
         if points.shape[0] > 1:
             nearest.append(cKDTree(points).query(points, k=2)[0][:, 1])
     radius = default_cluster_radius(tank_size)
