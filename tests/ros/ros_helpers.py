@@ -56,6 +56,7 @@ DOMAIN_BLOCKS = {
     "test_ros_dashboard": 140,
     "test_ros_twin_demo": 150,
     "test_ros_fit_node": 160,
+    "test_ros_forecast_node": 170,
     "bench_ros": 190,
 }
 

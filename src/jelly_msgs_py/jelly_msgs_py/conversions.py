@@ -31,6 +31,8 @@ Messages (all in frame ``topics.TANK_FRAME``, conventions in ``jelly_msgs_py.top
   dimensions, not fields. The twin never publishes on ``/joint_states``, so no robot tool
   mistakes these for joints.
 - **Diagnostics** -> ``diagnostic_msgs/DiagnosticStatus`` / ``DiagnosticArray`` helpers.
+- **Twin events** -> ``std_msgs/String``: one line of text per event (``/jelly/twin/events``);
+  String has no stamp, so a line names the times it is about.
 
 Non-finite data: the readers pass NaN/inf through unchanged; a consumer that needs finite
 numbers (the simulation) calls ``check_finite(array, what)`` or passes
@@ -50,7 +52,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion
 from nav_msgs.msg import MapMetaData, OccupancyGrid
 from sensor_msgs.msg import Image, JointState, PointCloud2, PointField
-from std_msgs.msg import Header
+from std_msgs.msg import Header, String
 
 from jelly_msgs_py.topics import TANK_FRAME
 
@@ -69,6 +71,7 @@ __all__ = [
     "diagnostic_array",
     "diagnostic_status",
     "diagnostic_values",
+    "event_to_msg",
     "flow_to_image",
     "grid_to_image",
     "image_to_flow",
@@ -585,3 +588,12 @@ def diagnostic_array(statuses: Iterable[DiagnosticStatus],
 
 def diagnostic_values(status: DiagnosticStatus) -> dict[str, str]:
     return {kv.key: kv.value for kv in status.values}
+
+
+# ---------------------------------------------------------------- twin events
+
+def event_to_msg(line: str) -> String:
+    """A String of one event line; ValueError for text that is not one line."""
+    if not isinstance(line, str) or not line or "\n" in line:
+        raise ValueError(f"an event is one non-empty line of text, got {line!r}")
+    return String(data=line)
