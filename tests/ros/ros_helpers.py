@@ -57,6 +57,7 @@ DOMAIN_BLOCKS = {
     "test_ros_twin_demo": 150,
     "test_ros_fit_node": 160,
     "test_ros_forecast_node": 170,
+    "bench_forecast": 180,
     "bench_ros": 190,
 }
 
