@@ -104,14 +104,16 @@ def cost(tracks) -> dict:
     forecast_run(cfg, base, positions, at, 1.0, 1.0, 1)
     out["first_call_1_member_1s_wall_s"] = round(time.perf_counter() - first, 2)
     for uncalibrated in (MEMBERS, MEMBERS // 2):
-        walls = []
+        walls, cpu = [], []
         for _ in range(2):
             f = forecast_run(cfg, base, positions, at, 1.0, HORIZON, MEMBERS, uncalibrated)
             walls.append(f.wall_seconds)
+            cpu.append(f.cpu_seconds)
         steps = round(HORIZON / cfg.run.dt)
         runs = MEMBERS + uncalibrated
         out["agents"] = f.n_agents
         out[f"{MEMBERS}_plus_{uncalibrated}_wall_s"] = round(min(walls), 2)
+        out[f"{MEMBERS}_plus_{uncalibrated}_cpu_s"] = round(cpu[int(np.argmin(walls))], 2)
         out[f"{MEMBERS}_plus_{uncalibrated}_ns_per_agent_step"] = round(
             1e9 * min(walls) / (runs * steps * f.n_agents), 1)
         print(f"  {MEMBERS} + {uncalibrated} members, {HORIZON:g} s, N = {f.n_agents}: "
@@ -187,6 +189,24 @@ def skill_synthetic(seeds=(11, 12, 13), t0s=SYNTHETIC_T0S, horizon: float = 10.0
             "skill_vs_uncalibrated_per_recording": per_seed, **skill_table(scored)}
 
 
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds of a process and its children alive now (Linux /proc)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    except OSError:
+        return 0.0
+    own = (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return own + sum(cpu_seconds(int(c)) for c in children)
+
+
+def machine_busy_seconds() -> float:
+    """CPU seconds spent by every core of the machine, all processes (/proc/stat)."""
+    user, nice, system, _idle, _iowait, irq, softirq = map(
+        int, Path("/proc/stat").read_text().split("\n")[0].split()[1:8])
+    return (user + nice + system + irq + softirq) / os.sysconf("SC_CLK_TCK")
+
+
 def realtime_beside_forecasts(trex: Path, quiet: float = 20.0, busy: float = 60.0) -> dict:
     """The sim node's achieved real-time factor on the TRex twin with the bridge replaying
     the recording, before and after a forecast node joins."""
@@ -205,11 +225,11 @@ def realtime_beside_forecasts(trex: Path, quiet: float = 20.0, busy: float = 60.
         twin_calibration = Path(tmp) / "calibration_twin.yaml"
         twin_calibration.write_text(yaml.safe_dump(calibration))
         with NodeProcess("jelly_sim_node.ros.sim_node", domain,
-                         ["-p", f"config_file:={TWIN}", "-p", "real_time_factor:=1.0"]), \
+                         ["-p", f"config_file:={TWIN}", "-p", "real_time_factor:=1.0"]) as sim, \
                 NodeProcess("jelly_analysis_node.ros.bridge_node", domain,
                             ["-p", f"source:={trex}", "-p",
                              f"calibration_file:={twin_calibration}", "-p", "loop:=true",
-                             "-p", "publish_poses:=false"]), Probe(domain) as probe:
+                             "-p", "publish_poses:=false"]) as bridge, Probe(domain) as probe:
             diag = probe.collect(DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS_QOS)
 
             def values(prefix: str, since: float) -> list[dict[str, str]]:
@@ -223,25 +243,40 @@ def realtime_beside_forecasts(trex: Path, quiet: float = 20.0, busy: float = 60.
             with NodeProcess("jelly_sim_node.ros.forecast_node", domain,
                              ["-p", f"config_file:={TWIN}"]) as forecasts:
                 joined = time.monotonic()
-                probe.spin_for(busy)
+                probe.spin_for(10.0)  # start-up and the worker's imports left out
+                processes = {"sim_node": sim.proc.pid, "bridge_node": bridge.proc.pid,
+                             "forecast_node_and_worker": forecasts.proc.pid,
+                             "this_probe": os.getpid()}
+                before = {k: cpu_seconds(p) for k, p in processes.items()}
+                machine, wall = machine_busy_seconds(), time.monotonic()
+                probe.spin_for(busy - 10.0)
+                wall = time.monotonic() - wall
+                cores = {k: round((cpu_seconds(p) - before[k]) / wall, 2)
+                         for k, p in processes.items()}
+                cores["whole_machine"] = round((machine_busy_seconds() - machine) / wall, 2)
                 beside = values("jelly_sim_node", joined + 2.0)
                 node = values("jelly_forecast_node", joined)
                 log = forecasts.output()
-    rtf = lambda rows: [float(v["achieved_real_time_factor"]) for v in rows]
+    rtf = lambda rows: np.array([float(v["achieved_real_time_factor"]) for v in rows])
     last = node[-1] if node else {}
-    return {
-        "sim_node": f"config/fit_trex_sunbleak.yaml ({load_config(TWIN).agents.n} agents) at "
-                    "real_time_factor 1, the bridge replaying the recording",
-        "alone_rtf_min": _rounded(min(rtf(alone)), 3),
-        "alone_rtf_median": _rounded(statistics.median(rtf(alone)), 3),
-        "beside_forecasts_rtf_min": _rounded(min(rtf(beside)), 3),
-        "beside_forecasts_rtf_median": _rounded(statistics.median(rtf(beside)), 3),
+    out = {"sim_node": f"config/fit_trex_sunbleak.yaml ({load_config(TWIN).agents.n} agents) "
+                       "at real_time_factor 1, the bridge replaying the recording"}
+    for name, rows in (("alone", alone), ("beside_forecasts", beside)):
+        x = rtf(rows)
+        out |= {f"{name}_rtf_min": _rounded(x.min(), 3),
+                f"{name}_rtf_p10": _rounded(np.percentile(x, 10), 3),
+                f"{name}_rtf_median": _rounded(np.median(x), 3),
+                f"{name}_seconds_below_0.9": int((x < 0.9).sum())}
+    return out | {
         "overruns_beside": int(values("jelly_sim_node", joined)[-1]["overruns"]),
         "seconds_with_forecast_node": busy,
+        "cores_used_beside_forecasts": cores,
         "forecasts": {k: last.get(k) for k in ("forecasts_issued", "forecasts_published",
                                                "forecasts_scored", "forecasts_skipped_busy",
-                                               "forecasts_failed", "worker_wall_s")},
+                                               "forecasts_failed", "worker_wall_s",
+                                               "worker_cpu_s")},
         "forecast_node_log_tail": log.strip().splitlines()[-2:] if log.strip() else [],
+        "load_average_1min": round(os.getloadavg()[0], 2),
     }
 
 

@@ -33,7 +33,7 @@ Publishes
     horizon), /jelly/twin/events (String: "forecast issued ...", "forecast scored ...",
     "forecast failed ..."), /diagnostics (1 Hz wall time: frames received, malformed, empty;
     forecasts issued, published, scored, skipped, failed, dropped; pending; the worker's wall
-    seconds of the last forecast).
+    and CPU seconds of the last forecast).
 
 Parameters
     ``config_file`` (the calibrated twin, a jelly-sim YAML; '' = the embedded defaults),
@@ -122,7 +122,7 @@ class ForecastNode(Node):
             ("frames_received", "frames_malformed", "frames_empty", "forecasts_issued",
              "forecasts_published", "forecasts_scored", "forecasts_skipped_busy",
              "forecasts_failed", "forecasts_dropped", "fit_updates", "fit_rejected"), 0)
-        self.worker_wall_s = math.nan
+        self.worker_wall_s = self.worker_cpu_s = math.nan
         self.last_error = ""
         self._executor = self._new_worker()
 
@@ -273,7 +273,7 @@ class ForecastNode(Node):
         self.pub_density.publish(cv.grid_to_image(forecast.calibrated.mean_density,
                                                   stamp=stamp))
         self.counts["forecasts_published"] += 1
-        self.worker_wall_s = forecast.wall_seconds
+        self.worker_wall_s, self.worker_cpu_s = forecast.wall_seconds, forecast.cpu_seconds
 
     def _score_ready(self) -> None:
         for job in [j for j in self.jobs if j.forecast is not None and j.outcome is not None]:
@@ -331,7 +331,7 @@ class ForecastNode(Node):
             message = f"no frame received on {topics.OBSERVED_AGENTS} yet"
         values = {**c, "pending": len(self.jobs),
                   "worker_busy": any(not j.future.done() for j in self.jobs),
-                  "worker_wall_s": self.worker_wall_s,
+                  "worker_wall_s": self.worker_wall_s, "worker_cpu_s": self.worker_cpu_s,
                   "last_stamp": self._last_stamp if math.isfinite(self._last_stamp)
                   else math.nan,
                   "next_due": math.nan if self._next_due is None else self._next_due,

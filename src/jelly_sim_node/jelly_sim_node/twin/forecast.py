@@ -96,8 +96,8 @@ class Ensemble:
 class Forecast:
     """An ensemble forecast issued at ``t0`` [s of tank time] for ``t0 + horizon``: the
     calibrated and the uncalibrated ensembles, persistence (the t0 frame's metrics), the
-    tank and R_c the metrics were computed with, a note on the start state and the wall
-    time it took [s]."""
+    tank and R_c the metrics were computed with, a note on the start state, and the wall
+    and CPU time it took [s] (their ratio shows how much of a core it had)."""
 
     t0: float
     horizon: float
@@ -109,6 +109,7 @@ class Forecast:
     n_agents: int
     note: str
     wall_seconds: float
+    cpu_seconds: float
 
     @property
     def valid_at(self) -> float:
@@ -161,7 +162,7 @@ def ensemble_forecast(cfg: Config, baseline_cfg: Config, positions: np.ndarray,
     if not (math.isfinite(cluster_radius) and cluster_radius >= 0):
         raise ValueError(f"cluster_radius must be >= 0 (0: the fit's rule), got "
                          f"{cluster_radius!r}")
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     positions = np.asarray(positions, dtype=np.float64)
     n = int(np.isfinite(positions).all(axis=1).sum())
     if n == 0:
@@ -180,8 +181,9 @@ def ensemble_forecast(cfg: Config, baseline_cfg: Config, positions: np.ndarray,
         results = []
         for s in seeds:
             sim = Simulation(config, seed=s)
-            state, note = state_from_observed(positions, theta, turning_rate, sim.grid, config,
-                                              np.random.default_rng(s))
+            state, member_note = state_from_observed(positions, theta, turning_rate, sim.grid,
+                                                     config, np.random.default_rng(s))
+            note = note or member_note
             sim.reset(state)
             sim.run_until(horizon)
             results.append(forecast_metrics(sim.state[[model.X, model.Y]].T, tank, radius))
@@ -189,4 +191,5 @@ def ensemble_forecast(cfg: Config, baseline_cfg: Config, positions: np.ndarray,
     return Forecast(t0=float(t0), horizon=float(horizon), cluster_radius=radius, tank=tank,
                     persistence=forecast_metrics(positions, tank, radius),
                     calibrated=ensembles[0], uncalibrated=ensembles[1], n_agents=n,
-                    note=note, wall_seconds=time.perf_counter() - start)
+                    note=note, wall_seconds=time.perf_counter() - start,
+                    cpu_seconds=time.process_time() - cpu)
