@@ -1,15 +1,18 @@
 """Ensemble forecasts of the swarm: what one costs, and their skill on the real recording and
 on a synthetic truth (issue 19, part 3).
 
-(a) Cost. An 8-member 30 s forecast of the whole TRex swarm (~900 sunbleak in the 3 m tank,
-    the twin config/fit_trex_sunbleak.yaml) from one of its frames, the uncalibrated ensemble
+The recording: the whole TRex swarm (~900 sunbleak in the 3 m tank; the package's 50 s at
+10 fps, jelly_analysis_node.data.TREX_SWARM, in the coordinates of its twin
+config/fit_trex_sunbleak.yaml).
+
+(a) Cost. An 8-member 30 s forecast of the whole swarm from one of its frames, the uncalibrated ensemble
     with 8 and with 4 members: wall seconds in one process (the node's worker; the first
     call of a process also loads the compiled kernels) and the simulator's cost per
     agent-step in it. Then the sim node at real time on the same twin, beside the bridge
     replaying the recording (looped) and, after ``--quiet-seconds``, a forecast node: the
     sim node's achieved real-time factor without and with the forecasts running.
 (b) Skill on the real recording: 30 s forecasts from t0 = 1, 2, ..., 19 s (the recording
-    spans 49.9 s), 8 members each, of the calibrated twin (fit_trex_sunbleak.yaml) against
+    spans 49.9 s), 8 members each, of the calibrated twin against
     persistence and against the uncalibrated twin (the embedded defaults' model
     coefficients in the same tank); R_c by the fit's rule on each t0 frame. Per metric: the
     skill of the mean CRPS over the forecasts (`scores.aggregate_skill`), the median of the
@@ -19,7 +22,7 @@ on a synthetic truth (issue 19, part 3).
     0.1), observed at 10 fps with 1 cm noise and 2 % of the points lost, three recordings;
     10 s forecasts from ten frames each, 8 members.
 
-    python benchmarks/bench_forecast.py [--trex DIR] [--skip-ros]
+    python benchmarks/bench_forecast.py [--skip-ros]
     (prints, writes benchmarks/forecast.json and the "forecast" entry of
     benchmarks/results.json)
 """
@@ -32,7 +35,6 @@ import math
 import os
 import statistics
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -41,20 +43,19 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-sys.path[:0] = [str(HERE), str(HERE.parent / "tests" / "ros"), str(HERE.parent / "tests")]
-
-from bench_fit import TREX, TREX_CALIBRATION
+sys.path[:0] = [str(HERE.parent / "tests" / "ros"), str(HERE.parent / "tests")]
 
 from jelly_analysis_node import load_tracks
+from jelly_analysis_node.data import TREX_SWARM, TREX_SWARM_TWIN_CALIBRATION
 from jelly_sim_node import load_config
+from jelly_sim_node.data import TREX_SWARM_TWIN
 from jelly_sim_node.twin.assimilation import ObservedMotion
 from jelly_sim_node.twin.fit.synthetic import tracked
 from jelly_sim_node.twin.fit.twin_runs import simulate_tracks
 from jelly_sim_node.twin.forecast import ensemble_forecast, uncalibrated_config
 from jelly_sim_node.twin.scores import SCORED, aggregate_skill, score_forecast
 
-TWIN = HERE.parent / "config" / "fit_trex_sunbleak.yaml"
-WALL_CELL = 0.75  # [m] twin x, y = tank x, y + the wall cell (the fit's header)
+TWIN = TREX_SWARM_TWIN
 HORIZON, MEMBERS = 30.0, 8
 MOTION_WINDOW = 1.0  # [s]
 SYNTHETIC_T0S = (2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0, 16.0, 18.0, 20.0)
@@ -64,11 +65,10 @@ def _rounded(x: float, digits: int = 4) -> float | None:
     return round(float(x), digits) if math.isfinite(x) else None  # JSON has no NaN
 
 
-def observed_frames(tracks, offset: float = 0.0):
-    """Positions in twin coordinates (the tracks' + ``offset`` [m]), and a function giving
-    the frame nearest to a time t0, its time, and headings and turning rates from the last
-    motion window."""
-    positions = tracks.positions + offset
+def observed_frames(tracks):
+    """The positions, and a function giving the frame nearest to a time t0, its time, and
+    headings and turning rates from the last motion window."""
+    positions = tracks.positions
 
     def at(t0: float):
         k0 = round(t0 * tracks.fps)
@@ -97,7 +97,7 @@ def forecast_run(cfg, base, positions, at, t0: float, horizon: float, members: i
 def cost(tracks) -> dict:
     cfg = load_config(TWIN)
     base = uncalibrated_config(cfg, load_config())
-    positions, at = observed_frames(tracks, WALL_CELL)
+    positions, at = observed_frames(tracks)
     out = {"agents": None, "horizon_s": HORIZON, "members": MEMBERS, "dt_s": cfg.run.dt,
            "threads": 1}
     first = time.perf_counter()
@@ -125,7 +125,7 @@ def cost(tracks) -> dict:
 def skill_real(tracks, t0s: list[float]) -> dict:
     cfg = load_config(TWIN)
     base = uncalibrated_config(cfg, load_config())
-    positions, at = observed_frames(tracks, WALL_CELL)
+    positions, at = observed_frames(tracks)
     scored, radii, walls, agents = [], [], [], []
     for t0 in t0s:
         f = forecast_run(cfg, base, positions, at, t0, HORIZON, MEMBERS)
@@ -137,7 +137,7 @@ def skill_real(tracks, t0s: list[float]) -> dict:
         s = scored[-1]
         print(f"  t0 {t0:4.1f} s: " + ", ".join(
             f"{m} {s[f'{m}_skill_persistence']:+.2f}/{s[f'{m}_skill_uncalibrated']:+.2f}"
-            for m in ("R", "nn_distance", "density")) + f" ({f.wall_seconds:.1f} s)",
+            for m in ("R", "mean_nearest_distance", "density")) + f" ({f.wall_seconds:.1f} s)",
             flush=True)
     return {"t0_s": t0s, "horizon_s": HORIZON, "members": MEMBERS,
             "cluster_radius_m": [round(min(radii), 4), round(max(radii), 4)],
@@ -207,10 +207,9 @@ def machine_busy_seconds() -> float:
     return (user + nice + system + irq + softirq) / os.sysconf("SC_CLK_TCK")
 
 
-def realtime_beside_forecasts(trex: Path, quiet: float = 20.0, busy: float = 60.0) -> dict:
+def realtime_beside_forecasts(quiet: float = 20.0, busy: float = 60.0) -> dict:
     """The sim node's achieved real-time factor on the TRex twin with the bridge replaying
     the recording, before and after a forecast node joins."""
-    import yaml
     from diagnostic_msgs.msg import DiagnosticArray
     from ros_helpers import DomainIds, NodeProcess, Probe
 
@@ -218,45 +217,39 @@ def realtime_beside_forecasts(trex: Path, quiet: float = 20.0, busy: float = 60.
     from jelly_msgs_py import qos, topics
 
     domain = DomainIds("bench_forecast").next()
-    calibration = yaml.safe_load(TREX_CALIBRATION.read_text())
-    calibration |= {"offset": [WALL_CELL, calibration["offset"][1] + WALL_CELL],
-                    "tank_size": calibration["tank_size"] + 2 * WALL_CELL}
-    with tempfile.TemporaryDirectory() as tmp:
-        twin_calibration = Path(tmp) / "calibration_twin.yaml"
-        twin_calibration.write_text(yaml.safe_dump(calibration))
-        with NodeProcess("jelly_sim_node.ros.sim_node", domain,
-                         ["-p", f"config_file:={TWIN}", "-p", "real_time_factor:=1.0"]) as sim, \
-                NodeProcess("jelly_analysis_node.ros.bridge_node", domain,
-                            ["-p", f"source:={trex}", "-p",
-                             f"calibration_file:={twin_calibration}", "-p", "loop:=true",
-                             "-p", "publish_poses:=false"]) as bridge, Probe(domain) as probe:
-            diag = probe.collect(DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS_QOS)
+    with NodeProcess("jelly_sim_node.ros.sim_node", domain,
+                     ["-p", f"config_file:={TWIN}", "-p", "real_time_factor:=1.0"]) as sim, \
+            NodeProcess("jelly_analysis_node.ros.bridge_node", domain,
+                        ["-p", f"source:={TREX_SWARM}", "-p",
+                         f"calibration_file:={TREX_SWARM_TWIN_CALIBRATION}", "-p", "loop:=true",
+                         "-p", "publish_poses:=false"]) as bridge, Probe(domain) as probe:
+        diag = probe.collect(DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS_QOS)
 
-            def values(prefix: str, since: float) -> list[dict[str, str]]:
-                return [cv.diagnostic_values(s) for t, m in diag if t >= since
-                        for s in m.status if s.name.startswith(prefix)]
+        def values(prefix: str, since: float) -> list[dict[str, str]]:
+            return [cv.diagnostic_values(s) for t, m in diag if t >= since
+                    for s in m.status if s.name.startswith(prefix)]
 
-            probe.spin_until(lambda: values("jelly_bridge_node", 0.0), 60.0)
-            start = time.monotonic()
-            probe.spin_for(quiet)
-            alone = values("jelly_sim_node", start + 2.0)
-            with NodeProcess("jelly_sim_node.ros.forecast_node", domain,
-                             ["-p", f"config_file:={TWIN}"]) as forecasts:
-                joined = time.monotonic()
-                probe.spin_for(10.0)  # start-up and the worker's imports left out
-                processes = {"sim_node": sim.proc.pid, "bridge_node": bridge.proc.pid,
-                             "forecast_node_and_worker": forecasts.proc.pid,
-                             "this_probe": os.getpid()}
-                before = {k: cpu_seconds(p) for k, p in processes.items()}
-                machine, wall = machine_busy_seconds(), time.monotonic()
-                probe.spin_for(busy - 10.0)
-                wall = time.monotonic() - wall
-                cores = {k: round((cpu_seconds(p) - before[k]) / wall, 2)
-                         for k, p in processes.items()}
-                cores["whole_machine"] = round((machine_busy_seconds() - machine) / wall, 2)
-                beside = values("jelly_sim_node", joined + 2.0)
-                node = values("jelly_forecast_node", joined)
-                log = forecasts.output()
+        probe.spin_until(lambda: values("jelly_bridge_node", 0.0), 60.0)
+        start = time.monotonic()
+        probe.spin_for(quiet)
+        alone = values("jelly_sim_node", start + 2.0)
+        with NodeProcess("jelly_sim_node.ros.forecast_node", domain,
+                         ["-p", f"config_file:={TWIN}"]) as forecasts:
+            joined = time.monotonic()
+            probe.spin_for(10.0)  # start-up and the worker's imports left out
+            processes = {"sim_node": sim.proc.pid, "bridge_node": bridge.proc.pid,
+                         "forecast_node_and_worker": forecasts.proc.pid,
+                         "this_probe": os.getpid()}
+            before = {k: cpu_seconds(p) for k, p in processes.items()}
+            machine, wall = machine_busy_seconds(), time.monotonic()
+            probe.spin_for(busy - 10.0)
+            wall = time.monotonic() - wall
+            cores = {k: round((cpu_seconds(p) - before[k]) / wall, 2)
+                     for k, p in processes.items()}
+            cores["whole_machine"] = round((machine_busy_seconds() - machine) / wall, 2)
+            beside = values("jelly_sim_node", joined + 2.0)
+            node = values("jelly_forecast_node", joined)
+            log = forecasts.output()
     rtf = lambda rows: np.array([float(v["achieved_real_time_factor"]) for v in rows])
     last = node[-1] if node else {}
     out = {"sim_node": f"config/fit_trex_sunbleak.yaml ({load_config(TWIN).agents.n} agents) "
@@ -280,19 +273,16 @@ def realtime_beside_forecasts(trex: Path, quiet: float = 20.0, busy: float = 60.
     }
 
 
-def run(trex: Path = TREX, ros: bool = True) -> dict:
+def run(ros: bool = True) -> dict:
     out: dict = {}
-    if trex.is_dir():
-        tracks = load_tracks(trex, calibration=TREX_CALIBRATION)
-        print("(a) cost of a forecast", flush=True)
-        out["cost_trex"] = cost(tracks)
-        if ros:
-            print("    the sim node's real-time factor beside the forecasts", flush=True)
-            out["cost_trex"]["realtime"] = realtime_beside_forecasts(trex)
-        print("(b) skill on the TRex recording (skill vs persistence/uncalibrated)", flush=True)
-        out["skill_trex"] = skill_real(tracks, [float(t) for t in range(1, 20)])
-    else:
-        out["cost_trex"] = out["skill_trex"] = {"skipped": f"no data at {trex}"}
+    tracks = load_tracks(TREX_SWARM, calibration=TREX_SWARM_TWIN_CALIBRATION)
+    print("(a) cost of a forecast", flush=True)
+    out["cost_trex"] = cost(tracks)
+    if ros:
+        print("    the sim node's real-time factor beside the forecasts", flush=True)
+        out["cost_trex"]["realtime"] = realtime_beside_forecasts()
+    print("(b) skill on the TRex recording (skill vs persistence/uncalibrated)", flush=True)
+    out["skill_trex"] = skill_real(tracks, [float(t) for t in range(1, 20)])
     print("(c) skill on synthetic truth", flush=True)
     out["skill_synthetic"] = skill_synthetic()
     return out
@@ -300,11 +290,10 @@ def run(trex: Path = TREX, ros: bool = True) -> dict:
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--trex", type=Path, default=TREX, help="the whole-swarm recording")
     parser.add_argument("--skip-ros", action="store_true",
                         help="leave out the sim node's real-time factor")
     args = parser.parse_args()
-    figures = run(args.trex, not args.skip_ros)
+    figures = run(not args.skip_ros)
     print(json.dumps(figures, indent=2))
     (HERE / "forecast.json").write_text(json.dumps(figures, indent=2) + "\n")
     results = HERE / "results.json"

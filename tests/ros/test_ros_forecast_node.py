@@ -76,7 +76,8 @@ def test_a_forecast_is_published_and_scored_against_the_later_frame(node):
     for k, t in enumerate(observed.time):  # twice the tank's speed: the stamps are its time
         pub.publish(cv.agents_to_cloud(observed.positions[k], ids=observed.ids, stamp=float(t)))
         probe.spin_for(0.05)
-    assert probe.spin_until(lambda: streams["skill"], 60.0), proc.output()
+    scored = lambda: [line for _, line in streams["events"] if line.startswith("forecast scored")]
+    assert probe.spin_until(lambda: streams["skill"] and scored(), 60.0), proc.output()
 
     forecast = streams["metrics"][0][1]
     values = cv.msg_to_metrics(forecast)
@@ -105,8 +106,7 @@ def test_a_forecast_is_published_and_scored_against_the_later_frame(node):
     assert all(math.isfinite(v) for k, v in scores.items() if "_crps" in k), scores
     events = [line for _, line in streams["events"]]
     assert any(line.startswith(f"forecast issued at t0 = {t0:.3f} s") for line in events)
-    assert any(line.startswith("forecast scored at t = ") and f"t0 = {t0:.3f} s" in line
-               for line in events), events
+    assert f"(t0 = {t0:.3f} s, {HORIZON:g} s ahead): skill vs persistence R " in scored()[0]
     assert probe.spin_until(lambda: int(last_values(streams).get("forecasts_scored", 0)) >= 1,
                             5.0)
     assert float(last_values(streams)["worker_wall_s"]) > 0

@@ -110,7 +110,7 @@ def test_members_and_observed_frames_share_one_metrics_function_and_seeds_reprod
     tank = TankGeometry.walled(10.0, 21)
     library = SwarmStatistics(tank, cluster_radius=0.3).compute(positions)
     assert observed.values == {"R": library.R, "hex": library.hex,
-                               "nn_distance": library.mean_nearest_distance,
+                               "mean_nearest_distance": library.mean_nearest_distance,
                                "mean_cluster_size": library.mean_cluster_size}
     assert np.isnan(observed.density[tank.solid]).all()
     assert np.nansum(observed.density) * tank.dx ** 2 == pytest.approx(59)
@@ -171,7 +171,7 @@ def synthetic_skill():
     return scored
 
 
-@pytest.mark.parametrize("metric", ["R", "nn_distance", "density"])
+@pytest.mark.parametrize("metric", ["R", "mean_nearest_distance", "density"])
 def test_the_calibrated_twin_forecasts_a_synthetic_truth_better_than_the_uncalibrated(
         synthetic_skill, metric):
     total = aggregate_skill(synthetic_skill)

@@ -26,7 +26,7 @@ Subscribes
 
 Publishes
     /jelly/forecast/metrics (JointState, stamp t0 + horizon: ``<metric>``, ``_spread``,
-    ``_lo``, ``_hi`` of the calibrated ensemble for R, hex, nn_distance, mean_cluster_size;
+    ``_lo``, ``_hi`` of the calibrated ensemble for R, hex, mean_nearest_distance, mean_cluster_size;
     t0, horizon, members, cluster_radius), /jelly/forecast/density (Image 32FC1, stamp
     t0 + horizon: the calibrated members' mean density [agents/m^2], NaN in walls),
     /jelly/forecast/skill (JointState, stamp t0 + horizon: ``scores.score_forecast`` and t0,

@@ -35,7 +35,7 @@ from jelly_sim_node.twin.assimilation import state_from_observed
 from jelly_sim_node.twin.fit.pipeline import cluster_radius_of
 
 #: The scalar forecast metrics, in the order published.
-METRICS = ("R", "hex", "nn_distance", "mean_cluster_size")
+METRICS = ("R", "hex", "mean_nearest_distance", "mean_cluster_size")
 
 
 class ForecastMetrics(NamedTuple):
@@ -51,7 +51,7 @@ def forecast_metrics(positions: np.ndarray, tank: TankGeometry,
     """The forecast metrics of a frame of positions (n, 2) [m] (NaN rows: lost tracks)."""
     m = SwarmStatistics(tank, cluster_radius=cluster_radius, voronoi=False,
                         overlap=False).compute(np.asarray(positions, dtype=np.float64))
-    values = {"R": m.R, "hex": m.hex, "nn_distance": m.mean_nearest_distance,
+    values = {"R": m.R, "hex": m.hex, "mean_nearest_distance": m.mean_nearest_distance,
               "mean_cluster_size": m.mean_cluster_size}
     return ForecastMetrics({k: float(v) for k, v in values.items()},
                            np.where(tank.solid, np.nan, m.density))
