@@ -22,9 +22,9 @@ config/fit_trex_sunbleak.yaml).
     0.1), observed at 10 fps with 1 cm noise and 2 % of the points lost, three recordings;
     10 s forecasts from ten frames each, 8 members.
 
-    python benchmarks/bench_forecast.py [--skip-ros]
+    python benchmarks/bench_forecast.py [--parts cost realtime skill_trex skill_synthetic]
     (prints, writes benchmarks/forecast.json and the "forecast" entry of
-    benchmarks/results.json)
+    benchmarks/results.json; parts not run keep their figures)
 """
 
 from __future__ import annotations
@@ -190,7 +190,7 @@ def skill_synthetic(seeds=(11, 12, 13), t0s=SYNTHETIC_T0S, horizon: float = 10.0
 
 
 def cpu_seconds(pid: int) -> float:
-    """User + system CPU seconds of a process and its children alive now (Linux /proc)."""
+    """User + system CPU seconds of a process and of its children alive now (Linux /proc)."""
     try:
         fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
         children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
@@ -238,14 +238,15 @@ def realtime_beside_forecasts(quiet: float = 20.0, busy: float = 60.0) -> dict:
             joined = time.monotonic()
             probe.spin_for(10.0)  # start-up and the worker's imports left out
             processes = {"sim_node": sim.proc.pid, "bridge_node": bridge.proc.pid,
-                         "forecast_node_and_worker": forecasts.proc.pid,
-                         "this_probe": os.getpid()}
+                         "forecast_node_and_worker": forecasts.proc.pid}
             before = {k: cpu_seconds(p) for k, p in processes.items()}
+            probe_cpu = time.process_time()  # this process alone, not its node children
             machine, wall = machine_busy_seconds(), time.monotonic()
             probe.spin_for(busy - 10.0)
             wall = time.monotonic() - wall
             cores = {k: round((cpu_seconds(p) - before[k]) / wall, 2)
                      for k, p in processes.items()}
+            cores["this_probe"] = round((time.process_time() - probe_cpu) / wall, 2)
             cores["whole_machine"] = round((machine_busy_seconds() - machine) / wall, 2)
             beside = values("jelly_sim_node", joined + 2.0)
             node = values("jelly_forecast_node", joined)
@@ -273,30 +274,37 @@ def realtime_beside_forecasts(quiet: float = 20.0, busy: float = 60.0) -> dict:
     }
 
 
-def run(ros: bool = True) -> dict:
+PARTS = ("cost", "realtime", "skill_trex", "skill_synthetic")
+
+
+def run(parts: tuple[str, ...] = PARTS) -> dict:
+    """The figures of ``parts`` (all by default; "realtime" goes with "cost")."""
     out: dict = {}
     tracks = load_tracks(TREX_SWARM, calibration=TREX_SWARM_TWIN_CALIBRATION)
-    print("(a) cost of a forecast", flush=True)
-    out["cost_trex"] = cost(tracks)
-    if ros:
-        print("    the sim node's real-time factor beside the forecasts", flush=True)
-        out["cost_trex"]["realtime"] = realtime_beside_forecasts()
-    print("(b) skill on the TRex recording (skill vs persistence/uncalibrated)", flush=True)
-    out["skill_trex"] = skill_real(tracks, [float(t) for t in range(1, 20)])
-    print("(c) skill on synthetic truth", flush=True)
-    out["skill_synthetic"] = skill_synthetic()
+    if "cost" in parts:
+        print("(a) cost of a forecast", flush=True)
+        out["cost_trex"] = cost(tracks)
+        if "realtime" in parts:
+            print("    the sim node's real-time factor beside the forecasts", flush=True)
+            out["cost_trex"]["realtime"] = realtime_beside_forecasts()
+    if "skill_trex" in parts:
+        print("(b) skill on the TRex recording (skill vs persistence/uncalibrated)", flush=True)
+        out["skill_trex"] = skill_real(tracks, [float(t) for t in range(1, 20)])
+    if "skill_synthetic" in parts:
+        print("(c) skill on synthetic truth", flush=True)
+        out["skill_synthetic"] = skill_synthetic()
     return out
 
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--skip-ros", action="store_true",
-                        help="leave out the sim node's real-time factor")
+    parser.add_argument("--parts", nargs="+", choices=PARTS, default=list(PARTS),
+                        help="what to measure (default all); the others keep their figures")
     args = parser.parse_args()
-    figures = run(not args.skip_ros)
+    figures = run(tuple(args.parts))
     print(json.dumps(figures, indent=2))
-    (HERE / "forecast.json").write_text(json.dumps(figures, indent=2) + "\n")
     results = HERE / "results.json"
     merged = json.loads(results.read_text()) if results.exists() else {}
-    merged["forecast"] = figures
+    merged["forecast"] = {**merged.get("forecast", {}), **figures}
+    (HERE / "forecast.json").write_text(json.dumps(merged["forecast"], indent=2) + "\n")
     results.write_text(json.dumps(merged, indent=2) + "\n")

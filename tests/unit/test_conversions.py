@@ -83,6 +83,15 @@ def test_stamps():
         cv.to_stamp(float("nan"))
 
 
+def test_an_event_is_one_line_of_text():
+    line = "forecast issued at t0 = 1.000 s for t = 31.000 s"
+    msg = deserialize_message(serialize_message(cv.event_to_msg(line)), type(cv.event_to_msg(line)))
+    assert msg.data == line
+    for bad in ("", "two\nlines", 3):
+        with pytest.raises(ValueError, match="one non-empty line"):
+            cv.event_to_msg(bad)
+
+
 def test_check_finite_names_the_field():
     a = np.array([[0.0, 1.0], [np.nan, np.inf]])
     with pytest.raises(ValueError, match=r"agent x: 2 non-finite .*NaN: 1, inf: 1.*\(1, 0\)"):

@@ -88,15 +88,18 @@ TOPICS: tuple[TopicSpec, ...] = (
               "<key>_lo / <key>_hi: the interval"),
     TopicSpec(FORECAST_METRICS, "sensor_msgs/msg/JointState", "METRICS_QOS",
               "every forecast (stamp = t0 + horizon)", "jelly_forecast_node",
-              "ensemble forecast: <metric> (mean), <metric>_spread (sd), <metric>_lo/_hi "
-              "(ensemble range), t0, horizon, members"),
+              "ensemble forecast of R, hex, mean_nearest_distance, mean_cluster_size: <metric> "
+              "(mean), <metric>_spread (sd), <metric>_lo/_hi (ensemble range); t0, horizon, "
+              "members, cluster_radius"),
     TopicSpec(FORECAST_DENSITY, "sensor_msgs/msg/Image", "METRICS_QOS",
               "every forecast (stamp = t0 + horizon)", "jelly_forecast_node",
-              "forecast density map (ensemble mean, agents per m^2), 32FC1 on the tank grid"),
+              "forecast density map (ensemble mean, agents per m^2), 32FC1 on the tank grid, "
+              "NaN in walls"),
     TopicSpec(FORECAST_SKILL, "sensor_msgs/msg/JointState", "METRICS_QOS",
               "every scored forecast (stamp = t0 + horizon)", "jelly_forecast_node",
               "<metric>_crps, <metric>_crps_persistence, <metric>_crps_uncalibrated, "
-              "<metric>_skill_persistence, <metric>_skill_uncalibrated"),
+              "<metric>_skill_persistence, <metric>_skill_uncalibrated (the metrics and "
+              "density); t0, horizon"),
     TopicSpec(TWIN_EVENTS, "std_msgs/msg/String", "METRICS_QOS", "on each event",
               "jelly_sim_node, jelly_fit_node, jelly_forecast_node",
               "one line per twin event: sync, calibration, forecast issued, forecast scored"),
