@@ -1,13 +1,16 @@
-"""Node processes on this machine only: their environment and how they are stopped.
+"""Node processes on this machine only: their environment and how they are stopped; and the
+worker process a node hands its long computations to (`new_worker`, `stop_worker`).
 
 Shared by the demo (`jelly-twin-demo`), the tests and the benchmarks, which all start nodes as
-child processes (there is no launch here)."""
+child processes (there is no launch here), and by the nodes with a worker."""
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import signal
 import subprocess
+from concurrent.futures import ProcessPoolExecutor
 
 
 def local_ros_env(domain_id: int) -> dict[str, str]:
@@ -31,3 +34,20 @@ def stop_process(proc: subprocess.Popen, timeout: float = 10.0) -> int:
         except subprocess.TimeoutExpired:
             continue
     return proc.wait(5.0)
+
+
+def new_worker(niceness: int = 0) -> ProcessPoolExecutor:
+    """One spawned worker process (a forked one would inherit the ROS context's threads),
+    ``niceness`` added to its priority so that it yields the cores to the nodes."""
+    return ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=os.nice if niceness else None,
+                               initargs=(niceness,) if niceness else ())
+
+
+def stop_worker(pool: ProcessPoolExecutor) -> None:
+    """Shut the worker down now, a running task with it (the executor alone would wait for
+    it: `_processes` is the only handle on its process before Python 3.14)."""
+    processes = list((pool._processes or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        process.terminate()

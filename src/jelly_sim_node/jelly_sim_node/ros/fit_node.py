@@ -61,11 +61,9 @@ stops the node.
 from __future__ import annotations
 
 import math
-import multiprocessing
 import sys
 import time
 from concurrent.futures import Future as PoolFuture
-from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, NamedTuple
 
@@ -89,6 +87,7 @@ from std_msgs.msg import String
 from jelly_msgs_py import conversions as cv
 from jelly_msgs_py import qos, topics
 from jelly_msgs_py.parameters import descriptor
+from jelly_msgs_py.processes import new_worker, stop_worker
 from jelly_msgs_py.spin import spin_until_shutdown
 from jelly_sim_node import params
 from jelly_sim_node.ros.parameters import StartupError
@@ -145,20 +144,6 @@ class _Call(NamedTuple):
     keys: list[str]
     current: dict[str, float]
     moved: dict[str, float]
-
-
-def new_worker() -> ProcessPoolExecutor:
-    """One spawned worker process: a forked one would inherit the ROS context's threads."""
-    return ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
-
-
-def stop_worker(pool: ProcessPoolExecutor) -> None:
-    """Shut the worker down now, a running fit with it (the executor alone would wait for it:
-    `_processes` is the only handle on its process before Python 3.14)."""
-    processes = list((pool._processes or {}).values())
-    pool.shutdown(wait=False, cancel_futures=True)
-    for process in processes:
-        process.terminate()
 
 
 class FitNode(Node):

@@ -51,10 +51,8 @@ Parameters
 from __future__ import annotations
 
 import math
-import multiprocessing
-import os
 import sys
-from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import Future
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Any
@@ -70,6 +68,7 @@ from std_msgs.msg import String
 from jelly_msgs_py import conversions as cv
 from jelly_msgs_py import qos, topics
 from jelly_msgs_py.parameters import descriptor
+from jelly_msgs_py.processes import new_worker, stop_worker
 from jelly_msgs_py.spin import spin_until_shutdown
 from jelly_sim_node import params
 from jelly_sim_node.ros.parameters import StartupError, is_live
@@ -96,11 +95,6 @@ class _Job:
     @property
     def valid_at(self) -> float:
         return self.t0 + self.horizon
-
-
-def _lower_priority(niceness: int) -> None:
-    """The worker's initializer: yield the cores to the nodes that run in real time."""
-    os.nice(niceness)
 
 
 class ForecastNode(Node):
@@ -189,11 +183,8 @@ class ForecastNode(Node):
         except (params.ConfigError, OSError) as err:
             raise StartupError(f"{name} {path}: {err}") from None
 
-    def _new_worker(self) -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(
-            max_workers=1, mp_context=multiprocessing.get_context("spawn"),
-            initializer=_lower_priority,
-            initargs=(int(self.get_parameter("worker_niceness").value),))
+    def _new_worker(self):
+        return new_worker(int(self.get_parameter("worker_niceness").value))
 
     def _publisher(self, msg_type: Any, topic: str):
         return self.create_publisher(msg_type, topic, qos.qos_for(topic))
@@ -295,7 +286,7 @@ class ForecastNode(Node):
     def _failed(self, t0: float, err: BaseException) -> None:
         self.counts["forecasts_failed"] += 1
         if isinstance(err, BrokenProcessPool):  # the worker died: the next forecast gets a new one
-            self._executor.shutdown(wait=False, cancel_futures=True)
+            stop_worker(self._executor)
             self._executor = self._new_worker()
         text = f"forecast failed at t0 = {t0:.3f} s: {type(err).__name__}: {err}"
         self._error(text)
@@ -341,21 +332,14 @@ class ForecastNode(Node):
                                       hardware_id="jelly_twin")
         self.pub_diag.publish(cv.diagnostic_array([status], stamp=self.get_clock().now()))
 
-    def close(self) -> None:
-        """Stop the worker: a forecast in progress is abandoned (the executor itself would
-        wait for it, and a worker left behind would run on)."""
-        for process in list(getattr(self._executor, "_processes", {}).values()):
-            process.terminate()
-        self._executor.shutdown(wait=False, cancel_futures=True)
-
-
 def _skills(scores: dict[str, float], reference: str) -> str:
     return ", ".join(f"{m} {scores[f'{m}_skill_{reference}']:+.2f}" for m in SCORED)
 
 
 def main(args: list[str] | None = None) -> int:
     try:
-        spin_until_shutdown(ForecastNode, args, on_close=lambda node: node.close())
+        spin_until_shutdown(ForecastNode, args,
+                            on_close=lambda node: stop_worker(node._executor))
     except StartupError as err:
         print(f"jelly-forecast-node: {err}", file=sys.stderr)
         return 2
