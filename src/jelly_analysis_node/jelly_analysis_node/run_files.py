@@ -145,10 +145,12 @@ def run_variable(ds: xr.Dataset, name: str, source: str = "run", hint: str = ""
 
 
 def run_times(ds: xr.Dataset, source: str = "run") -> np.ndarray:
-    """(T,) frame times [s] of a run dataset."""
+    """(T,) frame times [s] of a run dataset, at least one."""
     if "time" not in ds.variables:
         raise RunFileError(f"{source}: run file lacks the coordinate 'time' (time) [s]")
     values = ds["time"].values
+    if values.size == 0:
+        raise RunFileError(f"{source}: run file holds no frames (an empty 'time')")
     if np.issubdtype(values.dtype, np.timedelta64):
         values = values / np.timedelta64(1, "s")
     times = np.asarray(values, dtype=np.float64)

@@ -34,7 +34,9 @@ Messages (all in frame ``topics.TANK_FRAME``, conventions in ``jelly_msgs_py.top
 
 Non-finite data: the readers pass NaN/inf through unchanged; a consumer that needs finite
 numbers (the simulation) calls ``check_finite(array, what)`` or passes
-``require_finite=True``, which raises a ValueError naming the field.
+``require_finite=True``, which raises a ValueError naming the field. The writers send a
+finite value too large for float32 as NaN, never as inf (`float32_overflow` finds them, for
+a sender that counts them).
 """
 
 from __future__ import annotations
@@ -69,6 +71,7 @@ __all__ = [
     "diagnostic_array",
     "diagnostic_status",
     "diagnostic_values",
+    "float32_overflow",
     "flow_to_image",
     "grid_to_image",
     "image_to_flow",
@@ -87,6 +90,13 @@ __all__ = [
 # ---------------------------------------------------------------- common helpers
 
 _NS = 1_000_000_000
+
+
+def float32_overflow(values: Any) -> np.ndarray:
+    """True where a finite value is too large for float32: cast, it would be inf."""
+    a = np.asarray(values, dtype=np.float64)
+    with np.errstate(over="ignore"):
+        return np.isfinite(a) & ~np.isfinite(a.astype(np.float32))
 
 
 def check_finite(values: Any, what: str) -> np.ndarray:
@@ -220,15 +230,17 @@ def agents_to_cloud(positions: Any, theta: Any = None, bell_phase: Any = None, i
                     *, stamp: Time | float | None = None,
                     frame_id: str = TANK_FRAME) -> PointCloud2:
     """PointCloud2 of N agents: positions (N, 2) [m], theta [rad], bell_phase [rad],
-    ids (default 0..N-1). theta/bell_phase None -> NaN (unknown)."""
-    p = _positions(positions)
+    ids (default 0..N-1). theta/bell_phase None -> NaN (unknown). A value too large for
+    float32 (`float32_overflow`) goes as NaN, for positions both x and y."""
+    p = _positions(positions).astype(np.float64)
     n = p.shape[0]
+    p[float32_overflow(p).any(axis=1)] = np.nan  # the point is lost, not sent as inf
     rec = np.empty(n, dtype=AGENT_DTYPE)
     rec["x"] = p[:, 0]
     rec["y"] = p[:, 1]
-    rec["theta"] = np.nan if theta is None else _as_1d(theta, n, "theta", np.float64)
-    rec["bell_phase"] = (np.nan if bell_phase is None
-                         else _as_1d(bell_phase, n, "bell_phase", np.float64))
+    for name, values in (("theta", theta), ("bell_phase", bell_phase)):
+        a = np.full(n, np.nan) if values is None else _as_1d(values, n, name, np.float64)
+        rec[name] = np.where(float32_overflow(a), np.nan, a)
     rec["id"] = _ids(ids, n)
     msg = PointCloud2()
     msg.header = make_header(stamp, frame_id)

@@ -13,6 +13,9 @@
 - ``CLOCK_QOS``: ``/clock``. Best effort, keep last 1, as rclpy's TimeSource subscribes.
 - ``DIAGNOSTICS_QOS``: ``/diagnostics``. Reliable, volatile, keep last 10 (like the
   system default used by diagnostic_updater and the aggregator).
+- ``SERVICE_QOS``: the nodes' services and their clients. Reliable, volatile, keep last
+  100: the default keeps 10, so of a burst of calls (50 ``~/reset`` at once) the rest
+  were dropped unanswered and their callers waited forever.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ LATCHED_QOS = _profile(ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LO
 METRICS_QOS = _profile(ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, 10)
 CLOCK_QOS = _profile(ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE, 1)
 DIAGNOSTICS_QOS = _profile(ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, 10)
+SERVICE_QOS = _profile(ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, 100)
 
 PROFILES: dict[str, QoSProfile] = {
     "SENSOR_QOS": SENSOR_QOS,

@@ -13,15 +13,20 @@ from __future__ import annotations
 import difflib
 import json
 import math
+import re
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 # D_phi dt / dx^2 above this makes the explicit five-point tracer diffusion (tracer.transport)
 # amplify its checkerboard mode: the tracer grows without bound and turns NaN within seconds.
 MAX_DIFFUSION_NUMBER = 0.25
+# Below this fluid fraction of the start box, the redraws of `model.initial_state` (100 per
+# agent) leave some agents of a large swarm in solid cells: (1 - 0.25)^100 ~ 3e-13 per agent.
+MIN_FREE_START_BOX = 0.25
 
 
 class ConfigError(ValueError):
@@ -35,8 +40,10 @@ def _p(default: Any, unit: str, doc: str, symbol: str = "", **bounds: Any) -> An
 
 
 class _Section(BaseModel):
-    # strict: 2.5 is not an int, "3" is not a float; forbid: unknown keys are errors.
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, validate_default=True)
+    # strict: 2.5 is not an int, "3" is not a float; forbid: unknown keys are errors; no float
+    # anywhere in the tree (tuples and segments too) is inf or NaN.
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, validate_default=True,
+                              allow_inf_nan=False)
 
 
 class Agents(_Section):
@@ -45,15 +52,50 @@ class Agents(_Section):
 
 
 class Tank(_Section):
-    size: float = _p(30.0, "m", "edge of the square tank (30 m grid 1, 90 m grid 2)", gt=0)
+    size: float = _p(30.0, "m", "edge of the square tank (30 m grid 1, 90 m grid 2)", gt=0,
+                     le=10_000)
     cells: int = _p(41, "1", "grid cells per side; the outer ring is solid wall", ge=5, le=2049)
     obstacles: tuple[tuple[float, float, float, float], ...] = _p(
-        (), "m", "extra solid rectangles [x0, y0, x1, y1]; cells whose centre lies inside are solid")
+        (), "m", "extra solid rectangles [x0, y0, x1, y1] inside the tank (x0 < x1, y0 < y1); "
+        "cells whose centre lies inside are solid")
+
+    @property
+    def dx(self) -> float:
+        return self.size / self.cells
+
+    def solid(self) -> np.ndarray:
+        """(cells, cells) bool, row = y: the outer ring of wall and the obstacles' cells."""
+        n = self.cells
+        solid = np.zeros((n, n), dtype=bool)
+        solid[0, :] = solid[-1, :] = solid[:, 0] = solid[:, -1] = True
+        centres = (np.arange(n) + 0.5) * self.dx
+        for x0, y0, x1, y1 in self.obstacles:
+            inside_x = (centres >= x0) & (centres <= x1)
+            inside_y = (centres >= y0) & (centres <= y1)
+            solid[np.ix_(inside_y, inside_x)] = True
+        return solid
+
+    @model_validator(mode="after")
+    def _obstacles_in_the_tank(self) -> Tank:
+        centres = (np.arange(self.cells) + 0.5) * self.dx
+        for k, (x0, y0, x1, y1) in enumerate(self.obstacles):
+            where = f"tank.obstacles[{k}] = [{x0:g}, {y0:g}, {x1:g}, {y1:g}]"
+            if not (x0 < x1 and y0 < y1):
+                raise ValueError(f"{where}: corners must be [x0, y0, x1, y1] with x0 < x1 and "
+                                 "y0 < y1")
+            if min(x0, y0) < 0 or max(x1, y1) > self.size:
+                raise ValueError(f"{where} m reaches outside the tank [0, {self.size:g}] m")
+            covered = (((centres >= x0) & (centres <= x1)).any()
+                       and ((centres >= y0) & (centres <= y1)).any())
+            if not covered:
+                raise ValueError(f"{where} m holds no cell centre (dx = {self.dx:.4g} m): it "
+                                 "would change nothing")
+        return self
 
 
 class Run(_Section):
     dt: float = _p(0.01, "s", "agent time step (stochastic Heun)", "dt", gt=0, le=1.0)
-    duration: float = _p(300.0, "s", "simulated time", gt=0)
+    duration: float = _p(300.0, "s", "simulated time", gt=0, le=1e7)
     seed: int = _p(1, "1", "random seed; a config and a seed give bit-identical output", ge=0)
 
 
@@ -144,7 +186,7 @@ class Flow(_Section):
 
 
 class Output(_Section):
-    interval: float = _p(0.5, "s", "sampling interval of the output", gt=0)
+    interval: float = _p(0.5, "s", "sampling interval of the output", gt=0, le=1e7)
 
 
 class Config(_Section):
@@ -165,11 +207,32 @@ class Config(_Section):
 
     @model_validator(mode="after")
     def _consistent(self) -> Config:
-        dx = self.tank.size / self.tank.cells
+        dx = self.tank.dx
         if self.agents.init_box > self.tank.size - 2 * dx:
             raise ValueError(
                 f"agents.init_box = {self.agents.init_box} m does not fit inside the walls "
                 f"(at most tank.size - 2 dx = {self.tank.size - 2 * dx:.4g} m)")
+        free = _free_fraction_of_start_box(self.tank, self.agents.init_box)
+        if free < MIN_FREE_START_BOX:
+            raise ValueError(
+                f"tank.obstacles leave {100 * free:.3g}% of the start box (agents.init_box = "
+                f"{self.agents.init_box:g} m, centred) free, less than "
+                f"{100 * MIN_FREE_START_BOX:g}%: the agents cannot be placed; move the "
+                "obstacles or change agents.init_box")
+        if self.bell.omega * self.run.dt >= math.pi:
+            raise ValueError(
+                f"bell.omega * run.dt = {self.bell.omega * self.run.dt:.3g} rad per step: at "
+                "pi or more the bell cycle is not resolved; lower run.dt or bell.omega")
+        max_speed = self.swimming.v0 + self.swimming.v1 + math.hypot(*self.flow.uniform_velocity)
+        if max_speed * self.run.dt > dx:
+            raise ValueError(
+                f"(swimming.v0 + swimming.v1 + |flow.uniform_velocity|) * run.dt = "
+                f"{max_speed * self.run.dt:.3g} m per step exceeds the cell edge dx = "
+                f"{dx:.4g} m: agents would cross walls; lower the speeds or run.dt")
+        if self.repulsion.interaction_radius > 0.5 * self.tank.size:
+            raise ValueError(
+                f"repulsion.interaction_radius = {self.repulsion.interaction_radius:g} m "
+                f"exceeds half the tank (tank.size = {self.tank.size:g} m)")
         diffusion_number = self.tracer.d_phi * self.run.dt / dx**2
         if diffusion_number > MAX_DIFFUSION_NUMBER:
             raise ValueError(
@@ -212,6 +275,16 @@ class Config(_Section):
             section, leaf = resolve_key(key).split(".")
             data[section][leaf] = value
         return from_dict(data)
+
+
+def _free_fraction_of_start_box(tank: Tank, box: float) -> float:
+    """The fraction of the centred start square of edge ``box`` that lies in fluid cells: the
+    chance that a uniform draw (`model.initial_state`) lands in the fluid."""
+    lo, hi = 0.5 * (tank.size - box), 0.5 * (tank.size + box)
+    edges = np.arange(tank.cells + 1) * tank.dx
+    overlap = np.clip(np.minimum(edges[1:], hi) - np.maximum(edges[:-1], lo), 0.0, None)
+    area = np.outer(overlap, overlap)  # (y, x), as the solid mask
+    return float(area[~tank.solid()].sum() / area.sum())
 
 
 def parameter_table() -> dict[str, dict[str, Any]]:
@@ -291,19 +364,52 @@ def from_dict(data: dict[str, Any]) -> Config:
         raise ConfigError(_format_error(err)) from None
 
 
+class _Loader(yaml.SafeLoader):
+    """YAML 1.1 as PyYAML reads it, but ``1e-4``, ``2e3`` and ``1.5e3`` (no dot or no
+    exponent sign, YAML 1.2 and JSON floats) are numbers, not strings."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."))
+
+
+def parse_yaml(text: str) -> Any:
+    """YAML text -> Python values (`_Loader`); yaml.YAMLError if it is not YAML."""
+    return yaml.load(text, Loader=_Loader)
+
+
+def read_yaml(path: str | Path) -> Any:
+    """The parsed YAML file ``path``; ConfigError (one line, naming the file) if it cannot be
+    read or is not YAML."""
+    try:
+        return parse_yaml(Path(path).read_text(encoding="utf-8"))
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a directory, not a YAML file") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path}: not a YAML file (not UTF-8 text)") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML: {' '.join(str(exc).split())}") from None
+
+
 def load_config(path: str | Path | None = None,
                 overrides: dict[str, Any] | None = None) -> Config:
-    """Load a YAML config (or the defaults when ``path`` is None) and apply ``overrides``."""
-    data: dict[str, Any] = {}
+    """Load a YAML config (or the defaults when ``path`` is None) and apply ``overrides``;
+    a flow file (``flow.kind: file``) must exist."""
+    data: Any = {}
     if path is not None:
-        try:
-            data = yaml.safe_load(Path(path).read_text()) or {}
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"{path}: not valid YAML: {exc}") from None
+        data = read_yaml(path) or {}
         if not isinstance(data, dict):
             raise ConfigError(f"{path}: expected a mapping of sections, got {type(data).__name__}")
     cfg = from_dict(data)
-    return cfg.updated(overrides) if overrides else cfg
+    cfg = cfg.updated(overrides) if overrides else cfg
+    if cfg.flow.kind == "file" and not Path(cfg.flow.file).is_file():
+        raise ConfigError(f"flow.file = {cfg.flow.file!r}: no such file (write one with "
+                          "`jelly-sim flow`)")
+    return cfg
 
 
 def parse_set(items: list[str]) -> dict[str, Any]:
@@ -313,7 +419,11 @@ def parse_set(items: list[str]) -> dict[str, Any]:
         if "=" not in item:
             raise ConfigError(f"--set '{item}': expected key=value")
         key, raw = item.split("=", 1)
-        out[resolve_key(key.strip())] = yaml.safe_load(raw)
+        try:
+            out[resolve_key(key.strip())] = parse_yaml(raw)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"--set '{item}': not a YAML value: "
+                              f"{' '.join(str(exc).split())}") from None
     return out
 
 

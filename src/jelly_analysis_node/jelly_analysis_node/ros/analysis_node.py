@@ -59,7 +59,7 @@ from jelly_analysis_node.statistics import (
 )
 from jelly_msgs_py import conversions as cv
 from jelly_msgs_py import qos, topics
-from jelly_msgs_py.parameters import descriptor
+from jelly_msgs_py.parameters import declare, descriptor
 from jelly_msgs_py.spin import spin_until_shutdown
 
 NODE_NAME = "jelly_analysis_node"
@@ -88,37 +88,42 @@ class _StreamCounters:
         self.last_error = ""
 
 
+_D, _I = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER
+#: (name, default, descriptor) of every parameter.
+PARAMETERS = (
+    ("streams", list(STREAMS), descriptor(
+        "streams to analyse: sim, observed", ParameterType.PARAMETER_STRING_ARRAY,
+        read_only=True)),
+    ("cluster_radius", 0.0, descriptor(
+        "R_c [m]: agents closer than this are linked into clusters; 0 = 0.5 m for tanks "
+        "up to 60 m, else 1 m", _D, 0.0, 1e6)),
+    ("n_nearest", N_NEAREST, descriptor(
+        "n of R_n (nearest neighbours)", _I, 1, 1000, integer=True)),
+    ("m_nearest", M_NEAREST, descriptor(
+        "m of Hex_m (nearest neighbours)", _I, 1, 1000, integer=True)),
+    ("voronoi", True, descriptor(
+        "also R and Hex over the Delaunay (Voronoi) neighbours", ParameterType.PARAMETER_BOOL)),
+    ("tank_size", 0.0, descriptor(
+        "tank edge [m] used instead of /jelly/tank when > 0", _D, 0.0, 1e6)),
+    ("tank_cells", 41, descriptor(
+        "grid cells per side with tank_size (outer ring = wall)", _I, 3, 100000,
+        integer=True)),
+    ("max_rate", 0.0, descriptor(
+        "frames analysed per second of stamp time, per stream; 0 = every frame", _D, 0.0,
+        1e6)),
+    ("comparison_window", comparison.DEFAULT_WINDOW, descriptor(
+        "window of the CSD and density comparisons [s of stamp time]", _D, 1e-3, 1e9)),
+    ("comparison_rate", 1.0, descriptor(
+        "comparisons per second of stamp time; 0 = with every frame", _D, 0.0, 1e6)),
+)
+
+
 class AnalysisNode(Node):
     """The analysis node (see module doc)."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        dbl, integer = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER
-        self.declare_parameter("streams", list(STREAMS), descriptor(
-            "streams to analyse: sim, observed", ParameterType.PARAMETER_STRING_ARRAY,
-            read_only=True))
-        self.declare_parameter("cluster_radius", 0.0, descriptor(
-            "R_c [m]: agents closer than this are linked into clusters; 0 = 0.5 m for tanks "
-            "up to 60 m, else 1 m", dbl, 0.0, 1e6))
-        self.declare_parameter("n_nearest", N_NEAREST, descriptor(
-            "n of R_n (nearest neighbours)", integer, 1, 1000, integer=True))
-        self.declare_parameter("m_nearest", M_NEAREST, descriptor(
-            "m of Hex_m (nearest neighbours)", integer, 1, 1000, integer=True))
-        self.declare_parameter("voronoi", True, descriptor(
-            "also R and Hex over the Delaunay (Voronoi) neighbours",
-            ParameterType.PARAMETER_BOOL))
-        self.declare_parameter("tank_size", 0.0, descriptor(
-            "tank edge [m] used instead of /jelly/tank when > 0", dbl, 0.0, 1e6))
-        self.declare_parameter("tank_cells", 41, descriptor(
-            "grid cells per side with tank_size (outer ring = wall)", integer, 3, 100000,
-            integer=True))
-        self.declare_parameter("max_rate", 0.0, descriptor(
-            "frames analysed per second of stamp time, per stream; 0 = every frame",
-            dbl, 0.0, 1e6))
-        self.declare_parameter("comparison_window", comparison.DEFAULT_WINDOW, descriptor(
-            "window of the CSD and density comparisons [s of stamp time]", dbl, 1e-3, 1e9))
-        self.declare_parameter("comparison_rate", 1.0, descriptor(
-            "comparisons per second of stamp time; 0 = with every frame", dbl, 0.0, 1e6))
+        declare(self, PARAMETERS)
         self.streams = tuple(s for s in self.get_parameter("streams").value if s in STREAMS)
 
         self.tank: TankGeometry | None = None
@@ -268,8 +273,8 @@ class AnalysisNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    spin_until_shutdown(AnalysisNode, args)
-    return 0
+    return spin_until_shutdown(AnalysisNode, args, parameters=lambda: PARAMETERS,
+                               summary=__doc__.split("\n\n")[0])
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -22,12 +22,14 @@ Calibration (tracker units to tank metres): ``calibration_file`` (YAML, see
 for a recording of unknown scale, ``fit_tank_size`` > 0: a uniform scale and offset that fit
 the recording's extent into the tank with ``fit_margin`` metres to spare (y flipped when
 ``fit_flip_y``, image coordinates). Without either, positions pass through unchanged (and
-/diagnostics says so).
+every /diagnostics status says so). A ``calibration_file`` that cannot be used is an ERROR
+status and nothing is published until it can (it is read again every second).
 
 Nothing is dropped silently and bad data never stops the node: NaN and inf points, points with
 one coordinate missing, malformed rows (with line numbers), duplicate rows, ignored rows,
 suspected id switches, points outside the tank and points in wall cells (once /jelly/tank is
-known) are counted and reported on /diagnostics (1 Hz); inf becomes NaN on the wire. A file
+known) are counted and reported on /diagnostics (1 Hz); inf becomes NaN on the wire, and so
+does a point too large for its float32 (counted as ``float32_overflow``). A file
 that cannot be read at all is an ERROR status with the reason, and the node keeps running.
 Live messages that cannot be read are counted as malformed.
 
@@ -71,7 +73,7 @@ from jelly_analysis_node.tracking import (
 )
 from jelly_msgs_py import conversions as cv
 from jelly_msgs_py import qos, topics
-from jelly_msgs_py.parameters import descriptor
+from jelly_msgs_py.parameters import declare, descriptor
 from jelly_msgs_py.spin import spin_until_shutdown
 
 NODE_NAME = "jelly_bridge_node"
@@ -132,7 +134,7 @@ class _LiveCounters:
     def __init__(self) -> None:
         self.messages = self.malformed = self.points = self.nan_points = self.inf_points = 0
         self.partial_points = self.duplicate_ids = self.id_switches = self.outside_tank = 0
-        self.in_walls = 0
+        self.in_walls = self.held_back = 0
         self.last_error = ""
 
 
@@ -141,9 +143,7 @@ class BridgeNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        for name, default, desc in PARAMETERS:
-            self.declare_parameter(name, default, desc)
-        self.p = {name: self.get_parameter(name).value for name, _, _ in PARAMETERS}
+        self.p = declare(self, PARAMETERS)
 
         self.pub_agents = self.create_publisher(PointCloud2, topics.OBSERVED_AGENTS,
                                                 qos.SENSOR_QOS)
@@ -154,6 +154,8 @@ class BridgeNode(Node):
         self.create_subscription(OccupancyGrid, topics.TANK, self._on_tank, qos.LATCHED_QOS)
 
         self.error = ""
+        self.calibration_error = ""
+        self.float32_overflow = 0  # points too large for the wire's float32: sent as NaN
         self.notes: list[str] = []
         self.tracks: Tracks | None = None
         self.calibration: Calibration | None = None
@@ -174,9 +176,9 @@ class BridgeNode(Node):
         self._loop_offset = 0.0
 
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._load_calibration()
-        if self.p["source"]:
+        if self._load_calibration() and self.p["source"]:
             self._load_file()
+        if self.p["source"]:
             self.create_timer(TICK, self._guarded(self._tick), clock=steady)
         else:
             self.create_subscription(PoseArray, topics.TRACKER_POSES,
@@ -200,16 +202,23 @@ class BridgeNode(Node):
         return wrapper
 
     # -- set-up -----------------------------------------------------------------------------
-    def _load_calibration(self) -> None:
+    def _load_calibration(self) -> bool:
+        """Read ``calibration_file``; False (and nothing is published) while it cannot be
+        used: the node tries again every second."""
         path = self.p["calibration_file"]
         if not path:
-            return
+            return True
         try:
             self.calibration = Calibration.from_yaml(path)
         except CalibrationError as err:
-            self.error = f"calibration: {err}"
-            self.get_logger().error(self.error)
-            return
+            error = f"calibration: {err}; nothing is published until it is valid"
+            if error != self.calibration_error:
+                self.get_logger().error(error)
+            self.calibration_error = error
+            return False
+        if self.calibration_error:
+            self.get_logger().info(f"calibration {path} now valid")
+        self.calibration_error = ""
         if self.tank_size is None and self.calibration.tank_size is not None:
             ts = self.calibration.tank_size
             self.tank_size = float(ts if np.ndim(ts) == 0 else max(ts))
@@ -243,10 +252,9 @@ class BridgeNode(Node):
                 self.tank_size = self.tank_size or float(self.p["fit_tank_size"])
             if self.calibration is not None:
                 tracks = tracks.calibrated(self.calibration, self.tank_size)
-            else:
-                self.notes.append(f"uncalibrated: positions published in {tracks.units}")
-                if self.tank_size is not None:
-                    tracks.qa.outside_tank = count_outside(tracks.positions, self.tank_size)
+            elif self.tank_size is not None:
+                tracks.qa.outside_tank = count_outside(tracks.positions, self.tank_size)
+            self._fit_float32(tracks.positions)
         except (TrackingFileError, CalibrationError, ValueError, OSError, ImportError) as err:
             self.error = f"cannot read {source}: {err}"
             self.get_logger().error(self.error)
@@ -302,6 +310,12 @@ class BridgeNode(Node):
         return out
 
     # -- replay -----------------------------------------------------------------------------
+    def _fit_float32(self, xy: np.ndarray) -> None:
+        """Points (..., 2) too large for the wire's float32 become NaN, counted."""
+        over = cv.float32_overflow(xy).any(axis=-1)
+        self.float32_overflow += int(over.sum())
+        xy[over] = np.nan
+
     def _publish_frame(self, k: int, stamp: float) -> None:
         """Frame ``k``; ``stamp`` in seconds (float) or nanoseconds (int)."""
         p = self.tracks.positions[k]
@@ -376,6 +390,9 @@ class BridgeNode(Node):
     def _on_live(self, msg: Any, kind: str) -> None:
         c = self.live
         c.messages += 1
+        if self.calibration_error:
+            c.held_back += 1
+            return
         try:
             if kind == "points":
                 a = cv.cloud_to_agents(msg)
@@ -398,6 +415,7 @@ class BridgeNode(Node):
         if self.calibration is not None:
             xy = self.calibration.apply(xy)
             xy[~np.isfinite(xy).all(axis=1)] = np.nan
+        self._fit_float32(xy)
         ids = a.ids
         unique, first = np.unique(ids, return_index=True)
         if unique.size != ids.size:
@@ -437,6 +455,8 @@ class BridgeNode(Node):
 
     # -- diagnostics ------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
+        if self.calibration_error and self._load_calibration() and self.p["source"]:
+            self._load_file()
         values: dict[str, Any] = {}
         if self.p["source"]:
             name = f"{self.get_name()}: {Path(self.p['source']).name or self.p['source']}"
@@ -459,7 +479,8 @@ class BridgeNode(Node):
                     if ex:
                         values[f"{title}_examples"] = "; ".join(
                             f"{Path(e.file).name}:{e.line}: {e.reason}" for e in ex[:5])
-                problems = qa.problems + (self.in_walls or 0)
+                values["float32_overflow"] = self.float32_overflow
+                problems = qa.problems + (self.in_walls or 0) + self.float32_overflow
                 level = "WARN" if problems else "OK"
                 message = (f"{'finished' if self.finished else 'replaying'}: "
                            f"{self.frames_published} frames published; {problems} problem "
@@ -471,8 +492,9 @@ class BridgeNode(Node):
             c = self.live
             values = {k: v for k, v in vars(c).items()}
             values["calibration"] = self.calibration.kind if self.calibration else "none"
+            values["float32_overflow"] = self.float32_overflow
             problems = (c.malformed + c.inf_points + c.partial_points + c.duplicate_ids
-                        + c.id_switches + c.outside_tank + c.in_walls)
+                        + c.id_switches + c.outside_tank + c.in_walls + self.float32_overflow)
             level = "WARN" if problems else "OK"
             message = (f"{c.messages} messages relayed, {problems} problems, "
                        f"{c.nan_points} missing points")
@@ -481,16 +503,19 @@ class BridgeNode(Node):
         notes = self.notes + (self.tracks.qa.notes if self.tracks is not None else [])
         if notes:
             values["notes"] = "; ".join(notes)
-        if self.error:
+        if self.calibration is None and not self.calibration_error:
+            units = self.tracks.units if self.tracks is not None else "tracker units"
+            message += f"; uncalibrated: positions in {units}, not tank metres"
+        if self.calibration_error or self.error:
             level = "ERROR"
-            message = self.error
+            message = self.calibration_error or self.error
         status = cv.diagnostic_status(name, level, message, values, hardware_id="jelly_twin")
         self.pub_diag.publish(cv.diagnostic_array([status], stamp=self.get_clock().now()))
 
 
 def main(args: list[str] | None = None) -> int:
-    spin_until_shutdown(BridgeNode, args)
-    return 0
+    return spin_until_shutdown(BridgeNode, args, parameters=lambda: PARAMETERS,
+                               summary=__doc__.split("\n\n")[0])
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -26,9 +26,15 @@ def config_from_args(args) -> params.Config:
 def cmd_run(args) -> int:
     cfg = config_from_args(args)
     t0 = time.perf_counter()
-    run_to_file(cfg, Path(args.out), Path(args.png) if args.png else None,
-                progress=not args.quiet, command=shlex.join(sys.argv),
-                rrd=Path(args.rrd) if args.rrd else None)
+    try:
+        run_to_file(cfg, Path(args.out), Path(args.png) if args.png else None,
+                    progress=not args.quiet, command=shlex.join(sys.argv),
+                    rrd=Path(args.rrd) if args.rrd else None)
+    except KeyboardInterrupt:
+        kept = (f"{args.out} keeps the frames written so far" if Path(args.out).exists()
+                else "nothing written")
+        print(f"jelly-sim run: interrupted; {kept}", file=sys.stderr)
+        return 130
     if not args.quiet:
         print(f"wrote {args.out} ({cfg.run.duration:g} s simulated in "
               f"{time.perf_counter() - t0:.1f} s)")
@@ -117,6 +123,9 @@ def main(argv: list[str] | None = None) -> int:
     except params.ConfigError as err:
         print(f"jelly-sim: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("jelly-sim: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

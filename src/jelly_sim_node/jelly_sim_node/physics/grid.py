@@ -21,13 +21,6 @@ import numpy as np
 from jelly_sim_node.params import Config, Segment
 
 
-def walled_square(cells: int) -> np.ndarray:
-    """(cells, cells) bool: the tank's wall, its outer ring of cells, with no obstacle."""
-    solid = np.zeros((cells, cells), dtype=bool)
-    solid[0, :] = solid[-1, :] = solid[:, 0] = solid[:, -1] = True
-    return solid
-
-
 @dataclass(frozen=True)
 class Grid:
     """Square tank of edge ``size`` [m] with ``cells`` x ``cells`` cells and a solid mask."""
@@ -43,15 +36,7 @@ class Grid:
 
     @classmethod
     def from_config(cls, cfg: Config) -> Grid:
-        n, size = cfg.tank.cells, cfg.tank.size
-        solid = walled_square(n)
-        dx = size / n
-        centres = (np.arange(n) + 0.5) * dx
-        for x0, y0, x1, y1 in cfg.tank.obstacles:
-            inside_x = (centres >= min(x0, x1)) & (centres <= max(x0, x1))
-            inside_y = (centres >= min(y0, y1)) & (centres <= max(y0, y1))
-            solid[np.ix_(inside_y, inside_x)] = True
-        return cls(size, n, solid)
+        return cls(cfg.tank.size, cfg.tank.cells, cfg.tank.solid())
 
     @property
     def nx(self) -> int:

@@ -20,15 +20,10 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     ParameterType,
 )
-from rclpy.exceptions import (
-    InvalidParameterTypeException,
-    InvalidParameterValueException,
-    ParameterException,
-)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from jelly_msgs_py.parameters import descriptor
+from jelly_msgs_py.parameters import Spec, StartupError, declare, descriptor
 from jelly_sim_node import params
 from jelly_sim_node.simulation import LIVE_SECTIONS
 
@@ -36,8 +31,9 @@ _FLOAT_MAX = sys.float_info.max
 _INT_MAX = 2**63 - 1
 
 
-class StartupError(RuntimeError):
-    """The node cannot start (invalid configuration); the message says why."""
+CONFIG_FILE: Spec = ("config_file", "", descriptor(
+    "jelly-sim config YAML read before the ROS parameters ('' = embedded grid-1 defaults)",
+    ParameterType.PARAMETER_STRING, read_only=True))
 
 
 def is_live(key: str) -> bool:
@@ -86,7 +82,7 @@ def from_ros_value(kind: str, key: str, value: Any) -> Any:
         return [float(v) for v in value]
     if kind == "yaml":
         try:
-            return yaml.safe_load(value) if value.strip() else []
+            return params.parse_yaml(value) if value.strip() else []
         except yaml.YAMLError as exc:
             raise ValueError(f"{key} = {value!r}: not valid YAML ({exc})") from None
     return value
@@ -133,38 +129,29 @@ class ModelParameters:
         self.table = params.parameter_table()
         self.kinds = {k: kind_of(m["type"]) for k, m in self.table.items()}
 
+    def specs(self, cfg: params.Config | None = None) -> list[Spec]:
+        """``(name, default, descriptor)`` of every model parameter, defaults from ``cfg``
+        (the embedded grid-1 values if None)."""
+        defaults = (cfg or params.Config()).flat()
+        return [(key, to_ros_value(self.kinds[key], defaults[key]), model_descriptor(key, meta))
+                for key, meta in self.table.items()]
+
     def declare(self, node: Node) -> params.Config:
         """Declare ``config_file`` (read-only) and every model parameter on ``node``, with
         the defaults of ``config_file`` (or the embedded grid-1 values); returns the config
         they make up, with the node's overrides (``--params-file``, ``-p``) applied.
 
         Raises StartupError saying why if the file or the resulting config is invalid."""
-        node.declare_parameter("config_file", "", descriptor(
-            "jelly-sim config YAML read before the ROS parameters ('' = embedded grid-1 "
-            "defaults)", ParameterType.PARAMETER_STRING, read_only=True))
-        path = node.get_parameter("config_file").value or None
+        path = declare(node, [CONFIG_FILE])["config_file"] or None
         try:
             base = params.load_config(path)
-        except (params.ConfigError, OSError) as err:
+        except params.ConfigError as err:
             raise StartupError(f"config_file {path}: {err}") from None
-        defaults = base.flat()
-        overrides = node._parameter_overrides
-        values: dict[str, Any] = {}
-        for key, meta in self.table.items():
-            kind = self.kinds[key]
-            override = overrides.get(key)
-            if (kind == "float" and override is not None
-                    and override.type_ == Parameter.Type.INTEGER):
-                overrides[key] = Parameter(key, Parameter.Type.DOUBLE, float(override.value))
-            try:
-                p = node.declare_parameter(key, to_ros_value(kind, defaults[key]),
-                                           model_descriptor(key, meta))
-            except (InvalidParameterTypeException, InvalidParameterValueException,
-                    ParameterException) as err:
-                raise StartupError(f"parameter {key}: {err}") from None
-            values[key] = from_ros_value(kind, key, p.value)
+        declared = declare(node, self.specs(base))
         try:
-            return base.updated(values)
+            values = {key: from_ros_value(self.kinds[key], key, value)
+                      for key, value in declared.items()}
+            return params.load_config(path, values)
         except (params.ConfigError, ValueError) as err:
             raise StartupError(str(err)) from None
 

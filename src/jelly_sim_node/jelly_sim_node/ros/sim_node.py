@@ -84,11 +84,11 @@ from std_srvs.srv import SetBool, Trigger
 
 from jelly_msgs_py import conversions as cv
 from jelly_msgs_py import qos, topics
-from jelly_msgs_py.parameters import descriptor
+from jelly_msgs_py.parameters import declare, descriptor
 from jelly_msgs_py.spin import spin_until_shutdown
 from jelly_sim_node import params
 from jelly_sim_node.physics import model
-from jelly_sim_node.ros.parameters import ModelParameters, StartupError, is_live
+from jelly_sim_node.ros.parameters import CONFIG_FILE, ModelParameters, is_live
 from jelly_sim_node.simulation import IterationInterval, Simulation, SimulationError
 from jelly_sim_node.twin.assimilation import ObservedMotion, state_from_observed, wrap_angle
 
@@ -96,6 +96,32 @@ NODE_NAME = "jelly_sim_node"
 TICK_BUDGET = 0.05  # [s] of wall time per timer tick, so services stay responsive
 MAX_LAG = 0.5  # [s] of wall time behind schedule before the schedule is re-anchored
 _FLOAT_MAX = sys.float_info.max
+
+
+_DBL, _BOOL = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_BOOL
+#: (name, default, descriptor) of the node's own parameters (the model's: `ModelParameters`).
+NODE_PARAMETERS = (
+    ("real_time_factor", 1.0, descriptor(
+        "simulated seconds per wall second; 0 = as fast as possible", _DBL, 0.0, 1e6)),
+    ("publish_rate", 10.0, descriptor(
+        "agents and poses per second of simulated time [Hz]", _DBL, 0.001, 1000.0)),
+    ("grid_rate", 2.0, descriptor(
+        "tracer and flow images per second of simulated time [Hz]", _DBL, 0.001, 1000.0)),
+    ("publish_poses", True, descriptor(
+        "also publish /jelly/sim/poses (PoseArray, one object per agent)", _BOOL)),
+    ("stop_time", 0.0, descriptor(
+        "pause when /clock reaches this time [s]; 0 = run on", _DBL, 0.0, _FLOAT_MAX)),
+    ("start_paused", False, descriptor(
+        "start paused (resume with ~/pause false)", _BOOL, read_only=True)),
+    ("clock_rate", 100.0, descriptor(
+        "timer and /clock rate [Hz of wall time]", _DBL, 1.0, 1000.0, read_only=True)),
+    ("sync_period", 0.0, descriptor(
+        "re-initialise from the latest observed frame every this many seconds of sim "
+        "time [s]; 0 = never", _DBL, 0.0, _FLOAT_MAX)),
+    ("motion_window", 1.0, descriptor(
+        "observed frames the headings and turning rates of a sync come from [s]", _DBL,
+        0.01, 60.0, read_only=True)),
+)
 
 
 class SimNode(Node):
@@ -136,9 +162,10 @@ class SimNode(Node):
         self.pub_events = self.create_publisher(String, topics.TWIN_EVENTS, qos.METRICS_QOS)
         self.create_subscription(PointCloud2, topics.OBSERVED_AGENTS, self._on_observed,
                                  qos.SENSOR_QOS)
-        self.create_service(Trigger, "~/reset", self._srv_reset)
-        self.create_service(SetBool, "~/pause", self._srv_pause)
-        self.create_service(Trigger, "~/reset_from_observed", self._srv_reset_from_observed)
+        self.create_service(Trigger, "~/reset", self._srv_reset, qos_profile=qos.SERVICE_QOS)
+        self.create_service(SetBool, "~/pause", self._srv_pause, qos_profile=qos.SERVICE_QOS)
+        self.create_service(Trigger, "~/reset_from_observed", self._srv_reset_from_observed,
+                            qos_profile=qos.SERVICE_QOS)
 
         self.sim = Simulation(self.cfg)
         self._schedule_publishers()
@@ -164,27 +191,7 @@ class SimNode(Node):
 
     # -- parameters -------------------------------------------------------------------------
     def _declare_node_parameters(self) -> None:
-        dbl, boolean = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_BOOL
-        self.declare_parameter("real_time_factor", 1.0, descriptor(
-            "simulated seconds per wall second; 0 = as fast as possible", dbl, 0.0, 1e6))
-        self.declare_parameter("publish_rate", 10.0, descriptor(
-            "agents and poses per second of simulated time [Hz]", dbl, 0.001, 1000.0))
-        self.declare_parameter("grid_rate", 2.0, descriptor(
-            "tracer and flow images per second of simulated time [Hz]", dbl, 0.001, 1000.0))
-        self.declare_parameter("publish_poses", True, descriptor(
-            "also publish /jelly/sim/poses (PoseArray, one object per agent)", boolean))
-        self.declare_parameter("stop_time", 0.0, descriptor(
-            "pause when /clock reaches this time [s]; 0 = run on", dbl, 0.0, _FLOAT_MAX))
-        self.declare_parameter("start_paused", False, descriptor(
-            "start paused (resume with ~/pause false)", boolean, read_only=True))
-        self.declare_parameter("clock_rate", 100.0, descriptor(
-            "timer and /clock rate [Hz of wall time]", dbl, 1.0, 1000.0, read_only=True))
-        self.declare_parameter("sync_period", 0.0, descriptor(
-            "re-initialise from the latest observed frame every this many seconds of sim "
-            "time [s]; 0 = never", dbl, 0.0, _FLOAT_MAX))
-        self.declare_parameter("motion_window", 1.0, descriptor(
-            "observed frames the headings and turning rates of a sync come from [s]", dbl,
-            0.01, 60.0, read_only=True))
+        declare(self, NODE_PARAMETERS)
         self._read_node_parameters()
 
     def _read_node_parameters(self) -> None:
@@ -478,13 +485,14 @@ class SimNode(Node):
         self.pub_diag.publish(cv.diagnostic_array([status], stamp=t))
 
 
+def parameter_specs() -> list:
+    """Every parameter of the node with the embedded defaults (for ``--help``)."""
+    return [CONFIG_FILE, *ModelParameters().specs(), *NODE_PARAMETERS]
+
+
 def main(args: list[str] | None = None) -> int:
-    try:
-        spin_until_shutdown(SimNode, args)
-    except StartupError as err:
-        print(f"jelly-sim-node: {err}", file=sys.stderr)
-        return 2
-    return 0
+    return spin_until_shutdown(SimNode, args, parameters=parameter_specs,
+                               summary=__doc__.split("\n\n")[0])
 
 
 if __name__ == "__main__":

@@ -19,7 +19,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from pydantic import BaseModel, ConfigDict, Field
 
 from jelly_sim_node import params
@@ -195,8 +194,8 @@ def load_sweep(path: str | Path, *, quick: bool = False, runs: int | None = None
     if not path.exists():
         raise SweepError(f"{path}: no such sweep file")
     try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise SweepError(f"{path}: not valid YAML: {exc}") from None
+        data = params.read_yaml(path)
+    except params.ConfigError as err:
+        raise SweepError(str(err)) from None
     return parse_sweep(data, source=path.resolve(), quick=quick, runs=runs, duration=duration,
                        run_files=run_files)
