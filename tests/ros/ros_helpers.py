@@ -3,7 +3,7 @@ machine only.
 
 Every process (the pytest process too) runs with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
 and a ``ROS_DOMAIN_ID`` of its own test: each test module owns a block of ten domain ids in
-100..199 (see ``DOMAIN_BLOCKS``), so modules running in parallel (pytest-xdist) never see
+100..209 (see ``DOMAIN_BLOCKS``), so modules running in parallel (pytest-xdist) never see
 each other's traffic; the ``ros_domain`` fixture (conftest.py beside this file) hands a test
 its id. The probe joins the same domain through its own rclpy context
 (``rclpy.init(context=..., domain_id=...)``), so one pytest process can hold several.
@@ -55,6 +55,7 @@ DOMAIN_BLOCKS = {
     "test_ros_bridge_node": 130,
     "test_ros_dashboard": 140,
     "test_ros_twin_demo": 150,
+    "test_ros_hardening": 200,
     "bench_ros": 190,
 }
 

@@ -222,6 +222,7 @@ class BridgeNode(Node):
         if self.tank_size is None and self.calibration.tank_size is not None:
             ts = self.calibration.tank_size
             self.tank_size = float(ts if np.ndim(ts) == 0 else max(ts))
+        return True
 
     def _reader_options(self, fmt: str) -> dict[str, Any]:
         if fmt == "trex":
