@@ -385,6 +385,8 @@ def read_yaml(path: str | Path) -> Any:
     read or is not YAML."""
     try:
         return parse_yaml(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such file") from None
     except IsADirectoryError:
         raise ConfigError(f"{path}: is a directory, not a YAML file") from None
     except OSError as exc:
