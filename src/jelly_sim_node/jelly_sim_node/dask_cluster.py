@@ -10,10 +10,14 @@ loads neither dask nor numba.
 from __future__ import annotations
 
 import os
+import signal
+import threading
 
 #: One thread per worker process: the workers are the parallelism (numba, OpenMP, BLAS).
+#: The resource tracker (started with the workers, so with this environment) does not warn
+#: of the semaphores of workers stopped mid-task by a Ctrl-C: it removes them anyway.
 WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
-              "MKL_NUM_THREADS": "1"}
+              "MKL_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore:resource_tracker:UserWarning"}
 #: No dashboard; the scheduler's small HTTP server (health routes) on a free loopback port
 #: (dask would otherwise try 8787 first).
 LOOPBACK_HTTP = {"scheduler_kwargs": {"dashboard_address": "127.0.0.1:0"}}
@@ -33,9 +37,18 @@ def local_cluster(workers: int | None = None):
 
     set_worker_env()  # inherited by the spawned worker processes too
     n = workers if workers else max(1, os.cpu_count() or 1)
-    return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                        dashboard_address=None, env=dict(WORKER_ENV), silence_logs=50,
-                        **LOOPBACK_HTTP)
+    # Ctrl-C reaches the whole process group: the workers start with SIGINT ignored (Python
+    # then installs no KeyboardInterrupt handler), so that only this process stops them, by
+    # closing the cluster, instead of each dying with a traceback of its own.
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        return LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                            host="127.0.0.1", dashboard_address=None, env=dict(WORKER_ENV),
+                            silence_logs=50, **LOOPBACK_HTTP)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
 
 
 def dask_client(scheduler: str | None, workers: int | None):

@@ -98,6 +98,7 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
     completed: list[dict[str, Any]] = []
     failed: list[dict[str, Any]] = []
     owned, own_client = None, client is None
+    interrupted = False
     if todo:
         if client is None:
             client, owned = dask_client(scheduler, workers)
@@ -128,14 +129,17 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
             finally:
                 bar.close()
         except KeyboardInterrupt:
-            log(f"interrupted: {len(completed)} task(s) finished now, {skipped} before; run the"
-                f" same command again to resume")
+            interrupted = True
             raise
         finally:
             if own_client:
                 client.close()
             if owned is not None:
                 owned.close()
+            if interrupted:  # the files tell: a task may finish before its result is read
+                done = sum(task_status(t) == "done" for t in todo)
+                log(f"interrupted: {done} of {len(todo)} task(s) finished now, {skipped} "
+                    "before; run the same command again to resume")
     failures = out / "failures.json"
     if failed:
         failures.write_text(json.dumps(failed, indent=1, default=str) + "\n")
