@@ -181,7 +181,7 @@ def test_qa_counts_reach_diagnostics(replay, files, name):
     if name == "csv":
         assert values["malformed_rows"] == "2" and values["duplicate_rows"] == "1"
         assert values["inf_to_nan"] == "1" and "tracks.csv:6" in values["malformed_examples"]
-        assert "uncalibrated" in values["notes"]
+        assert "uncalibrated: positions in" in s.message  # on every status
     if name == "mot":
         assert values["ignored_rows"] == "1"
     if name == "fasttrack":

@@ -17,8 +17,10 @@ Parameters
     ``agents.n``, ...), with its unit, doc and range in the descriptor. Defaults: the embedded
     grid-1 values, or those of ``config_file`` (a ``jelly-sim`` YAML, read first); a
     ``--params-file`` in ROS form (``jelly_sim_node: ros__parameters: {agents: {n: 256}}``)
-    overrides both. An integer given for a float parameter is accepted. Keys that ROS
-    parameter files cannot hold as lists (``tank.obstacles``, ``flow.inlets``,
+    overrides both. An integer given for a float parameter is accepted (node parameters
+    too); a parameter the node does not declare stops it at start-up, naming the nearest
+    names; ``jelly-sim-node --help`` lists every parameter with its default and range. Keys
+    that ROS parameter files cannot hold as lists (``tank.obstacles``, ``flow.inlets``,
     ``flow.outlets``) are strings of YAML, e.g. ``"[{wall: west, start: 40, end: 50}]"``.
 
     Every update is validated as a whole config (``Config.updated``); an invalid one is
@@ -51,7 +53,7 @@ Topics (``jelly_msgs_py.topics``; every stamp is sim time)
     /clock never goes back: a reset starts a new episode (the simulation's own time restarts
     at 0) and the published time continues from where it was.
 
-Services
+Services (``qos.SERVICE_QOS``: a burst of up to 100 calls is queued, each answered)
     ``~/reset`` (std_srvs/Trigger): a new episode with a fresh random state from ``run.seed``
     (pending structural changes applied). ``~/pause`` (std_srvs/SetBool): true pauses, false
     resumes. ``~/reset_from_observed`` (std_srvs/Trigger): a new episode whose agents start at
