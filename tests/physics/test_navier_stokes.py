@@ -107,7 +107,7 @@ def channel_config(cells_across: int = 11) -> params.Config:
     height = cells_across * dx
     return params.from_dict({
         "tank": {"size": 4.0, "cells": 40, "obstacles": [[0.0, height + dx, 4.0, 4.0]]},
-        "agents": {"init_box": 1.0},
+        "agents": {"init_box": 3.6},  # the start box must reach into the channel
         "flow": {"kind": "navier_stokes", "rho": 1.0, "mu": 0.01, "inflow_speed": 0.1,
                  "cfl": 0.9,
                  "inlets": [{"wall": "west", "start": dx, "end": height + dx}],
