@@ -213,8 +213,7 @@ def realtime_beside_forecasts(quiet: float = 20.0, busy: float = 60.0) -> dict:
     from diagnostic_msgs.msg import DiagnosticArray
     from ros_helpers import DomainIds, NodeProcess, Probe
 
-    from jelly_msgs_py import conversions as cv
-    from jelly_msgs_py import qos, topics
+    from jelly_msgs_py import qos, reports, topics
 
     domain = DomainIds("bench_forecast").next()
     with NodeProcess("jelly_sim_node.ros.sim_node", domain,
@@ -226,7 +225,7 @@ def realtime_beside_forecasts(quiet: float = 20.0, busy: float = 60.0) -> dict:
         diag = probe.collect(DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS_QOS)
 
         def values(prefix: str, since: float) -> list[dict[str, str]]:
-            return [cv.diagnostic_values(s) for t, m in diag if t >= since
+            return [reports.diagnostic_values(s) for t, m in diag if t >= since
                     for s in m.status if s.name.startswith(prefix)]
 
         probe.spin_until(lambda: values("jelly_bridge_node", 0.0), 60.0)

@@ -139,7 +139,7 @@ def bench_sim_with_analysis(domain: int, duration: float) -> tuple[dict, dict]:
     from std_srvs.srv import SetBool
 
     from jelly_msgs_py import conversions as cv
-    from jelly_msgs_py import qos, topics
+    from jelly_msgs_py import qos, reports, topics
 
     def ns(stamp) -> int:
         return stamp.sec * 10**9 + stamp.nanosec
@@ -168,9 +168,9 @@ def bench_sim_with_analysis(domain: int, duration: float) -> tuple[dict, dict]:
         frames = {s: t for t, s in agents[a0:]}
         done = {s: t for t, s in metrics[m0:]}
     lat = [1e3 * (done[s] - frames[s]) for s in frames if s in done]
-    sim_status = [cv.diagnostic_values(s) for _, m in diag for s in m.status
+    sim_status = [reports.diagnostic_values(s) for _, m in diag for s in m.status
                   if s.name.startswith("jelly_sim_node")]
-    analysis_status = [cv.diagnostic_values(s) for _, m in diag for s in m.status
+    analysis_status = [reports.diagnostic_values(s) for _, m in diag for s in m.status
                        if s.name.startswith("jelly_analysis_node") and "sim" in s.name]
     achieved = [float(v["achieved_real_time_factor"]) for v in sim_status[2:]]
     latency = {

@@ -17,7 +17,7 @@ from jelly_analysis_node import comparison
 from jelly_analysis_node.ros.analysis_node import METRIC_NAMES
 from jelly_analysis_node.statistics import SwarmStatistics, TankGeometry
 from jelly_msgs_py import conversions as cv
-from jelly_msgs_py import qos, topics
+from jelly_msgs_py import qos, reports, topics
 
 STARTUP = 30.0
 TANK = TankGeometry.walled(30.0, 41)
@@ -64,7 +64,7 @@ def test_metrics_equal_the_library_and_comparison_follows(analysis):
         assert probe.wait_for_subscribers(pub, timeout=STARTUP), proc.output()
     pubs["tank"].publish(cv.tank_to_occupancy(TANK.solid, TANK.dx))
     assert probe.spin_until(lambda: any(
-        cv.diagnostic_values(s).get("tank") == topics.TANK for _, m in diag for s in m.status),
+        reports.diagnostic_values(s).get("tank") == topics.TANK for _, m in diag for s in m.status),
         5.0), proc.output()
 
     rng = np.random.default_rng(7)
@@ -77,16 +77,16 @@ def test_metrics_equal_the_library_and_comparison_follows(analysis):
               (pubs["sim"], cv.agents_to_cloud(sim_xy, np.zeros(200), np.zeros(200),
                                                stamp=1.25)),
               (pubs["observed"], cv.agents_to_cloud(obs_xy, stamp=1.5))]
-    with_tracer = lambda: [m for _, m in sim_m if cv.msg_to_metrics(m)["tracer_time"] == 1.0]
+    with_tracer = lambda: [m for _, m in sim_m if reports.msg_to_metrics(m)["tracer_time"] == 1.0]
     assert probe.publish_until(frames, lambda: with_tracer() and obs_m and comp), proc.output()
 
-    got = cv.msg_to_metrics(with_tracer()[0])
+    got = reports.msg_to_metrics(with_tracer()[0])
     assert tuple(got) == METRIC_NAMES and stamp(with_tracer()[0]) == 1.25
     want, m_sim = expected_metrics(sim_xy, tracer, 1.0)
     assert {k: (got[k], want[k]) for k in METRIC_NAMES if not same(got[k], want[k])} == {}
     assert got["tracer_ratio"] > 0 and got["mean_cluster_size"] > 1
 
-    got = cv.msg_to_metrics(obs_m[0][1])
+    got = reports.msg_to_metrics(obs_m[0][1])
     want, m_obs = expected_metrics(obs_xy)
     assert {k: (got[k], want[k]) for k in METRIC_NAMES if not same(got[k], want[k])} == {}
     assert got["n_missing"] == 2 and math.isnan(got["tracer_ratio"])
@@ -95,7 +95,7 @@ def test_metrics_equal_the_library_and_comparison_follows(analysis):
     sim_w.add(1.25, m_sim)
     obs_w.add(1.5, m_obs)
     want = comparison.compare(sim_w, obs_w)
-    got = cv.msg_to_metrics(comp[-1][1])
+    got = reports.msg_to_metrics(comp[-1][1])
     assert got["window_frames_sim"] >= 1 and got["window_frames_observed"] >= 1
     for name in ("window_frames_sim", "window_frames_observed"):  # repeats of the same frame
         del want[name], got[name]
@@ -119,7 +119,7 @@ def test_malformed_frames_are_counted_and_the_node_carries_on(analysis):
     def malformed():
         for _, m in diag:
             for s in m.status:
-                v = cv.diagnostic_values(s)
+                v = reports.diagnostic_values(s)
                 if s.name.endswith("sim metrics") and int(v.get("frames_malformed", 0)) >= 1:
                     return "no field 'y'" in s.message
         return False
@@ -128,7 +128,7 @@ def test_malformed_frames_are_counted_and_the_node_carries_on(analysis):
     # alone was, once, under a loaded test run), and diagnostics come at 1 Hz.
     assert probe.publish_until([(pub, bad), (pub, good)], lambda: sim_m and malformed(),
                                timeout=20.0), proc.output()
-    assert cv.msg_to_metrics(sim_m[0][1])["n_agents"] == 3
+    assert reports.msg_to_metrics(sim_m[0][1])["n_agents"] == 3
     assert proc.alive()
 
 
@@ -144,14 +144,14 @@ def test_metrics_of_the_running_sim_equal_the_library_on_the_same_frame(ros_doma
             a = {stamp(m): m for _, m in agents}
             tr = {stamp(m): m for _, m in tracers}
             for _, m in metrics:
-                v = cv.msg_to_metrics(m)
+                v = reports.msg_to_metrics(m)
                 if stamp(m) in a and v["tracer_time"] in tr and v["tracer_time"] > 0:
                     return m, a[stamp(m)], tr[v["tracer_time"]]
             return None
 
         assert probe.spin_until(lambda: matched() is not None, STARTUP), proc.output()
         m, cloud, tracer_msg = matched()
-        got = cv.msg_to_metrics(m)
+        got = reports.msg_to_metrics(m)
         want, _ = expected_metrics(cv.cloud_to_agents(cloud).positions,
                                    cv.image_to_grid(tracer_msg), stamp(tracer_msg))
         assert {k: (got[k], want[k]) for k in METRIC_NAMES if not same(got[k], want[k])} == {}

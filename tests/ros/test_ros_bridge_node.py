@@ -17,7 +17,7 @@ from sensor_msgs.msg import PointCloud2, PointField
 
 from jelly_analysis_node.tracking import Calibration, load_tracks
 from jelly_msgs_py import conversions as cv
-from jelly_msgs_py import qos, topics
+from jelly_msgs_py import qos, reports, topics
 
 STARTUP = 40.0
 TREX = SHARED_TRACKING / "trex_sunbleak1024" / "window_fish0-39_frames0-1999"
@@ -120,7 +120,7 @@ def replay(files, ros_domains):
             def done() -> bool:
                 last = finished()
                 return all(f"bridge_{n}" in last for n in (*received, "broken", "missing")) and \
-                    all(cv.diagnostic_values(last[f"bridge_{n}"]).get("finished") == "true"
+                    all(reports.diagnostic_values(last[f"bridge_{n}"]).get("finished") == "true"
                         for n in received)
 
             ok = probe.spin_until(done, STARTUP)
@@ -169,7 +169,7 @@ def test_qa_counts_reach_diagnostics(replay, files, name):
     source, _, load_args, _ = cases(files)[name]
     qa = load_tracks(source, **load_args).qa
     s = status[f"bridge_{name}"]
-    values = cv.diagnostic_values(s)
+    values = reports.diagnostic_values(s)
     for key in ("frames", "ids", "observed_points", "missing_points", "gaps", "nan_in_file",
                 "inf_to_nan", "partial_points", "malformed_rows", "duplicate_rows",
                 "ignored_rows", "id_switches"):
@@ -181,7 +181,7 @@ def test_qa_counts_reach_diagnostics(replay, files, name):
     if name == "csv":
         assert values["malformed_rows"] == "2" and values["duplicate_rows"] == "1"
         assert values["inf_to_nan"] == "1" and "tracks.csv:6" in values["malformed_examples"]
-        assert "uncalibrated" in values["notes"]
+        assert "uncalibrated: positions in" in s.message  # on every status
     if name == "mot":
         assert values["ignored_rows"] == "1"
     if name == "fasttrack":
@@ -240,7 +240,7 @@ def test_live_tracker_points_and_poses_are_calibrated_counted_and_relayed(tmp_pa
 
         def counted():
             for _, m in diag:
-                v = cv.diagnostic_values(m.status[0])
+                v = reports.diagnostic_values(m.status[0])
                 if int(v.get("malformed", 0)) >= 1 and int(v.get("inf_points", 0)) >= 1:
                     return v
             return None

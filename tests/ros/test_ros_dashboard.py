@@ -13,7 +13,7 @@ from std_srvs.srv import SetBool
 from jelly_analysis_node.statistics import SwarmStatistics, TankGeometry
 from jelly_analysis_node.viz.rerun_log import RrdWriter, read_recording
 from jelly_msgs_py import conversions as cv
-from jelly_msgs_py import qos, topics
+from jelly_msgs_py import qos, reports, topics
 from jelly_sim_node.simulation import Simulation
 
 STARTUP = 30.0
@@ -84,11 +84,11 @@ def test_dashboard_node_records_the_live_twin(tmp_path, ros_domain):
         xy = np.array([[5.0, 5.0], [5.2, 5.1], [np.nan, np.nan], [20.0, 22.0]])
         assert probe.publish_until(
             [(observed, cv.agents_to_cloud(xy, stamp=1.0)),
-             (metrics, cv.metrics_to_msg({"R": 0.5, "hex": 0.25}, stamp=1.0)),
-             (comparison, cv.metrics_to_msg({"R_difference": 0.125}, stamp=1.0)),
-             (forecast, cv.metrics_to_msg({"R": 0.75, "R_lo": 0.5, "R_hi": 1.0,
+             (metrics, reports.metrics_to_msg({"R": 0.5, "hex": 0.25}, stamp=1.0)),
+             (comparison, reports.metrics_to_msg({"R_difference": 0.125}, stamp=1.0)),
+             (forecast, reports.metrics_to_msg({"R": 0.75, "R_lo": 0.5, "R_hi": 1.0,
                                            "R_spread": 0.2, "horizon": 2.0}, stamp=3.0)),
-             (skill, cv.metrics_to_msg({"R_skill_persistence": 0.25}, stamp=3.0)),
+             (skill, reports.metrics_to_msg({"R_skill_persistence": 0.25}, stamp=3.0)),
              (events, String(data="forecast scored: a test event"))],
             lambda: clock and clock[-1][1] >= 4.0, timeout=STARTUP, period=0.5)
         probe.spin_for(0.5)

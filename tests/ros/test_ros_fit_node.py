@@ -26,7 +26,7 @@ from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import String
 
 from jelly_msgs_py import conversions as cv
-from jelly_msgs_py import qos, topics
+from jelly_msgs_py import qos, reports, topics
 from jelly_sim_node import load_config
 from jelly_sim_node.twin.fit.synthetic import tracked
 from jelly_sim_node.twin.fit.twin_runs import frame_step, simulate_tracks
@@ -53,7 +53,7 @@ def recording():
 
 
 def statuses(diagnostics: list, name: str) -> list[dict[str, str]]:
-    return [cv.diagnostic_values(s) for _, m in diagnostics for s in m.status if s.name == name]
+    return [reports.diagnostic_values(s) for _, m in diagnostics for s in m.status if s.name == name]
 
 
 def latest(diagnostics: list, name: str) -> dict[str, str]:
@@ -81,7 +81,7 @@ def calibrated(recording, tmp_path_factory):
                                       "-p", "min_frames:=100", "-p", "auto_calibrate:=true",
                                       "-p", f"calibrate_keys:={','.join(CALIBRATED)}"]
                         ) as fit, Probe(domain) as probe:
-        fits = probe.collect(JointState, topics.FIT, qos.qos_for(topics.FIT), cv.msg_to_metrics)
+        fits = probe.collect(JointState, topics.FIT, qos.qos_for(topics.FIT), reports.msg_to_metrics)
         events = probe.collect(String, topics.TWIN_EVENTS, qos.qos_for(topics.TWIN_EVENTS),
                                lambda m: m.data)
         diagnostics = probe.collect(DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS_QOS)

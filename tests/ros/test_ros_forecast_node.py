@@ -15,7 +15,7 @@ from sensor_msgs.msg import Image, JointState, PointCloud2, PointField
 from std_msgs.msg import String
 
 from jelly_msgs_py import conversions as cv
-from jelly_msgs_py import qos, topics
+from jelly_msgs_py import qos, reports, topics
 from jelly_sim_node import load_config
 from jelly_sim_node.twin.fit.synthetic import tracked
 from jelly_sim_node.twin.fit.twin_runs import simulate_tracks
@@ -67,7 +67,7 @@ def last_values(streams) -> dict[str, str]:
     for _, msg in reversed(streams["diagnostics"]):
         for status in msg.status:
             if status.name.endswith("forecasts"):
-                return cv.diagnostic_values(status)
+                return reports.diagnostic_values(status)
     return {}
 
 
@@ -80,7 +80,7 @@ def test_a_forecast_is_published_and_scored_against_the_later_frame(node):
     assert probe.spin_until(lambda: streams["skill"] and scored(), 60.0), proc.output()
 
     forecast = streams["metrics"][0][1]
-    values = cv.msg_to_metrics(forecast)
+    values = reports.msg_to_metrics(forecast)
     t0 = values["t0"]
     assert 1.0 <= t0 < 2.0  # the first frame one motion window after the first
     assert stamp(forecast) == pytest.approx(t0 + HORIZON, abs=1e-6)
@@ -98,7 +98,7 @@ def test_a_forecast_is_published_and_scored_against_the_later_frame(node):
     assert np.nansum(grid) * (10.0 / 21) ** 2 == pytest.approx(seen, rel=1e-5)
 
     skill = streams["skill"][0][1]
-    scores = cv.msg_to_metrics(skill)
+    scores = reports.msg_to_metrics(skill)
     assert stamp(skill) == stamp(forecast)
     assert set(scores) == {"t0", "horizon"} | {
         f"{m}_{s}" for m in SCORED for s in ("crps", "crps_persistence", "crps_uncalibrated",
@@ -120,7 +120,7 @@ def test_bad_frames_are_counted_the_fit_followed_and_the_node_carries_on(node):
     empty = cv.agents_to_cloud(np.empty((0, 2)), stamp=50.0)
     lost = cv.agents_to_cloud(np.full((4, 2), np.nan), stamp=50.1)
     fit = probe.publisher(JointState, topics.FIT, qos.METRICS_QOS)
-    estimates = cv.metrics_to_msg({"swimming.v0": 0.21, "swimming.v0_lo": 0.2,
+    estimates = reports.metrics_to_msg({"swimming.v0": 0.21, "swimming.v0_lo": 0.2,
                                    "swimming.v0_hi": 0.22, "noise.d_theta": math.nan})
 
     def counted() -> bool:

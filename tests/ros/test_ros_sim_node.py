@@ -20,7 +20,7 @@ from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
 from jelly_msgs_py import conversions as cv
-from jelly_msgs_py import qos, topics
+from jelly_msgs_py import qos, reports, topics
 from jelly_sim_node import params
 from jelly_sim_node.physics import model
 from jelly_sim_node.simulation import Simulation
@@ -171,7 +171,7 @@ def test_invalid_updates_are_rejected_with_the_reason_valid_ones_apply(controlle
     (r,) = probe.set_parameter_dict(NODE, {"agents.n": 64})  # structural: at the next reset
     assert r.successful
     assert probe.spin_until(lambda: any(
-        "agents.n" in cv.diagnostic_values(m.status[0]).get("pending_reset", "")
+        "agents.n" in reports.diagnostic_values(m.status[0]).get("pending_reset", "")
         for _, m in diag), 5.0)
     assert agents[-1][1].width == 100
     before = clock[-1][1]
@@ -263,8 +263,8 @@ def test_sync_restarts_from_the_observed_frame_with_headings_from_the_tracks_mot
             pub.publish(msg)
             probe.spin_for(0.05)
         counted = lambda: any(
-            int(cv.diagnostic_values(m.status[0]).get("observed_malformed", 0)) >= 1
-            and int(cv.diagnostic_values(m.status[0]).get("observed_empty", 0)) >= 1
+            int(reports.diagnostic_values(m.status[0]).get("observed_malformed", 0)) >= 1
+            and int(reports.diagnostic_values(m.status[0]).get("observed_empty", 0)) >= 1
             for _, m in diag)
         assert probe.publish_until([(pub, frames[-1]), (pub, malformed), (pub, empty)],
                                    counted, timeout=10.0), proc.output()

@@ -17,7 +17,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Image, JointState, PointCloud2, PointField
 
 from jelly_msgs_py import conversions as cv
-from jelly_msgs_py import qos, topics
+from jelly_msgs_py import qos, reports, topics
 
 
 def wire(msg):
@@ -85,11 +85,11 @@ def test_stamps():
 
 def test_an_event_is_one_line_of_text():
     line = "forecast issued at t0 = 1.000 s for t = 31.000 s"
-    msg = deserialize_message(serialize_message(cv.event_to_msg(line)), type(cv.event_to_msg(line)))
+    msg = deserialize_message(serialize_message(reports.event_to_msg(line)), type(reports.event_to_msg(line)))
     assert msg.data == line
     for bad in ("", "two\nlines", 3):
         with pytest.raises(ValueError, match="one non-empty line"):
-            cv.event_to_msg(bad)
+            reports.event_to_msg(bad)
 
 
 def test_check_finite_names_the_field():
@@ -339,11 +339,11 @@ def test_occupancy_non_square_unknown_and_errors():
 def test_metrics_round_trip():
     m = {"polarisation": 0.123456789012345, "n_agents": 256.0, "mean_speed": 1e-300,
          "undefined": float("nan"), "clusters": 3}
-    msg = wire(cv.metrics_to_msg(m, stamp=10.0))
+    msg = wire(reports.metrics_to_msg(m, stamp=10.0))
     assert isinstance(msg, JointState) and list(msg.name) == list(m)
     assert len(msg.velocity) == 0 and len(msg.effort) == 0
     assert msg.header.stamp == Time(sec=10)
-    got = cv.msg_to_metrics(msg)
+    got = reports.msg_to_metrics(msg)
     assert list(got) == list(m)
     for k, v in m.items():
         assert (np.isnan(got[k]) and np.isnan(v)) or got[k] == v
@@ -352,26 +352,26 @@ def test_metrics_round_trip():
 
 def test_metrics_errors():
     with pytest.raises(ValueError, match="'speed'.*not a number"):
-        cv.metrics_to_msg({"speed": "fast"})
-    msg = cv.metrics_to_msg({"a": 1.0, "b": 2.0})
+        reports.metrics_to_msg({"speed": "fast"})
+    msg = reports.metrics_to_msg({"a": 1.0, "b": 2.0})
     msg.name = ["a", "a"]
     with pytest.raises(ValueError, match="duplicate names"):
-        cv.msg_to_metrics(msg)
+        reports.msg_to_metrics(msg)
     msg.name = ["a"]
     with pytest.raises(ValueError, match="1 names but 2 values"):
-        cv.msg_to_metrics(msg)
+        reports.msg_to_metrics(msg)
 
 
 def test_diagnostics():
-    st = cv.diagnostic_status("bridge", "WARN", "gaps", {"inf_to_nan": 17926, "fps": 40.04,
+    st = reports.diagnostic_status("bridge", "WARN", "gaps", {"inf_to_nan": 17926, "fps": 40.04,
                                                           "ok": True})
-    arr = wire(cv.diagnostic_array([st], stamp=1.0))
+    arr = wire(reports.diagnostic_array([st], stamp=1.0))
     assert isinstance(arr, DiagnosticArray) and arr.status[0].level == DiagnosticStatus.WARN
-    assert cv.diagnostic_values(arr.status[0]) == {"inf_to_nan": "17926", "fps": "40.04",
+    assert reports.diagnostic_values(arr.status[0]) == {"inf_to_nan": "17926", "fps": "40.04",
                                                    "ok": "true"}
-    assert cv.diagnostic_status("x", 2, "").level == DiagnosticStatus.ERROR
+    assert reports.diagnostic_status("x", 2, "").level == DiagnosticStatus.ERROR
     with pytest.raises(ValueError, match="diagnostic level"):
-        cv.diagnostic_status("x", "bad", "")
+        reports.diagnostic_status("x", "bad", "")
 
 
 # ---------------------------------------------------------------- live: latched tank over loopback

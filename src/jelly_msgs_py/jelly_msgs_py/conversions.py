@@ -21,38 +21,27 @@ Messages (all in frame ``topics.TANK_FRAME``, conventions in ``jelly_msgs_py.top
   ``info.resolution`` = dx, ``info.origin`` = south-west corner of cell (0, 0), identity
   orientation. ``info.resolution`` is float32 on the wire, so dx comes back as
   float32(dx) (relative error < 6e-8); the mask and the float64 origin are exact.
-- **Metrics** -> ``sensor_msgs/JointState``: ``name[i]`` = metric name, ``position[i]`` =
-  its float64 value, ``header.stamp`` = time; ``velocity`` and ``effort`` stay empty.
-  Why JointState: it is the one standard message with a header (stamp), a list of names and
-  a parallel float64 list, so the fields are named, typed and exact (float64, NaN allowed
-  for "undefined"), and generic tools (PlotJuggler, rosbag exports) plot ``position`` by
-  name. ``diagnostic_msgs/KeyValue`` would make every number a string, and
-  ``std_msgs/Float64MultiArray`` has no stamp and its ``layout.dim`` labels describe array
-  dimensions, not fields. The twin never publishes on ``/joint_states``, so no robot tool
-  mistakes these for joints.
-- **Diagnostics** -> ``diagnostic_msgs/DiagnosticStatus`` / ``DiagnosticArray`` helpers.
-- **Twin events** -> ``std_msgs/String``: one line of text per event (``/jelly/twin/events``);
-  String has no stamp, so a line names the times it is about.
+- **Named values** (metrics, diagnostics, twin events): :mod:`jelly_msgs_py.reports`.
 
 Non-finite data: the readers pass NaN/inf through unchanged; a consumer that needs finite
 numbers (the simulation) calls ``check_finite(array, what)`` or passes
-``require_finite=True``, which raises a ValueError naming the field.
+``require_finite=True``, which raises a ValueError naming the field. The writers send a
+finite value too large for float32 as NaN, never as inf (`float32_overflow` finds them, for
+a sender that counts them).
 """
 
 from __future__ import annotations
 
 import array
 import math
-from collections.abc import Iterable, Mapping
 from typing import Any, NamedTuple
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion
 from nav_msgs.msg import MapMetaData, OccupancyGrid
-from sensor_msgs.msg import Image, JointState, PointCloud2, PointField
-from std_msgs.msg import Header, String
+from sensor_msgs.msg import Image, PointCloud2, PointField
+from std_msgs.msg import Header
 
 from jelly_msgs_py.topics import TANK_FRAME
 
@@ -68,18 +57,13 @@ __all__ = [
     "check_finite",
     "cloud_to_agents",
     "cloud_to_array",
-    "diagnostic_array",
-    "diagnostic_status",
-    "diagnostic_values",
-    "event_to_msg",
+    "float32_overflow",
     "flow_to_image",
     "grid_to_image",
     "image_to_flow",
     "image_to_grid",
     "mac_to_centres",
     "make_header",
-    "metrics_to_msg",
-    "msg_to_metrics",
     "occupancy_to_tank",
     "posearray_to_agents",
     "stamp_to_sec",
@@ -90,6 +74,13 @@ __all__ = [
 # ---------------------------------------------------------------- common helpers
 
 _NS = 1_000_000_000
+
+
+def float32_overflow(values: Any) -> np.ndarray:
+    """True where a finite value is too large for float32: cast, it would be inf."""
+    a = np.asarray(values, dtype=np.float64)
+    with np.errstate(over="ignore"):
+        return np.isfinite(a) & ~np.isfinite(a.astype(np.float32))
 
 
 def check_finite(values: Any, what: str) -> np.ndarray:
@@ -223,15 +214,17 @@ def agents_to_cloud(positions: Any, theta: Any = None, bell_phase: Any = None, i
                     *, stamp: Time | float | None = None,
                     frame_id: str = TANK_FRAME) -> PointCloud2:
     """PointCloud2 of N agents: positions (N, 2) [m], theta [rad], bell_phase [rad],
-    ids (default 0..N-1). theta/bell_phase None -> NaN (unknown)."""
-    p = _positions(positions)
+    ids (default 0..N-1). theta/bell_phase None -> NaN (unknown). A value too large for
+    float32 (`float32_overflow`) goes as NaN, for positions both x and y."""
+    p = _positions(positions).astype(np.float64)
     n = p.shape[0]
+    p[float32_overflow(p).any(axis=1)] = np.nan  # the point is lost, not sent as inf
     rec = np.empty(n, dtype=AGENT_DTYPE)
     rec["x"] = p[:, 0]
     rec["y"] = p[:, 1]
-    rec["theta"] = np.nan if theta is None else _as_1d(theta, n, "theta", np.float64)
-    rec["bell_phase"] = (np.nan if bell_phase is None
-                         else _as_1d(bell_phase, n, "bell_phase", np.float64))
+    for name, values in (("theta", theta), ("bell_phase", bell_phase)):
+        a = np.full(n, np.nan) if values is None else _as_1d(values, n, name, np.float64)
+        rec[name] = np.where(float32_overflow(a), np.nan, a)
     rec["id"] = _ids(ids, n)
     msg = PointCloud2()
     msg.header = make_header(stamp, frame_id)
@@ -516,84 +509,3 @@ def occupancy_to_tank(msg: OccupancyGrid, *, threshold: int = 50,
         solid |= grid < 0
     return TankMap(solid, float(info.resolution),
                    (float(info.origin.position.x), float(info.origin.position.y)))
-
-
-# ---------------------------------------------------------------- metrics: JointState
-
-def metrics_to_msg(metrics: Mapping[str, float], stamp: Time | float | None = None,
-                   frame_id: str = TANK_FRAME) -> JointState:
-    """JointState with name[] = metric names (in dict order), position[] = float64 values."""
-    names, values = [], []
-    for k, v in metrics.items():
-        if not isinstance(k, str) or not k:
-            raise ValueError(f"metric names must be non-empty strings, got {k!r}")
-        try:
-            fv = float(v)
-        except (TypeError, ValueError):
-            raise ValueError(f"metric {k!r}: value {v!r} is not a number") from None
-        names.append(k)
-        values.append(fv)
-    msg = JointState(header=make_header(stamp, frame_id))
-    msg.name = names
-    msg.position = array.array("d", values)
-    return msg
-
-
-def msg_to_metrics(msg: JointState) -> dict[str, float]:
-    """{name: value} from a metrics JointState (NaN values are kept: "undefined")."""
-    if len(msg.name) != len(msg.position):
-        raise ValueError(f"metrics message has {len(msg.name)} names but {len(msg.position)} "
-                         "values")
-    if len(set(msg.name)) != len(msg.name):
-        dup = sorted({n for n in msg.name if list(msg.name).count(n) > 1})
-        raise ValueError(f"metrics message has duplicate names {dup}")
-    return dict(zip(msg.name, np.asarray(msg.position, dtype=np.float64).tolist()))
-
-
-# ---------------------------------------------------------------- diagnostics
-
-_LEVELS = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN,
-           "ERROR": DiagnosticStatus.ERROR, "STALE": DiagnosticStatus.STALE}
-
-
-def _fmt(v: Any) -> str:
-    if isinstance(v, (bool, np.bool_)):
-        return "true" if v else "false"
-    if isinstance(v, (float, np.floating)):
-        return repr(float(v))  # shortest repr: parses back to the same float
-    return str(v)
-
-
-def diagnostic_status(name: str, level: str | int, message: str,
-                      values: Mapping[str, Any] | None = None,
-                      hardware_id: str = "") -> DiagnosticStatus:
-    """A DiagnosticStatus; level 'OK' | 'WARN' | 'ERROR' | 'STALE' or the byte value."""
-    if isinstance(level, str):
-        if level.upper() not in _LEVELS:
-            raise ValueError(f"diagnostic level {level!r}: expected one of {list(_LEVELS)}")
-        lv = _LEVELS[level.upper()]
-    elif isinstance(level, bytes):
-        lv = level
-    else:
-        lv = bytes([int(level)])
-    st = DiagnosticStatus(level=lv, name=name, message=message, hardware_id=hardware_id)
-    st.values = [KeyValue(key=str(k), value=_fmt(v)) for k, v in (values or {}).items()]
-    return st
-
-
-def diagnostic_array(statuses: Iterable[DiagnosticStatus],
-                     stamp: Time | float | None = None) -> DiagnosticArray:
-    return DiagnosticArray(header=make_header(stamp, ""), status=list(statuses))
-
-
-def diagnostic_values(status: DiagnosticStatus) -> dict[str, str]:
-    return {kv.key: kv.value for kv in status.values}
-
-
-# ---------------------------------------------------------------- twin events
-
-def event_to_msg(line: str) -> String:
-    """A String of one event line; ValueError for text that is not one line."""
-    if not isinstance(line, str) or not line or "\n" in line:
-        raise ValueError(f"an event is one non-empty line of text, got {line!r}")
-    return String(data=line)

@@ -41,7 +41,7 @@ from std_msgs.msg import String
 
 from jelly_analysis_node.viz.rerun_log import TwinLogger
 from jelly_msgs_py import conversions as cv
-from jelly_msgs_py import qos, topics
+from jelly_msgs_py import qos, reports, topics
 from jelly_msgs_py.spin import spin_until_shutdown
 
 NODE_NAME = "jelly_dashboard"
@@ -146,7 +146,7 @@ class DashboardNode(Node):
 
     def _on_metrics(self, stream: str, msg: JointState) -> None:
         try:
-            values = cv.msg_to_metrics(msg)
+            values = reports.msg_to_metrics(msg)
         except ValueError as err:
             return self._failed(f"{stream} metrics", err)
         self.rerun.log_metrics(stream, cv.stamp_to_sec(msg.header.stamp), values)
@@ -154,7 +154,7 @@ class DashboardNode(Node):
 
     def _on_comparison(self, msg: JointState) -> None:
         try:
-            values = cv.msg_to_metrics(msg)
+            values = reports.msg_to_metrics(msg)
         except ValueError as err:
             return self._failed(topics.COMPARISON, err)
         self.rerun.log_comparison(cv.stamp_to_sec(msg.header.stamp), values)
@@ -162,7 +162,7 @@ class DashboardNode(Node):
 
     def _on_values(self, topic: str, log, count: str, msg: JointState) -> None:
         try:
-            values = cv.msg_to_metrics(msg)
+            values = reports.msg_to_metrics(msg)
         except ValueError as err:
             return self._failed(topic, err)
         log(cv.stamp_to_sec(msg.header.stamp), values)

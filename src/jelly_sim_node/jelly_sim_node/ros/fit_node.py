@@ -85,7 +85,7 @@ from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import String
 
 from jelly_msgs_py import conversions as cv
-from jelly_msgs_py import qos, topics
+from jelly_msgs_py import qos, reports, topics
 from jelly_msgs_py.parameters import descriptor
 from jelly_msgs_py.processes import new_worker, stop_worker
 from jelly_msgs_py.spin import spin_until_shutdown
@@ -299,7 +299,7 @@ class FitNode(Node):
         values: dict[str, float] = {}
         for key, e in fit.estimates.items():
             values.update({key: e.value, f"{key}_lo": e.low, f"{key}_hi": e.high})
-        self.pub_fit.publish(cv.metrics_to_msg(values, stamp=stamp))
+        self.pub_fit.publish(reports.metrics_to_msg(values, stamp=stamp))
         found = ", ".join(f"{k} {e.value:.4g} ({e.low:.4g}..{e.high:.4g})"
                           for k, e in fit.estimates.items())
         self.get_logger().info(f"fit of {fit.span:.3g} s ({fit.fps:.3g} fps, N = "
@@ -428,9 +428,9 @@ class FitNode(Node):
                        f"{len(fit.estimates)} keys identified, N = {fit.animals}")
         if self.last_fit_error:
             message += f"; last fit failed: {self.last_fit_error}"
-        status = cv.diagnostic_status(f"{self.get_name()}: online fit", level, message, values,
+        status = reports.diagnostic_status(f"{self.get_name()}: online fit", level, message, values,
                                       hardware_id="jelly_twin")
-        self.pub_diag.publish(cv.diagnostic_array([status], stamp=self.get_clock().now()))
+        self.pub_diag.publish(reports.diagnostic_array([status], stamp=self.get_clock().now()))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -66,7 +66,7 @@ from sensor_msgs.msg import Image, JointState, PointCloud2
 from std_msgs.msg import String
 
 from jelly_msgs_py import conversions as cv
-from jelly_msgs_py import qos, topics
+from jelly_msgs_py import qos, reports, topics
 from jelly_msgs_py.parameters import descriptor
 from jelly_msgs_py.processes import new_worker, stop_worker
 from jelly_msgs_py.spin import spin_until_shutdown
@@ -260,7 +260,7 @@ class ForecastNode(Node):
 
     def _publish_forecast(self, forecast: Forecast) -> None:
         stamp = cv.to_stamp(forecast.valid_at)
-        self.pub_metrics.publish(cv.metrics_to_msg(forecast.published(), stamp=stamp))
+        self.pub_metrics.publish(reports.metrics_to_msg(forecast.published(), stamp=stamp))
         self.pub_density.publish(cv.grid_to_image(forecast.calibrated.mean_density,
                                                   stamp=stamp))
         self.counts["forecasts_published"] += 1
@@ -275,7 +275,7 @@ class ForecastNode(Node):
             except ValueError as err:
                 self._failed(job.t0, err)
                 continue
-            self.pub_skill.publish(cv.metrics_to_msg(
+            self.pub_skill.publish(reports.metrics_to_msg(
                 scores | {"t0": f.t0, "horizon": f.horizon}, stamp=cv.to_stamp(f.valid_at)))
             self.counts["forecasts_scored"] += 1
             self._event(f"forecast scored at t = {job.outcome_time:.3f} s (t0 = {f.t0:.3f} s, "
@@ -295,7 +295,7 @@ class ForecastNode(Node):
     # -- the fit ----------------------------------------------------------------------------
     def _on_fit(self, msg: JointState) -> None:
         try:
-            values = cv.msg_to_metrics(msg)
+            values = reports.msg_to_metrics(msg)
             updates = {k: v for k, v in values.items()
                        if k in self.table and is_live(k) and math.isfinite(v)}
             if updates:
@@ -307,7 +307,7 @@ class ForecastNode(Node):
 
     # -- reporting --------------------------------------------------------------------------
     def _event(self, line: str) -> None:
-        self.pub_events.publish(cv.event_to_msg(line))
+        self.pub_events.publish(reports.event_to_msg(line))
 
     def _error(self, text: str) -> None:
         self.last_error = text
@@ -328,9 +328,9 @@ class ForecastNode(Node):
                   "next_due": math.nan if self._next_due is None else self._next_due,
                   "swimming.v0": self.cfg.swimming.v0, "noise.d_theta": self.cfg.noise.d_theta,
                   "last_error": self.last_error}
-        status = cv.diagnostic_status(f"{self.get_name()}: forecasts", level, message, values,
+        status = reports.diagnostic_status(f"{self.get_name()}: forecasts", level, message, values,
                                       hardware_id="jelly_twin")
-        self.pub_diag.publish(cv.diagnostic_array([status], stamp=self.get_clock().now()))
+        self.pub_diag.publish(reports.diagnostic_array([status], stamp=self.get_clock().now()))
 
 def _skills(scores: dict[str, float], reference: str) -> str:
     return ", ".join(f"{m} {scores[f'{m}_skill_{reference}']:+.2f}" for m in SCORED)
