@@ -235,7 +235,8 @@ def test_a_run_that_goes_bad_stops_clearly_and_keeps_what_was_written(tmp_path):
 
 def test_kernels_cache_under_a_hash_of_the_sources(tmp_path):
     # numba tracks only each function's own file: a cached stepper must not outlive an edit
-    # of model.py, so the cache directory changes with any source of the package.
+    # of model.py, so the cache directory changes with any source of physics/ (and with
+    # nothing else: a node's edit must not make every process compile again).
     import shutil
 
     import jelly_sim_node
@@ -246,6 +247,9 @@ def test_kernels_cache_under_a_hash_of_the_sources(tmp_path):
     copy = tmp_path / "pkg"
     shutil.copytree(Path(jelly_sim_node.__file__).parent, copy,
                     ignore=shutil.ignore_patterns("__pycache__"))
+    assert kernel_cache.kernel_cache_dir(copy) == here
+    node = copy / "ros" / "sim_node.py"
+    node.write_text(node.read_text() + "\n# an edit\n")
     assert kernel_cache.kernel_cache_dir(copy) == here
     model = copy / "physics" / "model.py"
     model.write_text(model.read_text() + "\n# an edit\n")

@@ -185,3 +185,20 @@ def test_a_window_the_fit_cannot_use_is_named(recording):
         fit_window(short, 28.5, load_config())
     with pytest.raises(ValueError, match="max_animals"):
         fit_window(tracks, 28.5, load_config(), max_animals=1)
+
+
+
+def test_a_held_pulse_gives_the_v0_of_that_pulse(recording):
+    """Without the pulse fit, V0 = <V> / (e^-Jv I0(Jv)) takes the base's J_v: a twin that
+    keeps its pulse gets the V0 that gives the animals' mean speed with that pulse."""
+    tracks, cfg = recording
+    dx = cfg.tank.size / cfg.tank.cells
+    window = ObservedWindow(20.0)
+    feed(window, tracks, range(tracks.n_frames))
+    base = load_config(overrides={"swimming.jv": 0.5})
+    held = fit_window(window.tracks((dx, dx)), cfg.tank.size - 2 * dx, base, n_bootstrap=2,
+                      fit_pulse=False)
+    rows = {r.symbol: r for r in held.rows}
+    assert not rows["J_v"].identified and "held" in rows["J_v"].reason
+    assert rows["J_v"].value == 0.5 and not rows["Omega"].identified
+    assert rows["V0"].value == pytest.approx(rows["<V>"].value / special.i0e(0.5), rel=1e-9)

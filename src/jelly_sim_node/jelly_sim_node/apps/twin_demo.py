@@ -1,25 +1,31 @@
-"""The digital twin on its embedded defaults, started by one command, no launch system.
+"""The digital twin of a real tank, started by one command, no launch system.
 
-Four nodes, each its own process, on one fresh ``ROS_DOMAIN_ID`` with
+Six nodes, each its own process, on one fresh ``ROS_DOMAIN_ID`` with
 ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (nothing leaves this machine):
 
-- ``jelly_sim_node``: the grid-1 quiescent scenario (30 m tank, 256 agents), at
-  ``--real-time-factor`` (5), pausing at ``--duration`` (60 s) of simulated time;
-- ``jelly_bridge_node``: replays the TRex recording the package ships (``TREX_DEMO`` of
-  :mod:`jelly_analysis_node.data`, the checkout's ``data/trex_demo``: 40 sunbleak,
-  Walter & Couzin 2021, CC BY 4.0, see its ATTRIBUTION.md) on the simulation's /clock, every
-  4th frame (10 fps), looping; its uncalibrated TRex units are fitted into the 30 m tank
-  (uniform scale, 1 m from the walls, image y flipped);
-- ``jelly_analysis_node``: the swarm statistics of both streams and their comparison;
-- ``jelly_dashboard``: the rerun recording ``OUT/twin.rrd`` (``--viewer URL`` also streams to
-  a running viewer).
+- ``jelly_bridge_node``: replays the whole-swarm TRex window the package ships
+  (``TREX_SWARM`` of :mod:`jelly_analysis_node.data`: ~900 sunbleak in a 3 m tank, its first
+  50 s at 10 fps; Walter & Couzin 2021, CC BY 4.0, see its ATTRIBUTION.md), calibrated to the
+  twin's coordinates, on the simulation's /clock;
+- ``jelly_sim_node``: the twin of that tank, ``config/fit_trex_sunbleak.yaml`` (``jelly-sim
+  fit``'s output, shipped as ``jelly_sim_node.data.TREX_SWARM_TWIN``), synchronised from the
+  observed frame at ``--sync-at`` (1 s: the first second gives the headings their motion);
+- ``jelly_fit_node``: the online calibration of the kinematics over a sliding window, setting
+  the sim node's parameters when an estimate leaves its interval;
+- ``jelly_forecast_node``: ensemble forecasts (``--members``, ``--horizon``) every
+  ``--forecast-period``, scored when the tank gets there against persistence and the
+  uncalibrated twin;
+- ``jelly_analysis_node``: the metrics of both streams and their comparison;
+- ``jelly_dashboard``: the rerun recording ``OUT/twin.rrd`` (``--viewer URL`` also streams
+  to a running viewer).
 
-A monitor node in this process waits until every node listens, starts the simulation, follows
-/clock to the end, stops the nodes (SIGINT, bounded waits; the dashboard last, so the
-recording is complete), prints a summary of the metrics and writes the snapshot
-``OUT/twin.png``. Node logs go to ``OUT/logs/``. It takes well under a minute here.
+A monitor node in this process waits until every node listens, starts the simulation, syncs
+it, follows /clock to the end of the recording, stops the nodes (SIGINT, bounded waits; the
+dashboard last, so the recording is complete), prints a summary (the twin against the tank,
+the forecast skill against both baselines) and writes ``OUT/twin.png``. Node logs go to
+``OUT/logs/``. It takes about a minute here.
 
-    python -m jelly_sim_node.apps.twin_demo [--out demo_output] [--duration 60] [--real-time-factor 5]
+    python -m jelly_sim_node.apps.twin_demo [--out demo_output] [--real-time-factor 1]
 """
 
 from __future__ import annotations
@@ -35,14 +41,20 @@ from pathlib import Path
 
 import numpy as np
 
-from jelly_analysis_node.data import TREX_DEMO
+from jelly_analysis_node.data import TREX_SWARM, TREX_SWARM_TWIN_CALIBRATION
 from jelly_msgs_py.processes import local_ros_env, stop_process
+from jelly_sim_node.data import TREX_SWARM_TWIN
 
-DOMAIN_RANGE = (160, 190)  # the demo's block of domain ids (tests use 110-159, benchmarks 190+)
-SUMMARY_METRICS = ("R", "hex", "mean_cluster_size", "cluster_size_p95", "tracer_ratio",
-                   "n_agents", "n_missing")
+DOMAIN_RANGE = (210, 230)  # the demo's block of domain ids (tests and benchmarks: 100-209)
+RECORDING_END = 49.5  # [s] the bundled window's last frames (0 - 49.9 s)
+SUMMARY_METRICS = ("R", "hex", "mean_nearest_distance", "mean_cluster_size", "n_agents")
 SUMMARY_COMPARISON = ("R_difference", "hex_difference", "mean_cluster_size_difference",
-                      "csd_distance", "csd_wasserstein", "density_distance")
+                      "csd_distance", "density_distance")
+#: What the online fit may set: a fish's speed and turning; the bell-pulse estimator reads
+#: spurious peaks in the spectra of small subsets of fish.
+CALIBRATED_KEYS = ("swimming.v0", "noise.d_theta")
+#: The forecast's metrics the summary reports the skill of.
+SKILL_METRICS = ("R", "mean_nearest_distance", "mean_cluster_size", "density")
 
 
 class Child:
@@ -83,11 +95,12 @@ class Monitor:
         from rclpy.executors import SingleThreadedExecutor
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import Image, JointState, PointCloud2
+        from std_msgs.msg import String
 
         from jelly_msgs_py import conversions as cv
-        from jelly_msgs_py import qos, topics
+        from jelly_msgs_py import qos, reports, topics
 
-        self.cv, self.topics = cv, topics
+        self.cv, self.reports, self.topics = cv, reports, topics
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain)
         self.node = rclpy.create_node("jelly_twin_demo", context=self.context)
@@ -95,13 +108,16 @@ class Monitor:
         self.executor.add_node(self.node)
         self.clock = 0.0
         self.series: dict[str, list[tuple[float, dict[str, float]]]] = {
-            "sim": [], "observed": [], "comparison": []}
+            "sim": [], "observed": [], "comparison": [], "forecast": [], "skill": [],
+            "fit": []}
+        self.events: list[str] = []
         self.latest: dict[str, object] = {}
         self.diagnostics: dict[str, object] = {}
         sub = self.node.create_subscription
         sub(Clock, topics.CLOCK, self._on_clock, qos.CLOCK_QOS)
         for key, topic in (("sim", topics.SIM_METRICS), ("observed", topics.OBSERVED_METRICS),
-                           ("comparison", topics.COMPARISON)):
+                           ("comparison", topics.COMPARISON), ("forecast", topics.FORECAST_METRICS),
+                           ("skill", topics.FORECAST_SKILL), ("fit", topics.FIT)):
             sub(JointState, topic, lambda m, k=key: self._on_metrics(k, m), qos.METRICS_QOS)
         for key, typ, topic, q in (("sim_agents", PointCloud2, topics.SIM_AGENTS, qos.SENSOR_QOS),
                                    ("observed_agents", PointCloud2, topics.OBSERVED_AGENTS,
@@ -110,13 +126,14 @@ class Monitor:
                                    ("tank", OccupancyGrid, topics.TANK, qos.LATCHED_QOS)):
             sub(typ, topic, lambda m, k=key: self.latest.__setitem__(k, m), q)
         sub(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics, qos.DIAGNOSTICS_QOS)
+        sub(String, topics.TWIN_EVENTS, lambda m: self.events.append(m.data), qos.METRICS_QOS)
 
     def _on_clock(self, msg) -> None:
         self.clock = max(self.clock, self.cv.stamp_to_sec(msg.clock))
 
     def _on_metrics(self, key: str, msg) -> None:
         self.series[key].append((self.cv.stamp_to_sec(msg.header.stamp),
-                                 self.cv.msg_to_metrics(msg)))
+                                 self.reports.msg_to_metrics(msg)))
 
     def _on_diagnostics(self, msg) -> None:
         for s in msg.status:
@@ -139,7 +156,7 @@ class Monitor:
         second can be over before the two find each other (under load, seconds later)."""
         count = self.node.count_subscribers
         t = self.topics
-        seen = (count(t.SIM_AGENTS) >= 3 and count(t.OBSERVED_AGENTS) >= 4
+        seen = (count(t.SIM_AGENTS) >= 3 and count(t.OBSERVED_AGENTS) >= 6
                 and count(t.SIM_TRACER) >= 3 and count(t.SIM_METRICS) >= 2
                 and count(t.COMPARISON) >= 2 and self.node.count_publishers(t.OBSERVED_AGENTS) >= 1)
         return seen and all(
@@ -157,7 +174,7 @@ class Monitor:
         status = self.diagnostics.get(status_name)
         if status is None:
             return 0
-        return int(self.cv.diagnostic_values(status).get(key, 0))
+        return int(self.reports.diagnostic_values(status).get(key, 0))
 
     def call(self, srv_type, name: str, request, timeout: float = 20.0):
         from jelly_msgs_py.spin import call_service
@@ -182,117 +199,155 @@ def _fmt(v: float) -> str:
     return "nan" if not math.isfinite(v) else f"{v:.4g}"
 
 
-def summary(monitor: Monitor, wall: float, duration: float, domain: int) -> str:
-    lines = [(f"jelly twin demo: {monitor.clock:.1f} s simulated in {wall:.1f} s of wall "
-              f"time ({monitor.clock / wall:.1f}x real time), ROS_DOMAIN_ID {domain}")]
-    for key, label in (("sim", "simulation (grid 1, quiescent)"),
-                       ("observed", "observed (TRex sunbleak demo, fitted to the tank)")):
+def summary(monitor: Monitor, wall: float, domain: int) -> str:
+    lines = [(f"jelly twin demo: {monitor.clock:.1f} s of the tank twinned in {wall:.1f} s of "
+              f"wall time ({monitor.clock / wall:.2f}x real time), ROS_DOMAIN_ID {domain}")]
+    for key, label in (("sim", "twin (config/fit_trex_sunbleak.yaml)"),
+                       ("observed", "tank (TRex sunbleak, 3 m)")):
         series = monitor.series[key]
         if not series:
             lines.append(f"  {label}: no metrics received")
             continue
-        t, last = series[-1]
-        late = [v for s, v in series if s >= 0.5 * duration]
-        means = {k: _finite_mean([v[k] for v in late]) for k in SUMMARY_METRICS}
-        lines.append(f"  {label}: {len(series)} frames analysed; at t = {t:.1f} s: "
-                     + ", ".join(f"{k} {_fmt(last[k])}" for k in SUMMARY_METRICS))
-        lines.append("    mean over the second half: "
-                     + ", ".join(f"{k} {_fmt(means[k])}" for k in SUMMARY_METRICS[:5]))
-    lines.append("    observed data: TRex sunbleak recording, Walter & Couzin (2021) eLife "
-                 f"10:e64000, CC BY 4.0; subset, see {TREX_DEMO / 'ATTRIBUTION.md'}")
+        means = {k: _finite_mean([v.get(k, math.nan) for _, v in series])
+                 for k in SUMMARY_METRICS}
+        lines.append(f"  {label}: {len(series)} frames analysed; mean over the run: "
+                     + ", ".join(f"{k} {_fmt(means[k])}" for k in SUMMARY_METRICS))
+    lines.append("    tank data: TRex sunbleak recording, Walter & Couzin (2021) eLife "
+                 f"10:e64000, CC BY 4.0; see {TREX_SWARM / 'ATTRIBUTION.md'}")
     comp = monitor.series["comparison"]
     if comp:
-        t, last = comp[-1]
-        lines.append(f"  sim vs observed ({len(comp)} comparisons), at t = {t:.1f} s: "
-                     + ", ".join(f"{k} {_fmt(last[k])}" for k in SUMMARY_COMPARISON))
+        means = {k: _finite_mean([v.get(k, math.nan) for _, v in comp])
+                 for k in SUMMARY_COMPARISON}
+        lines.append(f"  twin vs tank ({len(comp)} comparisons), mean over the run: "
+                     + ", ".join(f"{k} {_fmt(means[k])}" for k in SUMMARY_COMPARISON))
+    syncs = [e for e in monitor.events if e.startswith("sync")]
+    calibrations = [e for e in monitor.events
+                    if e.startswith("calibration") and "failed" not in e]
+    lines.append(f"  {len(syncs)} sync(s), {len(calibrations)} calibration(s), "
+                 f"{len(monitor.series['fit'])} online fit(s) published"
+                 + (f"; last: {calibrations[-1]}" if calibrations else ""))
+    forecasts, skills = monitor.series["forecast"], monitor.series["skill"]
+    lines.append(f"  forecasts: {len(forecasts)} published, {len(skills)} scored")
+    for baseline in ("persistence", "uncalibrated"):
+        if skills:
+            values = {m: _finite_mean([v.get(f"{m}_skill_{baseline}", math.nan)
+                                       for _, v in skills]) for m in SKILL_METRICS}
+            lines.append(f"    skill against {baseline}: "
+                         + ", ".join(f"{m} {_fmt(v)}" for m, v in values.items()))
+    if skills:
+        lines.append("    skill = 1 - CRPS(twin) / CRPS(baseline): above 0 the twin's forecast "
+                     "came closer to what the tank did than the baseline (persistence: the "
+                     "swarm stays as it was; uncalibrated: the paper's jellyfish parameters "
+                     "in this tank), 1 is perfect, below 0 the baseline did better.")
     for name, status in sorted(monitor.diagnostics.items()):
         level = status.level[0] if isinstance(status.level, bytes) else int(status.level)
-        if name.startswith("jelly_analysis_node"):
-            v = monitor.cv.diagnostic_values(status)
-            lines.append(f"  {name}: received {v.get('frames_received')}, analysed "
-                         f"{v.get('frames_analysed')}, {v.get('compute_ms', '?')[:5]} ms per "
-                         "frame")
+        v = monitor.reports.diagnostic_values(status)
+        if name.startswith("jelly_sim_node"):
+            lines.append(f"  sim node: achieved real-time factor "
+                         f"{v.get('achieved_real_time_factor', '?')[:5]}, syncs "
+                         f"{v.get('syncs')}, overruns {v.get('overruns')}")
         if name.startswith("jelly_bridge_node"):
-            v = monitor.cv.diagnostic_values(status)
-            keys = ("frames", "ids", "inf_to_nan", "gaps", "id_switches", "outside_tank",
-                    "in_wall_cells", "frames_published", "loops")
+            keys = ("frames", "ids", "gaps", "id_switches", "outside_tank", "in_wall_cells",
+                    "frames_published")
             lines.append(f"  bridge QA [{('OK', 'WARN', 'ERROR', 'STALE')[level]}]: "
                          + ", ".join(f"{k} {v.get(k, '?')}" for k in keys))
     return "\n".join(lines)
 
 
-def snapshot(monitor: Monitor, path: Path) -> Path | None:
-    """PNG: tracer, walls, simulated agents by cluster, observed agents; metric series."""
-    from jelly_analysis_node.figures.canvas import new_figure, save_figure
-    from jelly_analysis_node.statistics import cluster_labels, default_cluster_radius
-    from jelly_analysis_node.viz.palette import STREAM_COLOURS, as_floats, cluster_colours
+def snapshot(monitor: Monitor, path: Path, cluster_radius: float) -> Path | None:
+    """PNG: the twin and the tank side by side, R_6 over time with the forecasts of it."""
+    from jelly_analysis_node.figures.twin import ForecastPoint, TankView, twin_figure
 
     cv = monitor.cv
-    tank_msg, tracer_msg = monitor.latest.get("tank"), monitor.latest.get("tracer")
+    tank_msg = monitor.latest.get("tank")
     sim_msg, obs_msg = monitor.latest.get("sim_agents"), monitor.latest.get("observed_agents")
-    if tank_msg is None or sim_msg is None:
+    if tank_msg is None or sim_msg is None or obs_msg is None:
         return None
     tank = cv.occupancy_to_tank(tank_msg)
-    size = tank.edge
-    fig = new_figure(13, 6, layout="tight")
-    ax, side = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.1, 1]})
-    extent = (0, size, 0, size)
-    if tracer_msg is not None:
-        tracer = np.ma.masked_where(tank.solid, cv.image_to_grid(tracer_msg))
-        im = ax.imshow(tracer, origin="lower", extent=extent, cmap="viridis", vmin=0,
-                       vmax=max(float(tracer.max()), 1e-6))
-        fig.colorbar(im, ax=ax, label="tracer phi", shrink=0.8)
-    ax.imshow(np.ma.masked_where(~tank.solid, np.ones(tank.solid.shape)), origin="lower",
-              extent=extent, cmap="Greys", vmin=0, vmax=1.6)
-    sim = cv.cloud_to_agents(sim_msg)
-    labels, _ = cluster_labels(sim.positions, default_cluster_radius(size))
-    ax.scatter(sim.positions[:, 0], sim.positions[:, 1], s=9,
-               c=as_floats(cluster_colours(labels)), edgecolors="black",
-               linewidths=0.3, label=f"simulated ({len(sim.ids)})")
-    tick = 0.015 * size
-    ax.quiver(sim.positions[:, 0], sim.positions[:, 1], np.cos(sim.theta) * tick,
-              np.sin(sim.theta) * tick, angles="xy", scale_units="xy", scale=1, width=0.002)
-    if obs_msg is not None:
-        obs = cv.cloud_to_agents(obs_msg)
-        ok = np.isfinite(obs.positions).all(axis=1)
-        ax.scatter(obs.positions[ok, 0], obs.positions[ok, 1], s=28, marker="x",
-                   c=[as_floats(STREAM_COLOURS["observed"])], linewidths=1.2,
-                   label=f"observed ({int(ok.sum())})")
-    ax.set(xlim=(0, size), ylim=(0, size), xlabel="x [m]", ylabel="y [m]", aspect="equal",
-           title=f"jelly twin at t = {cv.stamp_to_sec(sim_msg.header.stamp):.1f} s")
-    ax.legend(loc="upper right", fontsize=8)
-    twin = side.twinx()
-    for key in ("sim", "observed"):
-        color = as_floats(STREAM_COLOURS[key])
-        s = monitor.series[key]
-        if s:
-            t = [a for a, _ in s]
-            side.plot(t, [v["R"] for _, v in s], color=color, label=f"R_6 {key} [m]")
-            twin.plot(t, [v["mean_cluster_size"] for _, v in s], color=color, ls="--",
-                      label=f"<K> {key}")
-    side.set(xlabel="sim time [s]", ylabel="R_6 [m]", title="metrics (solid R, dashed <K>)")
-    twin.set_ylabel("mean cluster size <K>")
-    side.legend(loc="upper left", fontsize=8)
-    twin.legend(loc="upper right", fontsize=8)
-    return save_figure(fig, path, dpi=110)
+    views = {}
+    for stream, msg in (("sim", sim_msg), ("observed", obs_msg)):
+        a = cv.cloud_to_agents(msg)
+        views[stream] = TankView(a.positions, a.theta, cv.stamp_to_sec(msg.header.stamp))
+    series = {k: [(t, v["R"]) for t, v in monitor.series[k] if "R" in v]
+              for k in ("sim", "observed")}
+    forecasts = [ForecastPoint(t, v["R"], v.get("R_lo", v["R"]), v.get("R_hi", v["R"]))
+                 for t, v in monitor.series["forecast"] if "R" in v]
+    twin_figure(path, tank.solid, tank.edge, cluster_radius, views, series, forecasts,
+                title="jelly twin of the TRex sunbleak tank (3 m, ~900 fish)")
+    return path
+
+
+def demo_cluster_radius() -> float:
+    """R_c of the tank's swarm: the fit's rule on the bundled recording."""
+    from jelly_analysis_node.tracking import load_tracks
+    from jelly_sim_node.params import load_config
+    from jelly_sim_node.twin.fit.pipeline import cluster_radius
+
+    tracks = load_tracks(TREX_SWARM, calibration=TREX_SWARM_TWIN_CALIBRATION)
+    return cluster_radius(tracks, load_config(TREX_SWARM_TWIN).tank.size)
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="jelly-twin-demo", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", default="demo_output", help="output folder (default demo_output)")
-    p.add_argument("--duration", type=float, default=60.0, help="simulated time [s] (60)")
-    p.add_argument("--real-time-factor", type=float, default=5.0,
-                   help="simulated seconds per wall second (5)")
+    p.add_argument("--duration", type=float, default=RECORDING_END,
+                   help=f"time of the tank to twin [s] ({RECORDING_END:g}: the recording)")
+    p.add_argument("--real-time-factor", type=float, default=1.0,
+                   help="tank seconds per wall second (1)")
+    p.add_argument("--sync-at", type=float, default=1.0,
+                   help="sync the twin from the observed frame at this time [s] (1)")
+    p.add_argument("--members", type=int, default=8, help="forecast ensemble members (8)")
+    p.add_argument("--horizon", type=float, default=30.0, help="forecast horizon [s] (30)")
+    p.add_argument("--uncalibrated-members", type=int, default=4,
+                   help="members of the uncalibrated twin's ensemble (4)")
+    p.add_argument("--forecast-period", type=float, default=15.0,
+                   help="tank time between forecasts [s] (15)")
+    p.add_argument("--fit-period", type=float, default=20.0,
+                   help="tank time between online fits [s] (20)")
     p.add_argument("--domain", type=int, default=None,
                    help=f"ROS_DOMAIN_ID (default: one of {DOMAIN_RANGE[0]}..{DOMAIN_RANGE[1] - 1} "
                         "from the process id)")
     p.add_argument("--viewer", nargs="?", const="", default=None, metavar="URL",
                    help="also stream to a running rerun viewer")
-    p.add_argument("--source", default=str(TREX_DEMO),
-                   help="tracking data the bridge replays (default: the bundled TRex subset)")
     p.add_argument("--startup-timeout", type=float, default=90.0,
                    help="seconds to wait for every node to listen (90)")
     return p
+
+
+def start_nodes(opts, domain: int, logs: Path, rrd: Path, radius: float) -> list[Child]:
+    dashboard_args = ["--save", str(rrd)]
+    if opts.viewer is not None:
+        dashboard_args += ["--connect", opts.viewer] if opts.viewer else ["--connect"]
+    sim_time = ["-p", "use_sim_time:=true"]
+    twin = str(TREX_SWARM_TWIN)
+    return [
+        Child("dashboard", "jelly_analysis_node.ros.dashboard_node", domain, logs,
+              args=dashboard_args, ros_args=["-p", f"cluster_radius:={radius}",
+                                             "-p", "max_rate:=5.0"]),
+        Child("analysis", "jelly_analysis_node.ros.analysis_node", domain, logs,
+              ros_args=[*sim_time, "-p", f"cluster_radius:={radius}"]),
+        Child("bridge", "jelly_analysis_node.ros.bridge_node", domain, logs,
+              ros_args=[*sim_time, "-p", f"source:={TREX_SWARM}",
+                        "-p", f"calibration_file:={TREX_SWARM_TWIN_CALIBRATION}",
+                        "-p", "publish_poses:=false"]),
+        Child("fit", "jelly_sim_node.ros.fit_node", domain, logs,
+              ros_args=[*sim_time, "-p", f"base_config_file:={twin}",
+                        "-p", "auto_calibrate:=true", "-p", "n_bootstrap:=2",
+                        "-p", f"fit_period:={opts.fit_period}",
+                        "-p", f"calibrate_keys:={','.join(CALIBRATED_KEYS)}"]),
+        Child("forecast", "jelly_sim_node.ros.forecast_node", domain, logs,
+              ros_args=[*sim_time, "-p", f"config_file:={twin}",
+                        "-p", f"forecast_members:={opts.members}",
+                        "-p", f"forecast_horizon:={opts.horizon}",
+                        "-p", f"forecast_period:={opts.forecast_period}",
+                        "-p", f"uncalibrated_members:={opts.uncalibrated_members}",
+                        "-p", f"cluster_radius:={radius}"]),
+        Child("sim", "jelly_sim_node.ros.sim_node", domain, logs,
+              ros_args=["-p", f"config_file:={twin}",
+                        "-p", f"real_time_factor:={opts.real_time_factor}",
+                        "-p", f"stop_time:={opts.duration}", "-p", "start_paused:=true",
+                        "-p", "publish_poses:=false"]),
+    ]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -307,43 +362,33 @@ def main(argv: list[str] | None = None) -> int:
     os.environ["ROS_STATIC_PEERS"] = ""
     os.environ.pop("ROS_LOCALHOST_ONLY", None)
     duration, rtf = float(opts.duration), float(opts.real_time_factor)
-    print(f"jelly twin demo: starting 4 nodes on ROS_DOMAIN_ID {domain} (localhost only); "
+    radius = demo_cluster_radius()
+    print(f"jelly twin demo: starting 6 nodes on ROS_DOMAIN_ID {domain} (localhost only); "
           f"logs in {logs}", flush=True)
-
-    dashboard_args = ["--save", str(rrd)]
-    if opts.viewer is not None:
-        dashboard_args += ["--connect", opts.viewer] if opts.viewer else ["--connect"]
     children: list[Child] = []
     monitor: Monitor | None = None
     failure = ""
     wall = math.nan
     try:
-        children.append(Child("dashboard", "jelly_analysis_node.ros.dashboard_node", domain, logs,
-                              args=dashboard_args))
-        children.append(Child("analysis", "jelly_analysis_node.ros.analysis_node", domain, logs,
-                              ros_args=["-p", "use_sim_time:=true"]))
-        children.append(Child("bridge", "jelly_analysis_node.ros.bridge_node", domain, logs,
-                              ros_args=["-p", f"source:={opts.source}", "-p", "use_sim_time:=true",
-                                        "-p", "fit_tank_size:=30.0", "-p", "fit_margin:=1.0",
-                                        "-p", "frame_step:=4", "-p", "loop:=true"]))
-        children.append(Child("sim", "jelly_sim_node.ros.sim_node", domain, logs,
-                              ros_args=["-p", f"real_time_factor:={rtf}",
-                                        "-p", f"stop_time:={duration}",
-                                        "-p", "start_paused:=true"]))
+        children = start_nodes(opts, domain, logs, rrd, radius)
         monitor = Monitor(domain)
         if not monitor.spin_until(monitor.listening, opts.startup_timeout, children):
             failure = "the nodes did not come up"
         else:
-            from std_srvs.srv import SetBool
+            from std_srvs.srv import SetBool, Trigger
 
             t_start = time.monotonic()
             monitor.call(SetBool, "/jelly_sim_node/pause", SetBool.Request(data=False))
-            print(f"jelly twin demo: running {duration:g} s of simulated time at "
-                  f"{rtf:g}x real time", flush=True)
+            print(f"jelly twin demo: twinning {duration:g} s of the tank at {rtf:g}x real time",
+                  flush=True)
             budget = duration / max(rtf, 1e-9) * 3 + 60.0
+            if monitor.spin_until(lambda: monitor.clock >= opts.sync_at, budget, children):
+                res = monitor.call(Trigger, "/jelly_sim_node/reset_from_observed",
+                                   Trigger.Request())
+                print(f"jelly twin demo: {res.message}", flush=True)
             if monitor.spin_until(lambda: monitor.clock >= duration - 1e-6, budget, children):
                 wall = time.monotonic() - t_start
-                monitor.spin_until(lambda: False, 1.5)  # the last frames through the nodes
+                monitor.spin_until(lambda: False, 2.0)  # the last frames and scores through
             else:
                 failure = f"simulated time stopped at {monitor.clock:.1f} s"
     except (TimeoutError, OSError) as err:
@@ -360,8 +405,8 @@ def main(argv: list[str] | None = None) -> int:
             monitor.close()
         return 1
     try:
-        print(summary(monitor, wall, duration, domain))
-        written = snapshot(monitor, png)
+        print(summary(monitor, wall, domain))
+        written = snapshot(monitor, png, radius)
     finally:
         monitor.close()
     from jelly_analysis_node.viz.rerun_log import read_recording
@@ -370,7 +415,7 @@ def main(argv: list[str] | None = None) -> int:
     scene = [e for e in entities if e.startswith("/tank")]
     print(f"  wrote {rrd} ({len(entities)} entities: {', '.join(scene)}, "
           f"{sum(e.startswith('/metrics') for e in entities)} metric series, "
-          f"{sum(e.startswith('/comparison') for e in entities)} comparison series); "
+          f"{sum(e.startswith('/skill') for e in entities)} skill series); "
           f"open it with `rerun {rrd}`")
     if written:
         print(f"  wrote {written}")

@@ -2,8 +2,9 @@
 
 numba keys a cached function by its own file only, so after an edit of model.py a cached
 ``stepper.advance`` would go on running the old drift compiled into it. The kernels of this
-package are therefore cached in one directory per hash of the package's sources (and numba's
-version): any edit recompiles everything. A locator of our own serves only this package's
+package are therefore cached in one directory per hash of the sources of ``physics/`` (where
+every kernel and all it calls live; of the rest of the package it imports only the config
+classes, whose values reach the kernels as arguments) and numba's version: an edit there recompiles everything, an edit elsewhere (a node, a command) nothing. A locator of our own serves only this package's
 files, so importing it changes nothing for other numba users in the process.
 """
 
@@ -20,6 +21,7 @@ import numba
 from numba.core import caching
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1]
+KERNEL_DIR = "physics"  # the sources the compiled kernels are made of
 STALE_AFTER = 7 * 86400.0  # s: cache directories of other source versions unused this long go
 
 
@@ -37,7 +39,7 @@ def _own_digest() -> str:  # every kernel asks when it is decorated: the sources
 
 def _sources_digest(package_dir: Path) -> str:
     digest = hashlib.sha256(numba.__version__.encode())
-    for path in sorted(package_dir.rglob("*.py")):
+    for path in sorted((package_dir / KERNEL_DIR).rglob("*.py")):
         if "__pycache__" not in path.parts:
             digest.update(path.relative_to(package_dir).as_posix().encode() + b"\0"
                           + path.read_bytes())

@@ -42,8 +42,9 @@ Parameters
     as many), ``max_animals`` (100; tracks fitted at most, drawn at random), ``seed`` (0),
     ``auto_calibrate`` (false), ``target_node`` (read-only, '/jelly_sim_node'),
     ``calibrate_keys`` (read-only, comma-separated config keys auto_calibrate may set; '' =
-    every estimated key), ``service_timeout`` [s] (5). All but the read-only ones apply
-    from the next frame.
+    every estimated key; without ``bell.omega`` and ``swimming.jv`` the bell pulse is not
+    fitted and V0 is that of the base's pulse), ``service_timeout`` [s] (5). All but the
+    read-only ones apply from the next frame.
 
 Calibration. After each fit, with ``auto_calibrate``: the target's current values of the
 estimated keys (GetParameters), then SetParameters of those outside the estimate's interval
@@ -173,6 +174,10 @@ class FitNode(Node):
         unknown = sorted(set(self.calibrate_keys) - set(params.parameter_table()))
         if unknown:
             raise StartupError(f"calibrate_keys: {', '.join(unknown)} not config keys")
+        # A twin that keeps its bell pulse needs the V0 of that pulse: fit the pulse only
+        # when calibration may set it.
+        self.fit_pulse = not self.calibrate_keys or bool(
+            set(self.calibrate_keys) & {"bell.omega", "swimming.jv"})
         self.window = ObservedWindow(self._p("window"))
         self.fluid: tuple[tuple[float, float], float] | None = None  # corner, L of /jelly/tank
         self.tank_error = ""
@@ -259,7 +264,8 @@ class FitNode(Node):
             return
         future = self._pool.submit(fit_window, tracks, tank[1], self.base,
                                    seed=self._p("seed"), n_bootstrap=self._p("n_bootstrap"),
-                                   max_animals=self._p("max_animals"))
+                                   max_animals=self._p("max_animals"),
+                                   fit_pulse=self.fit_pulse)
         self._fit = (future, w.newest)
 
     def _poll(self) -> None:

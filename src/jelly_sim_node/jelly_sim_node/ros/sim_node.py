@@ -46,7 +46,8 @@ Topics (``jelly_msgs_py.topics``; every stamp is sim time)
     /clock, /jelly/sim/agents (PointCloud2: x, y, theta in (-pi, pi], bell_phase in
     [0, 2 pi), id), /jelly/sim/poses, /jelly/sim/tracer (Image 32FC1), /jelly/sim/flow (Image
     32FC2), /jelly/tank (OccupancyGrid, latched; again after each reset), /diagnostics.
-    /jelly/twin/events (std_msgs/String: one line per sync). Subscribes to
+    /jelly/twin/events (std_msgs/String: one line per sync, by ``sync_period`` or the
+    service). Subscribes to
     /jelly/observed/agents (for syncs and ``~/reset_from_observed``; frames that cannot be
     read, or hold no finite position, are counted on /diagnostics).
 
@@ -409,22 +410,20 @@ class SimNode(Node):
         if self.paused or self.stopped or self.error or self._observed is None:
             return
         self._last_sync = self.clock_time
-        ok, message = self._reset_from_observed()
-        if ok:
-            self._syncs += 1
-            self.pub_events.publish(String(data=f"sync at {self.clock_time:.2f} s: {message}"))
-        else:
-            self._sync_failures += 1
+        ok, message = self._reset_from_observed("sync_period")
+        if not ok:
             self.get_logger().warning(message, throttle_duration_sec=5.0)
 
     def _srv_reset_from_observed(self, request: Trigger.Request, response: Trigger.Response):
-        response.success, response.message = self._reset_from_observed()
+        response.success, response.message = self._reset_from_observed("~/reset_from_observed")
         if response.success:
             self.get_logger().info(response.message)
         return response
 
-    def _reset_from_observed(self) -> tuple[bool, str]:
+    def _reset_from_observed(self, cause: str) -> tuple[bool, str]:
+        """A sync: a new episode from the latest observed frame (an event on success)."""
         if self._observed is None:
+            self._sync_failures += 1
             return False, f"no frame received on {topics.OBSERVED_AGENTS} yet"
         try:
             state, note = self._state_from_observed(self._observed)
@@ -433,9 +432,14 @@ class SimNode(Node):
             if int(self.get_parameter("agents.n").value) != cfg.agents.n:
                 self.set_parameters([Parameter("agents.n", value=cfg.agents.n)])
         except (ValueError, params.ConfigError, SimulationError) as err:
+            self._sync_failures += 1
             return False, f"reset_from_observed failed: {err}"
-        return True, (f"episode {self.episodes} from the observed frame stamped "
-                      f"{self._observed_stamp:.3f} s: {note}; clock at {self.clock_time:.3f} s")
+        self._syncs += 1
+        message = (f"episode {self.episodes} from the observed frame stamped "
+                   f"{self._observed_stamp:.3f} s: {note}; clock at {self.clock_time:.3f} s")
+        self.pub_events.publish(reports.event_to_msg(
+            f"sync at {self.clock_time:.2f} s ({cause}): {message}"))
+        return True, message
 
     def _state_from_observed(self, a: cv.AgentArrays) -> tuple[np.ndarray, str]:
         motion = self._motion.motion(a.ids)

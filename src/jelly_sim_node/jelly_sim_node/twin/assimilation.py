@@ -46,7 +46,8 @@ class ObservedMotion:
         if not (math.isfinite(window) and window > 0):
             raise ValueError(f"window must be a positive number of seconds, got {window!r}")
         self.window = float(window)
-        self._frames: deque[tuple[float, dict[int, tuple[float, float]]]] = deque()
+        # (stamp, ids sorted, their positions): the seen animals of each frame
+        self._frames: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
 
     def __len__(self) -> int:
         return len(self._frames)
@@ -59,34 +60,45 @@ class ObservedMotion:
         frame older than the newest starts the history again (a replay looped)."""
         if self._frames and t < self._frames[-1][0]:
             self._frames.clear()
+        ids, positions = np.asarray(ids, dtype=np.int64), np.asarray(positions, np.float64)
         ok = np.isfinite(positions).all(axis=1)
-        self._frames.append((float(t), {int(i): (float(p[0]), float(p[1]))
-                                        for i, p in zip(ids[ok], positions[ok])}))
+        order = np.argsort(ids[ok], kind="stable")
+        self._frames.append((float(t), ids[ok][order], positions[ok][order]))
         while self._frames and self._frames[0][0] < t - self.window:
             self._frames.popleft()
 
     def motion(self, ids: np.ndarray) -> Motion:
         """Heading and turning rate of each of ``ids`` at the newest frame."""
-        n = len(ids)
-        theta, rate = np.full(n, np.nan), np.full(n, np.nan)
+        ids = np.asarray(ids, dtype=np.int64)
+        theta, rate = np.full(ids.size, np.nan), np.full(ids.size, np.nan)
         if len(self._frames) < 2:
             return Motion(theta, rate)
-        (t_old, old), (t_new, new) = self._frames[0], self._frames[-1]
-        t_mid, mid = self._frames[len(self._frames) // 2]
-        for k, i in enumerate(np.asarray(ids).tolist()):
-            if i not in new or i not in old:
-                continue
-            theta[k] = _direction(old[i], new[i])
-            if i in mid and t_old < t_mid < t_new:
-                first, second = _direction(old[i], mid[i]), _direction(mid[i], new[i])
-                turned = wrap_angle(np.array(second - first))
-                rate[k] = float(turned) / (0.5 * (t_new - t_old))
+        (t_old, *old), (t_mid, *mid), (t_new, *new) = (
+            self._frames[0], self._frames[len(self._frames) // 2], self._frames[-1])
+        at_old, at_mid, at_new = _at(old, ids), _at(mid, ids), _at(new, ids)
+        theta = _direction(at_old, at_new)
+        if t_old < t_mid < t_new:
+            turned = wrap_angle(_direction(at_mid, at_new) - _direction(at_old, at_mid))
+            rate = turned / (0.5 * (t_new - t_old))
         return Motion(theta, rate)
 
 
-def _direction(a: tuple[float, float], b: tuple[float, float]) -> float:
-    dx, dy = b[0] - a[0], b[1] - a[1]
-    return math.atan2(dy, dx) if (dx or dy) else math.nan
+def _at(frame: list[np.ndarray], ids: np.ndarray) -> np.ndarray:
+    """(n, 2) positions of ``ids`` in a frame (sorted ids, positions), NaN where unseen."""
+    seen, positions = frame
+    out = np.full((ids.size, 2), np.nan)
+    if seen.size:
+        k = np.minimum(np.searchsorted(seen, ids), seen.size - 1)
+        hit = seen[k] == ids
+        out[hit] = positions[k[hit]]
+    return out
+
+
+def _direction(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Direction [rad] from a to b per row; NaN where either is unknown or they coincide."""
+    d = b - a
+    with np.errstate(invalid="ignore"):
+        return np.where((d != 0).any(axis=1), np.arctan2(d[:, 1], d[:, 0]), np.nan)
 
 
 def state_from_observed(positions: np.ndarray, theta: np.ndarray, turning_rate: np.ndarray,

@@ -193,10 +193,12 @@ def some_animals(tracks: Tracks, max_animals: int | None, seed: int) -> Tracks:
 
 
 def fit_window(tracks: Tracks, inner_size: float, base: Config, *, seed: int = 0,
-               n_bootstrap: int = 4, max_animals: int | None = 100) -> WindowFit:
+               n_bootstrap: int = 4, max_animals: int | None = 100,
+               fit_pulse: bool = True) -> WindowFit:
     """The kinematic fit of ``tracks`` (a window, tank metres, walls at 0 and ``inner_size``)
     with at most ``max_animals`` of its animals; what the data do not identify keeps
-    ``base``'s value. FitError (a ValueError) names tracks it cannot use."""
+    ``base``'s value; without ``fit_pulse`` the base's bell pulse is held. FitError (a
+    ValueError) names tracks it cannot use."""
     start = time.perf_counter()
     if max_animals is not None and max_animals < 2:
         raise ValueError(f"max_animals must be None or >= 2 (the intervals resample animals), "
@@ -205,7 +207,7 @@ def fit_window(tracks: Tracks, inner_size: float, base: Config, *, seed: int = 0
     fitted = some_animals(tracks, max_animals, seed)
     seen = animals_per_frame(tracks)
     fit = fit_kinematics(fitted, inner_size, base, seed=seed, n_bootstrap=n_bootstrap,
-                         log=lambda _: None)
+                         fit_pulse=fit_pulse, log=lambda _: None)
     sigma = next(r for r in fit.rows if r.symbol == "sigma")
     notes = list(fit.notes)
     if fitted.n_ids < tracks.n_ids:

@@ -49,7 +49,7 @@ class KinematicsFit:
 
     walls: WallTurningEstimate
     contacts: ContactEstimate
-    pulse: PulseEstimate
+    pulse: PulseEstimate | None  # None: not fitted (the base's pulse held)
     heading: HeadingFit
     free_fraction: float  # of the observed points the heading fit used
     rows: list[ParameterEstimate]
@@ -88,9 +88,12 @@ def free_swimming(tracks: Tracks, wall_margin: float, contact_margin: float,
 
 
 def fit_kinematics(tracks: Tracks, inner_size: float, base: Config, *, seed: int = 0,
-                   n_bootstrap: int = 20, log: Callable[[str], None] = print) -> KinematicsFit:
+                   n_bootstrap: int = 20, fit_pulse: bool = True,
+                   log: Callable[[str], None] = print) -> KinematicsFit:
     """Every individual estimate of ``tracks`` (tank metres, walls at 0 and ``inner_size``);
-    what the data do not identify keeps ``base``'s value, with the reason."""
+    what the data do not identify keeps ``base``'s value, with the reason. Without
+    ``fit_pulse`` the base's bell pulse is held, and V0 follows from the base's J_v (a twin
+    that keeps its pulse needs the V0 of that pulse)."""
     geometry, shift = measurement_geometry(inner_size)
     log("wall turning ...")
     walls = WallTurning(geometry, max_distance=0.4 * inner_size, seed=seed,
@@ -99,9 +102,11 @@ def fit_kinematics(tracks: Tracks, inner_size: float, base: Config, *, seed: int
     contacts = InteractionRadius(max_radius=CONTACT_RANGE * inner_size, seed=seed,
                                  n_bootstrap=10 * n_bootstrap).compute(
         every_nth_frame(tracks, CONTACT_FPS)).result
-    log("bell pulse ...")
-    pulse = BellPulse(seed=seed, n_bootstrap=10 * n_bootstrap).compute(tracks).result
-    jv = pulse.jv if pulse.jv_identified else base.swimming.jv
+    pulse = None
+    if fit_pulse:
+        log("bell pulse ...")
+        pulse = BellPulse(seed=seed, n_bootstrap=10 * n_bootstrap).compute(tracks).result
+    jv = pulse.jv if pulse is not None and pulse.jv_identified else base.swimming.jv
     speed = walls.mean_speed if math.isfinite(walls.mean_speed) else 0.0
     free = free_swimming(
         tracks, (walls.onset_distance if walls.identified else base_onset_distance(base))
@@ -133,10 +138,11 @@ def _interval(e) -> tuple[float, float]:
     return (e.low, e.high)
 
 
-def _heading_rows(h: HeadingFit, pulse: PulseEstimate, base: Config,
+def _heading_rows(h: HeadingFit, pulse: PulseEstimate | None, base: Config,
                   fps: float) -> list[ParameterEstimate]:
     method = "state-space likelihood (Kalman filter), bias-corrected, bootstrap over animals"
-    jv_source = "fitted (its interval included)" if pulse.jv_identified else "the base config's"
+    fitted_jv = pulse is not None and pulse.jv_identified
+    jv_source = "fitted (its interval included)" if fitted_jv else "the base config's"
     why = "; ".join(n for n in h.notes if n.startswith("not identified")) or (
         "the fit ends at a bound of its range")
 
@@ -179,10 +185,12 @@ def _heading_rows(h: HeadingFit, pulse: PulseEstimate, base: Config,
     ]
 
 
-def _with_jv_uncertainty(v0: Estimate, pulse: PulseEstimate) -> Estimate:
+def _with_jv_uncertainty(v0: Estimate, pulse: PulseEstimate | None) -> Estimate:
     """V0 = <V> / (e^-Jv I0(Jv)) with a fitted Jv: its interval also carries Jv's, each side's
     relative half-width of <V> and of the profile mean e^-Jv I0(Jv) added in quadrature (in
     logs; the speed spectrum and the heading fit are independent estimates)."""
+    if pulse is None:
+        return v0
     low, high = pulse.jv_interval
     if not (pulse.jv_identified and math.isfinite(v0.low) and math.isfinite(low)
             and math.isfinite(high)):
@@ -195,8 +203,14 @@ def _with_jv_uncertainty(v0: Estimate, pulse: PulseEstimate) -> Estimate:
                     math.exp(log_v0 + math.hypot(math.log(v0.high) - log_v0, above)))
 
 
-def _pulse_rows(p: PulseEstimate, base: Config) -> list[ParameterEstimate]:
+def _pulse_rows(p: PulseEstimate | None, base: Config) -> list[ParameterEstimate]:
     method = "peak of the pooled speed spectrum, bootstrap over animals"
+    if p is None:
+        return [not_identified(name, symbol, kept, unit, method, key,
+                               "not fitted: the base's pulse is held")
+                for name, symbol, unit, key, kept in (
+                    ("bell pulse frequency", "Omega", "rad/s", "bell.omega", base.bell.omega),
+                    ("bell pulse shape", "J_v", "1", "swimming.jv", base.swimming.jv))]
     rows = []
     for name, symbol, unit, key, value, interval, ok, kept in (
             ("bell pulse frequency", "Omega", "rad/s", "bell.omega", p.omega,
