@@ -12,9 +12,9 @@ Six nodes, each its own process, on one fresh ``ROS_DOMAIN_ID`` with
   observed frame at ``--sync-at`` (1 s: the first second gives the headings their motion);
 - ``jelly_fit_node``: the online calibration of the kinematics over a sliding window, setting
   the sim node's parameters when an estimate leaves its interval;
-- ``jelly_forecast_node``: ensemble forecasts (``--members``, ``--horizon``) every
-  ``--forecast-period``, scored when the tank gets there against persistence and the
-  uncalibrated twin;
+- ``jelly_forecast_node``: ensemble forecasts (``--members``, 20 s ``--horizon``: the
+  recording is 50 s) every ``--forecast-period``, scored when the tank gets there against
+  persistence and the uncalibrated twin;
 - ``jelly_analysis_node``: the metrics of both streams and their comparison;
 - ``jelly_dashboard``: the rerun recording ``OUT/twin.rrd`` (``--viewer URL`` also streams
   to a running viewer).
@@ -176,6 +176,14 @@ class Monitor:
             return 0
         return int(self.reports.diagnostic_values(status).get(key, 0))
 
+    def forecasts_settled(self, end: float) -> bool:
+        """The forecast worker idle and every forecast valid by ``end`` [s] scored."""
+        status = self.diagnostics.get("jelly_forecast_node: forecasts")
+        if status is None or self.reports.diagnostic_values(status).get("worker_busy") != "false":
+            return False
+        due = sum(t <= end for t, _ in self.series["forecast"])
+        return len(self.series["skill"]) >= due
+
     def call(self, srv_type, name: str, request, timeout: float = 20.0):
         from jelly_msgs_py.spin import call_service
 
@@ -227,15 +235,18 @@ def summary(monitor: Monitor, wall: float, domain: int) -> str:
                  f"{len(monitor.series['fit'])} online fit(s) published"
                  + (f"; last: {calibrations[-1]}" if calibrations else ""))
     forecasts, skills = monitor.series["forecast"], monitor.series["skill"]
-    lines.append(f"  forecasts: {len(forecasts)} published, {len(skills)} scored")
-    for baseline in ("persistence", "uncalibrated"):
-        if skills:
-            values = {m: _finite_mean([v.get(f"{m}_skill_{baseline}", math.nan)
-                                       for _, v in skills]) for m in SKILL_METRICS}
-            lines.append(f"    skill against {baseline}: "
-                         + ", ".join(f"{m} {_fmt(v)}" for m, v in values.items()))
+    due = sum(t <= monitor.clock for t, _ in forecasts)
+    lines.append(f"  forecasts: {len(forecasts)} published ({due} valid before the recording "
+                 f"ends), {len(skills)} scored")
     if skills:
-        lines.append("    skill = 1 - CRPS(twin) / CRPS(baseline): above 0 the twin's forecast "
+        from jelly_sim_node.twin.scores import aggregate_skill
+
+        total = aggregate_skill([v for _, v in skills])
+        for baseline in ("persistence", "uncalibrated"):
+            lines.append(f"    skill against {baseline} (of the mean CRPS): " + ", ".join(
+                f"{m} {_fmt(total[f'{m}_skill_{baseline}'])}" for m in SKILL_METRICS))
+    if skills:
+        lines.append("    skill = 1 - CRPS(twin) / CRPS(baseline): above 0 the twin's forecasts "
                      "came closer to what the tank did than the baseline (persistence: the "
                      "swarm stays as it was; uncalibrated: the paper's jellyfish parameters "
                      "in this tank), 1 is perfect, below 0 the baseline did better.")
@@ -243,9 +254,8 @@ def summary(monitor: Monitor, wall: float, domain: int) -> str:
         level = status.level[0] if isinstance(status.level, bytes) else int(status.level)
         v = monitor.reports.diagnostic_values(status)
         if name.startswith("jelly_sim_node"):
-            lines.append(f"  sim node: achieved real-time factor "
-                         f"{v.get('achieved_real_time_factor', '?')[:5]}, syncs "
-                         f"{v.get('syncs')}, overruns {v.get('overruns')}")
+            lines.append(f"  sim node: episode {v.get('episode')}, syncs {v.get('syncs')}, "
+                         f"overruns {v.get('overruns')} (ticks it could not keep real time)")
         if name.startswith("jelly_bridge_node"):
             keys = ("frames", "ids", "gaps", "id_switches", "outside_tank", "in_wall_cells",
                     "frames_published")
@@ -297,11 +307,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sync-at", type=float, default=1.0,
                    help="sync the twin from the observed frame at this time [s] (1)")
     p.add_argument("--members", type=int, default=8, help="forecast ensemble members (8)")
-    p.add_argument("--horizon", type=float, default=30.0, help="forecast horizon [s] (30)")
+    p.add_argument("--horizon", type=float, default=20.0,
+                   help="forecast horizon [s] (20: forecasts scored within the recording)")
     p.add_argument("--uncalibrated-members", type=int, default=4,
                    help="members of the uncalibrated twin's ensemble (4)")
-    p.add_argument("--forecast-period", type=float, default=15.0,
-                   help="tank time between forecasts [s] (15)")
+    p.add_argument("--forecast-period", type=float, default=10.0,
+                   help="tank time between forecasts [s] (10)")
     p.add_argument("--fit-period", type=float, default=20.0,
                    help="tank time between online fits [s] (20)")
     p.add_argument("--domain", type=int, default=None,
@@ -323,9 +334,10 @@ def start_nodes(opts, domain: int, logs: Path, rrd: Path, radius: float) -> list
     return [
         Child("dashboard", "jelly_analysis_node.ros.dashboard_node", domain, logs,
               args=dashboard_args, ros_args=["-p", f"cluster_radius:={radius}",
-                                             "-p", "max_rate:=5.0"]),
+                                             "-p", "max_rate:=2.0"]),
         Child("analysis", "jelly_analysis_node.ros.analysis_node", domain, logs,
-              ros_args=[*sim_time, "-p", f"cluster_radius:={radius}"]),
+              ros_args=[*sim_time, "-p", f"cluster_radius:={radius}",
+                        "-p", "voronoi:=false"]),
         Child("bridge", "jelly_analysis_node.ros.bridge_node", domain, logs,
               ros_args=[*sim_time, "-p", f"source:={TREX_SWARM}",
                         "-p", f"calibration_file:={TREX_SWARM_TWIN_CALIBRATION}",
@@ -333,7 +345,7 @@ def start_nodes(opts, domain: int, logs: Path, rrd: Path, radius: float) -> list
         Child("fit", "jelly_sim_node.ros.fit_node", domain, logs,
               ros_args=[*sim_time, "-p", f"base_config_file:={twin}",
                         "-p", "auto_calibrate:=true", "-p", "n_bootstrap:=2",
-                        "-p", f"fit_period:={opts.fit_period}",
+                        "-p", f"fit_period:={opts.fit_period}", "-p", "min_frames:=150",
                         "-p", f"calibrate_keys:={','.join(CALIBRATED_KEYS)}"]),
         Child("forecast", "jelly_sim_node.ros.forecast_node", domain, logs,
               ros_args=[*sim_time, "-p", f"config_file:={twin}",
@@ -341,6 +353,7 @@ def start_nodes(opts, domain: int, logs: Path, rrd: Path, radius: float) -> list
                         "-p", f"forecast_horizon:={opts.horizon}",
                         "-p", f"forecast_period:={opts.forecast_period}",
                         "-p", f"uncalibrated_members:={opts.uncalibrated_members}",
+                        "-p", "worker_niceness:=0",
                         "-p", f"cluster_radius:={radius}"]),
         Child("sim", "jelly_sim_node.ros.sim_node", domain, logs,
               ros_args=["-p", f"config_file:={twin}",
@@ -388,7 +401,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"jelly twin demo: {res.message}", flush=True)
             if monitor.spin_until(lambda: monitor.clock >= duration - 1e-6, budget, children):
                 wall = time.monotonic() - t_start
-                monitor.spin_until(lambda: False, 2.0)  # the last frames and scores through
+                monitor.spin_until(lambda: False, 2.0)  # the last frames through the nodes
+                monitor.spin_until(lambda: monitor.forecasts_settled(duration), 30.0)
             else:
                 failure = f"simulated time stopped at {monitor.clock:.1f} s"
     except (TimeoutError, OSError) as err:
