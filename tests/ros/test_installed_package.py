@@ -121,17 +121,22 @@ def test_the_installed_twin_demo_runs_on_the_packaged_tracking_sample(installed)
     domain = DOMAINS.next()
     out = installed.run_dir / "demo"
     done = installed.run([str(installed.venv / "bin" / "jelly-twin-demo"), "--out", "demo",
-                          "--duration", "4", "--real-time-factor", "2", "--domain", str(domain)],
-                         domain, 150)
+                          "--duration", "6", "--horizon", "2", "--forecast-period", "3",
+                          "--members", "1", "--uncalibrated-members", "1",
+                          "--fit-period", "60", "--domain", str(domain)], domain, 300)
     logs = "".join(f"\n--- {p.name}\n{p.read_text(errors='replace')}"
                    for p in sorted((out / "logs").glob("*.log")))
     assert done.returncode == 0, done.stdout + done.stderr + logs
-    assert "4.0 s simulated" in done.stdout and "observed (TRex sunbleak demo" in done.stdout
+    assert "6.0 s of the tank twinned" in done.stdout
+    assert "tank (TRex sunbleak, 3 m)" in done.stdout
     assert (out / "twin.png").stat().st_size > 10_000 and (out / "twin.rrd").stat().st_size > 0
-    sample = installed.site / "jelly_analysis_node" / "data" / "trex_demo"
+    data = installed.site / "jelly_analysis_node" / "data"
     bridge = (out / "logs" / "bridge.log").read_text()
-    assert f"trex {sample}: " in bridge, bridge
-    assert f"see {sample / 'ATTRIBUTION.md'}" in done.stdout
+    assert f"trex {data / 'trex_swarm'}: " in bridge, bridge
+    assert f"see {data / 'trex_swarm' / 'ATTRIBUTION.md'}" in done.stdout
+    twin = installed.site / "jelly_sim_node" / "data" / "fit_trex_sunbleak.yaml"
+    assert str(twin) in (out / "logs" / "forecast.log").read_text() + \
+        (out / "logs" / "fit.log").read_text()
 
 
 def test_the_installed_sim_node_publishes_and_stops_on_sigint(installed):
