@@ -132,8 +132,11 @@ def test_auto_calibrate_sets_the_sim_node_once(calibrated):
     assert len(v0_events) == 1, events
     assert f"swimming.v0 {BASE_V0:.4g} -> " in v0_events[0] and "set" in v0_events[0]
     assert calibrated["v0"] in [f["swimming.v0"] for f in fits]  # an estimate, as published
-    assert any("bell.omega" in f for f in fits) and calibrated["omega"] == 7.54  # not a key
-    assert not any("bell.omega" in e or "swimming.jv" in e for e in events)  # to calibrate
+    # the pulse is not a key to calibrate: it is held, not fitted, and the twin keeps it
+    assert not any("bell.omega" in f or "swimming.jv" in f for f in fits)
+    assert "bell.omega: not fitted" in status["not_identified_keys"]
+    assert calibrated["omega"] == 7.54
+    assert not any("bell.omega" in e or "swimming.jv" in e for e in events)
     assert len(fits) >= 2  # and every later fit's interval holds the value set
     assert int(status["calibrations"]) == len(events)
     assert int(status["parameters_rejected"]) == int(status["calibration_failures"]) == 0

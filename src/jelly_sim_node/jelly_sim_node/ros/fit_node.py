@@ -73,11 +73,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import OccupancyGrid
 from rcl_interfaces.msg import ParameterType
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import (
-    InvalidParameterTypeException,
-    InvalidParameterValueException,
-    ParameterException,
-)
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
@@ -87,7 +82,7 @@ from std_msgs.msg import String
 
 from jelly_msgs_py import conversions as cv
 from jelly_msgs_py import qos, reports, topics
-from jelly_msgs_py.parameters import descriptor
+from jelly_msgs_py.parameters import declare, descriptor
 from jelly_msgs_py.processes import new_worker, stop_worker
 from jelly_msgs_py.spin import spin_until_shutdown
 from jelly_sim_node import params
@@ -152,17 +147,7 @@ class FitNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        overrides = self._parameter_overrides
-        for name, default, desc in PARAMETERS:
-            given = overrides.get(name)
-            if isinstance(default, float) and given is not None \
-                    and given.type_ == Parameter.Type.INTEGER:  # window:=20 means 20.0
-                overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(given.value))
-            try:
-                self.declare_parameter(name, default, desc)
-            except (InvalidParameterTypeException, InvalidParameterValueException,
-                    ParameterException) as err:
-                raise StartupError(f"parameter {name}: {err}") from None
+        declare(self, PARAMETERS)
         path = self._p("base_config_file") or None
         try:
             self.base = params.load_config(path)
@@ -440,12 +425,9 @@ class FitNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    try:
-        spin_until_shutdown(FitNode, args, on_close=lambda node: stop_worker(node._pool))
-    except StartupError as err:
-        print(f"jelly-fit-node: {err}", file=sys.stderr)
-        return 2
-    return 0
+    return spin_until_shutdown(FitNode, args, on_close=lambda node: stop_worker(node._pool),
+                               parameters=lambda: PARAMETERS,
+                               summary=__doc__.split("\n\n")[0])
 
 
 if __name__ == "__main__":

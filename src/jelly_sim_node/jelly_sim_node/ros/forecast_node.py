@@ -67,7 +67,7 @@ from std_msgs.msg import String
 
 from jelly_msgs_py import conversions as cv
 from jelly_msgs_py import qos, reports, topics
-from jelly_msgs_py.parameters import descriptor
+from jelly_msgs_py.parameters import declare, descriptor
 from jelly_msgs_py.processes import new_worker, stop_worker
 from jelly_msgs_py.spin import spin_until_shutdown
 from jelly_sim_node import params
@@ -97,12 +97,49 @@ class _Job:
         return self.t0 + self.horizon
 
 
+_S, _D, _I, _B = (ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_DOUBLE,
+                  ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_BOOL)
+#: (name, default, descriptor) of every parameter.
+PARAMETERS = (
+    ("config_file", "", descriptor(
+        "the calibrated twin, a jelly-sim config YAML ('' = embedded defaults)",
+        _S, read_only=True)),
+    ("baseline_config_file", "", descriptor(
+        "config whose model coefficients make the uncalibrated twin, in the "
+        "calibrated config's tank ('' = embedded defaults)", _S, read_only=True)),
+    ("forecast_members", 8, descriptor(
+        "members of the calibrated ensemble", _I, 1, 1000, integer=True)),
+    ("uncalibrated_members", 0, descriptor(
+        "members of the uncalibrated ensemble (0 = forecast_members)", _I, 0,
+        1000, integer=True)),
+    ("forecast_horizon", 30.0, descriptor(
+        "how far ahead a forecast runs [s]", _D, 1e-3, 1e6)),
+    ("forecast_period", 10.0, descriptor(
+        "tank time between forecast starts [s]", _D, 1e-3, 1e6)),
+    ("cluster_radius", 0.0, descriptor(
+        "R_c of the mean cluster size [m]; 0 = the fit's rule on the t0 frame", _D,
+        0.0, 1e6)),
+    ("seed", 0, descriptor(
+        "members' seeds: seed .. seed + members - 1", _I, 0, 2**31 - 1,
+        integer=True)),
+    ("motion_window", 1.0, descriptor(
+        "observed frames headings and turning rates are read from [s]", _D, 1e-3,
+        1e3, read_only=True)),
+    ("follow_fit", True, descriptor(
+        f"apply the estimates on {topics.FIT} to the calibrated twin", _B,
+        read_only=True)),
+    ("worker_niceness", 10, descriptor(
+        "niceness added to the forecast worker process", _I, 0, 19,
+        integer=True, read_only=True)),
+)
+
+
 class ForecastNode(Node):
     """The forecast node (see module doc)."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        self._declare_parameters()
+        declare(self, PARAMETERS)
         get = lambda name: self.get_parameter(name).value
         self.cfg = self._load("config_file")
         self.base = self._load("baseline_config_file")
@@ -139,43 +176,6 @@ class ForecastNode(Node):
             f"{self.cfg.tank.size:g} m tank ({self.cfg.tank.cells} cells)")
 
     # -- parameters -------------------------------------------------------------------------
-    def _declare_parameters(self) -> None:
-        dbl, integer = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER
-        string, boolean = ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_BOOL
-        for name, default, d in (
-            ("config_file", "", descriptor(
-                "the calibrated twin, a jelly-sim config YAML ('' = embedded defaults)",
-                string, read_only=True)),
-            ("baseline_config_file", "", descriptor(
-                "config whose model coefficients make the uncalibrated twin, in the "
-                "calibrated config's tank ('' = embedded defaults)", string, read_only=True)),
-            ("forecast_members", 8, descriptor(
-                "members of the calibrated ensemble", integer, 1, 1000, integer=True)),
-            ("uncalibrated_members", 0, descriptor(
-                "members of the uncalibrated ensemble (0 = forecast_members)", integer, 0,
-                1000, integer=True)),
-            ("forecast_horizon", 30.0, descriptor(
-                "how far ahead a forecast runs [s]", dbl, 1e-3, 1e6)),
-            ("forecast_period", 10.0, descriptor(
-                "tank time between forecast starts [s]", dbl, 1e-3, 1e6)),
-            ("cluster_radius", 0.0, descriptor(
-                "R_c of the mean cluster size [m]; 0 = the fit's rule on the t0 frame", dbl,
-                0.0, 1e6)),
-            ("seed", 0, descriptor(
-                "members' seeds: seed .. seed + members - 1", integer, 0, 2**31 - 1,
-                integer=True)),
-            ("motion_window", 1.0, descriptor(
-                "observed frames headings and turning rates are read from [s]", dbl, 1e-3,
-                1e3, read_only=True)),
-            ("follow_fit", True, descriptor(
-                f"apply the estimates on {topics.FIT} to the calibrated twin", boolean,
-                read_only=True)),
-            ("worker_niceness", 10, descriptor(
-                "niceness added to the forecast worker process", integer, 0, 19,
-                integer=True, read_only=True)),
-        ):
-            self.declare_parameter(name, default, d)
-
     def _load(self, name: str) -> params.Config:
         path = self.get_parameter(name).value or None
         try:
@@ -337,13 +337,10 @@ def _skills(scores: dict[str, float], reference: str) -> str:
 
 
 def main(args: list[str] | None = None) -> int:
-    try:
-        spin_until_shutdown(ForecastNode, args,
-                            on_close=lambda node: stop_worker(node._executor))
-    except StartupError as err:
-        print(f"jelly-forecast-node: {err}", file=sys.stderr)
-        return 2
-    return 0
+    return spin_until_shutdown(ForecastNode, args,
+                               on_close=lambda node: stop_worker(node._executor),
+                               parameters=lambda: PARAMETERS,
+                               summary=__doc__.split("\n\n")[0])
 
 
 if __name__ == "__main__":
