@@ -15,7 +15,7 @@ from nav_msgs.msg import OccupancyGrid
 from rcl_interfaces.msg import ParameterType
 from ros_helpers import REPO, DomainIds, NodeProcess, Probe
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import Image, PointCloud2
+from sensor_msgs.msg import Image, PointCloud2, PointField
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
@@ -57,6 +57,16 @@ def stamp(msg) -> float:
     return cv.stamp_to_sec(msg.header.stamp)
 
 
+def xyz_points(msg: PointCloud2) -> np.ndarray:
+    """The points of a cloud by the rule of point-cloud viewers: FLOAT32 fields named x, y
+    and z (KeyError if one is missing), whatever else the cloud holds."""
+    fields = {f.name: f for f in msg.fields}
+    assert all(fields[c].datatype == PointField.FLOAT32 for c in "xyz")
+    dt = np.dtype({"names": list("xyz"), "formats": ["<f4"] * 3,
+                   "offsets": [fields[c].offset for c in "xyz"], "itemsize": msg.point_step})
+    return np.frombuffer(bytes(msg.data), dtype=dt)
+
+
 def test_agents_and_poses_round_trip_exactly_against_a_replica(twin):
     _, _, streams = twin
     cloud = streams["agents"][1][1]
@@ -75,6 +85,10 @@ def test_agents_and_poses_round_trip_exactly_against_a_replica(twin):
     np.testing.assert_array_equal(got["bell_phase"],
                                   np.mod(s[model.BELL], 2 * np.pi).astype(np.float32))
     np.testing.assert_array_equal(got["id"], np.arange(256))
+    xyz = xyz_points(cloud)  # as RViz2's XYZ transformer and rerun's import read a cloud
+    np.testing.assert_array_equal(xyz["x"], s[model.X].astype(np.float32))
+    np.testing.assert_array_equal(xyz["y"], s[model.Y].astype(np.float32))
+    assert (xyz["z"] == 0).all()
     poses = {stamp(m): m for _, m in streams["poses"]}
     assert t in poses
     p = cv.posearray_to_agents(poses[t])

@@ -110,15 +110,16 @@ def test_agents_cloud_round_trip_is_exact(rng):
     ids = rng.permutation(n).astype(np.uint32)
     ids[0] = 2**32 - 1
     msg = cv.agents_to_cloud(pos, theta, phase, ids, stamp=12.5, frame_id="jelly_tank")
-    assert (msg.height, msg.width, msg.point_step, msg.row_step) == (1, n, 20, 20 * n)
-    assert [f.name for f in msg.fields] == ["x", "y", "theta", "bell_phase", "id"]
-    assert msg.fields[4].datatype == PointField.UINT32 and msg.is_dense
+    assert (msg.height, msg.width, msg.point_step, msg.row_step) == (1, n, 24, 24 * n)
+    assert [f.name for f in msg.fields] == ["x", "y", "z", "theta", "bell_phase", "id"]
+    assert msg.fields[5].datatype == PointField.UINT32 and msg.is_dense
     got = cv.cloud_to_agents(wire(msg))
     assert np.array_equal(got.positions, pos) and got.positions.dtype == np.float64
     assert np.array_equal(got.theta, theta) and np.array_equal(got.bell_phase, phase)
     assert np.array_equal(got.ids, ids) and got.ids.dtype == np.uint32
     rec = cv.cloud_to_array(wire(msg))
     assert rec.dtype == cv.AGENT_DTYPE and np.array_equal(rec["x"], pos[:, 0])
+    assert (rec["z"] == 0).all()
     back = wire(msg)
     assert back.header.stamp == Time(sec=12, nanosec=500_000_000)
     assert back.header.frame_id == "jelly_tank"

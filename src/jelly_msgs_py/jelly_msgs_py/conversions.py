@@ -3,14 +3,14 @@
 Messages (all in frame ``topics.TANK_FRAME``, conventions in ``jelly_msgs_py.topics``):
 
 - **Agents** -> ``sensor_msgs/PointCloud2``, height 1, width N, little endian, point_step
-  20: fields ``x, y, theta, bell_phase`` (FLOAT32, offsets 0, 4, 8, 12) and ``id`` (UINT32,
-  offset 16). Built and read through a numpy structured dtype (``AGENT_DTYPE``), no
+  24: fields ``x, y, z, theta, bell_phase`` (FLOAT32, offsets 0, 4, 8, 12, 16; z = 0, the
+  tank is flat, but point-cloud viewers need x, y and z) and ``id`` (UINT32, offset 20). Built and read through a numpy structured dtype (``AGENT_DTYPE``), no
   per-point Python loop. Float32 values and uint32 ids round-trip bit-exactly (float64
   input is rounded once to float32; the readers widen to float64 exactly). ``theta`` and
   ``bell_phase`` are NaN when unknown (observed agents); ``is_dense`` is True iff every x
   and y is finite. The reader accepts any PointCloud2 with FLOAT32/FLOAT64 ``x``, ``y``
   (e.g. a tracker's x, y, z cloud), any endianness, padding and row_step; missing
-  ``theta``/``bell_phase`` become NaN and a missing ``id`` becomes 0..N-1.
+  ``theta``/``bell_phase`` become NaN, a missing ``z`` 0 and a missing ``id`` 0..N-1.
 - **Poses for viewers** -> ``geometry_msgs/PoseArray``: z = 0, yaw = theta (identity
   orientation when theta is not finite). A PoseArray is a list of Pose objects, so building
   and reading it needs one object per agent; the numbers are computed vectorised.
@@ -178,19 +178,20 @@ def _ids(ids: Any, n: int) -> np.ndarray:
 # ---------------------------------------------------------------- agents: PointCloud2
 
 AGENT_DTYPE = np.dtype({
-    "names": ["x", "y", "theta", "bell_phase", "id"],
-    "formats": ["<f4", "<f4", "<f4", "<f4", "<u4"],
-    "offsets": [0, 4, 8, 12, 16],
-    "itemsize": 20,
+    "names": ["x", "y", "z", "theta", "bell_phase", "id"],
+    "formats": ["<f4", "<f4", "<f4", "<f4", "<f4", "<u4"],
+    "offsets": [0, 4, 8, 12, 16, 20],
+    "itemsize": 24,
 })
 
 # (name, offset, datatype) of the agent cloud's PointFields
 AGENT_FIELDS = (
     ("x", 0, PointField.FLOAT32),
     ("y", 4, PointField.FLOAT32),
-    ("theta", 8, PointField.FLOAT32),
-    ("bell_phase", 12, PointField.FLOAT32),
-    ("id", 16, PointField.UINT32),
+    ("z", 8, PointField.FLOAT32),  # 0: the tank is flat; viewers (RViz2, rerun) need x, y, z
+    ("theta", 12, PointField.FLOAT32),
+    ("bell_phase", 16, PointField.FLOAT32),
+    ("id", 20, PointField.UINT32),
 )
 
 _PF_TYPES = {
@@ -222,6 +223,7 @@ def agents_to_cloud(positions: Any, theta: Any = None, bell_phase: Any = None, i
     rec = np.empty(n, dtype=AGENT_DTYPE)
     rec["x"] = p[:, 0]
     rec["y"] = p[:, 1]
+    rec["z"] = 0.0
     for name, values in (("theta", theta), ("bell_phase", bell_phase)):
         a = np.full(n, np.nan) if values is None else _as_1d(values, n, name, np.float64)
         rec[name] = np.where(float32_overflow(a), np.nan, a)
@@ -279,13 +281,13 @@ def cloud_to_array(msg: PointCloud2) -> np.ndarray:
     rec, kinds = _cloud_records(msg)
     n = rec.shape[0]
     out = np.empty(n, dtype=AGENT_DTYPE)
-    for name in ("x", "y", "theta", "bell_phase"):
+    for name in ("x", "y", "z", "theta", "bell_phase"):
         if name in kinds:
             if kinds[name] != "f":
                 raise ValueError(f"PointCloud2 field {name!r} must be FLOAT32 or FLOAT64")
             out[name] = rec[name]
         else:
-            out[name] = np.nan
+            out[name] = 0.0 if name == "z" else np.nan
     out["id"] = _ids(rec["id"], n) if "id" in kinds else np.arange(n, dtype=np.uint32)
     return out
 

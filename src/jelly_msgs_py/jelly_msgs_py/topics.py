@@ -62,7 +62,7 @@ TOPICS: tuple[TopicSpec, ...] = (
               "every tick (clock_rate, 100 Hz wall) and before every publication",
               "jelly_sim_node", "simulation time (use_sim_time)"),
     TopicSpec(SIM_AGENTS, "sensor_msgs/msg/PointCloud2", "SENSOR_QOS", "10 Hz (sim time)",
-              "jelly_sim_node", "agent state: fields x, y, theta, bell_phase (float32), id (uint32)"),
+              "jelly_sim_node", "agent state: fields x, y, z (0), theta, bell_phase (float32), id (uint32)"),
     TopicSpec(SIM_POSES, "geometry_msgs/msg/PoseArray", "SENSOR_QOS", "10 Hz (sim time)",
               "jelly_sim_node", "agent poses for viewers (yaw = theta), order = agents' order"),
     TopicSpec(SIM_TRACER, "sensor_msgs/msg/Image", "SENSOR_QOS", "2 Hz (sim time)",

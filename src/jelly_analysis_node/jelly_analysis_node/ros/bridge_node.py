@@ -1,5 +1,5 @@
 """`jelly-bridge-node`: tracked real animals in, ``/jelly/observed/agents`` out, in the format
-of ``/jelly/sim/agents`` (PointCloud2 x, y, theta, bell_phase, id; theta and bell_phase NaN
+of ``/jelly/sim/agents`` (PointCloud2 x, y, z, theta, bell_phase, id; theta and bell_phase NaN
 when unknown) and tank metres, plus ``/jelly/observed/poses`` for viewers.
 
 An adapter around :mod:`.tracking` (the readers, their QA counts and the calibration). Two

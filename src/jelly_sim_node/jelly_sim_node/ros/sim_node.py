@@ -43,7 +43,7 @@ Parameters
     (loop and /clock rate, Hz of wall time, 100, read-only), ``config_file`` (read-only).
 
 Topics (``jelly_msgs_py.topics``; every stamp is sim time)
-    /clock, /jelly/sim/agents (PointCloud2: x, y, theta in (-pi, pi], bell_phase in
+    /clock, /jelly/sim/agents (PointCloud2: x, y, z = 0, theta in (-pi, pi], bell_phase in
     [0, 2 pi), id), /jelly/sim/poses, /jelly/sim/tracer (Image 32FC1), /jelly/sim/flow (Image
     32FC2), /jelly/tank (OccupancyGrid, latched; again after each reset), /diagnostics.
     /jelly/twin/events (std_msgs/String: one line per sync, by ``sync_period`` or the
