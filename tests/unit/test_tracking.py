@@ -456,8 +456,7 @@ def test_detection_and_override(tmp_path):
         load_tracks(binary)
     huge = tmp_path / "huge.csv"
     huge.write_text("0,0,1,1\n99999999999,0,1,1\n")
-    with pytest.raises(TrackingFileError, match="too large"):
-        load_tracks(huge)
+    assert load_tracks(huge).frames.tolist() == [0, 99999999999]  # sparse: a gap, not rows
 
 
 @needs_data

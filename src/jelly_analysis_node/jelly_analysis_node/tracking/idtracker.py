@@ -9,6 +9,7 @@ GUI counts from 1).
 
 from __future__ import annotations
 
+import math
 import pickle
 from pathlib import Path
 from typing import Any
@@ -21,7 +22,9 @@ from jelly_analysis_node.tracking.tracks import (
     TrackingFileError,
     Tracks,
     _check_fps,
+    _check_table,
     _finish_dense,
+    _npy_header,
     _sanitize,
 )
 
@@ -57,14 +60,17 @@ class _SafeUnpickler(pickle.Unpickler):
 def _load_npy(path: Path) -> Any:
     try:
         with open(path, "rb") as fh:
-            version = np.lib.format.read_magic(fh)
-            read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
-                           else np.lib.format.read_array_header_2_0)
-            _shape, _fortran, dtype = read_header(fh)
+            shape, dtype = _npy_header(fh)
             if not dtype.hasobject:
+                claimed, held = math.prod(shape) * dtype.itemsize, path.stat().st_size - fh.tell()
+                if claimed > held:
+                    raise TrackingFileError(path, f"the header claims {claimed} bytes of data, "
+                                            f"the file holds {held}: truncated or not a .npy")
                 fh.seek(0)
                 return np.load(fh, allow_pickle=False)
             obj = _SafeUnpickler(fh, encoding="latin1").load()
+    except TrackingFileError:
+        raise
     except FileNotFoundError:
         raise TrackingFileError(path, "no such file") from None
     except _ForbiddenGlobal as e:
@@ -112,6 +118,7 @@ def read_idtracker(path: Any, *, fps: float | None = None,
     if traj.ndim != 3 or traj.shape[2] != 2 or traj.dtype.kind not in "fiu":
         raise TrackingFileError(path, f"shape {traj.shape} dtype {traj.dtype}, expected a "
                                 "numeric (frames, ids, 2) array", field="trajectories")
+    _check_table(path, traj.shape[0], traj.shape[1])
     qa = QAReport(source=str(path), format="idtracker", rows=traj.shape[0] * traj.shape[1])
     pos = _sanitize(traj, qa)
     fps = _check_fps(fps, path) if fps is not None else file_fps

@@ -14,11 +14,13 @@ from typing import Any
 import numpy as np
 
 from jelly_analysis_node.tracking.tracks import (
+    _BYTES_PER_SLOT,
     DEFAULT_JUMP_FACTOR,
     QAReport,
     TrackingFileError,
     Tracks,
     _check_fps,
+    _check_table,
     _finish_dense,
     _sanitize,
 )
@@ -47,25 +49,32 @@ def read_sleap(path: Any, *, fps: float | None = None, node: str | int = "centro
             if "tracks" not in h:
                 raise TrackingFileError(path, f"no 'tracks' dataset (datasets: {list(h)}); not "
                                         "a SLEAP analysis file", field="tracks")
-            tracks = np.asarray(h["tracks"][()])
+            ds = h["tracks"]
+            if ds.ndim != 4 or ds.shape[1] != 2 or ds.dtype.kind not in "fiu":
+                raise TrackingFileError(path, f"shape {ds.shape}, expected numeric (tracks, 2, "
+                                        "nodes, frames)", field="tracks")
+            n_t, _, n_n, n_f = ds.shape
+            # judged from the claimed shape before reading: the stored copy, its float64
+            # transpose and the node masks
+            _check_table(path, n_f, n_t, _BYTES_PER_SLOT + n_n * (2 * ds.dtype.itemsize + 18),
+                         what="the 'tracks' dataset claims ")
+            tracks = np.asarray(ds[()])
             names = _names(h, "node_names")
             tnames = _names(h, "track_names")
-            occ = np.asarray(h["track_occupancy"][()]) if "track_occupancy" in h else None
+            occ = None
+            if "track_occupancy" in h:
+                if h["track_occupancy"].shape != (n_f, n_t):
+                    raise TrackingFileError(path, f"shape {h['track_occupancy'].shape}, "
+                                            f"expected ({n_f}, {n_t})", field="track_occupancy")
+                occ = np.asarray(h["track_occupancy"][()])
             attrs = dict(h.attrs)
     except TrackingFileError:
         raise
     except (OSError, KeyError, ValueError, TypeError) as e:
         raise TrackingFileError(path, f"not a readable HDF5 file: {e}") from None
-    if tracks.ndim != 4 or tracks.shape[1] != 2 or tracks.dtype.kind not in "fiu":
-        raise TrackingFileError(path, f"shape {tracks.shape}, expected numeric (tracks, 2, "
-                                "nodes, frames)", field="tracks")
-    n_t, _, n_n, n_f = tracks.shape
     if names is not None and len(names) != n_n:
         raise TrackingFileError(path, f"{len(names)} node names for {n_n} nodes",
                                 field="node_names")
-    if occ is not None and occ.shape != (n_f, n_t):
-        raise TrackingFileError(path, f"shape {occ.shape}, expected ({n_f}, {n_t})",
-                                field="track_occupancy")
     data = tracks.transpose(3, 0, 2, 1).astype(np.float64)  # (frame, track, node, xy)
     qa = QAReport(source=str(path), format="sleap", rows=n_f * n_t)
     if isinstance(node, str) and node == "centroid":

@@ -2,7 +2,13 @@
 and the table-building steps the readers share (frame axis, point sanitising, duplicate rows,
 frame rate and time, gaps and id switches, points outside the tank).
 
-Frame axis: all frames from the first to the last seen, so gaps are explicit NaN rows.
+Frame axis: all frames from the first to the last seen, so gaps are explicit NaN rows. Size
+limit: a reader never builds a table that needs more than ``MAX_TABLE_BYTES`` (2 GiB; about
+48 bytes per (frame, id) slot with the QA's work arrays), judged from the sizes a file
+*claims* before anything is allocated. Sparse frame numbers whose every-frame table would be
+larger keep only the frames with data as rows (``frames`` is then increasing, not
+consecutive, and each jump is a gap, noted in the QA); a table still too large is refused
+with a ``TrackingFileError`` that says to read a part (fewer frames or ids).
 Time: ``fps=`` (parameter) wins, then the file's frame rate/time; with neither, ``time`` is
 NaN and ``fps`` None. Positions stay in the file's units until ``Tracks.calibrated``.
 
@@ -39,7 +45,8 @@ from jelly_analysis_node.tracking.calibration import Calibration
 
 DEFAULT_JUMP_FACTOR = 10.0
 MAX_EXAMPLES = 50  # per QA category; the counts are always complete
-_MAX_TABLE_BYTES = 4 << 30
+MAX_TABLE_BYTES = 2 << 30  # the largest frames x ids table a reader builds (module doc)
+_BYTES_PER_SLOT = 48  # positions (16) and the work arrays of _finish (mask, indices, steps)
 _ROW_CATEGORIES = ("malformed", "duplicate", "ignored")
 
 
@@ -151,7 +158,7 @@ class Tracks:
     ``units`` (file units until calibrated, then "m"); ``time[k]`` in seconds (NaN if the frame
     rate is unknown)."""
 
-    frames: np.ndarray  # (n_frames,) int64, consecutive
+    frames: np.ndarray  # (n_frames,) int64, consecutive unless sparse (module doc)
     time: np.ndarray  # (n_frames,) float64 [s]
     ids: np.ndarray  # (n_ids,) int64
     positions: np.ndarray  # (n_frames, n_ids, 2) float64
@@ -266,14 +273,39 @@ def _not_integer(values: np.ndarray, allow_negative: bool = False) -> np.ndarray
     return bad
 
 
+def _check_table(path: Any, n_frames: int, n_ids: int, bytes_per_slot: int = _BYTES_PER_SLOT,
+                 what: str = "") -> None:
+    """Refuses a table of ``n_frames`` x ``n_ids`` slots of ``bytes_per_slot`` bytes beyond
+    MAX_TABLE_BYTES; ``what`` names where the sizes come from."""
+    need = int(n_frames) * max(int(n_ids), 1) * int(bytes_per_slot)
+    if need > MAX_TABLE_BYTES:
+        raise TrackingFileError(path, f"{what}{n_frames} frames x {n_ids} ids need about "
+                                f"{need / 2**30:.3g} GiB to read, over the "
+                                f"{MAX_TABLE_BYTES / 2**30:g} GiB limit (MAX_TABLE_BYTES); "
+                                "read a part (a file with fewer frames or ids)")
+
+
+def _npy_header(fh: Any) -> tuple[tuple[int, ...], np.dtype]:
+    """(shape, dtype) from the header of the .npy data open in ``fh``, read before the data."""
+    version = np.lib.format.read_magic(fh)
+    read = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+            else np.lib.format.read_array_header_2_0)
+    shape, _fortran, dtype = read(fh)
+    return shape, dtype
+
+
 def _frame_axis(path: Any, frame_values: np.ndarray, n_ids: int) -> np.ndarray:
+    """Every frame from the first to the last, or only the frames with data when that table
+    would exceed MAX_TABLE_BYTES (module doc); the rows of ``frame_values`` are
+    ``np.searchsorted(axis, frame_values)``."""
     if frame_values.size == 0:
         raise TrackingFileError(path, "no valid data rows")
     f0, f1 = int(frame_values.min()), int(frame_values.max())
-    if (f1 - f0 + 1) * max(n_ids, 1) * 16 > _MAX_TABLE_BYTES:
-        raise TrackingFileError(path, f"frames {f0}..{f1} x {n_ids} ids is too large a table; "
-                                "is a frame number malformed?")
-    return np.arange(f0, f1 + 1, dtype=np.int64)
+    if (f1 - f0 + 1) * max(n_ids, 1) * _BYTES_PER_SLOT <= MAX_TABLE_BYTES:
+        return np.arange(f0, f1 + 1, dtype=np.int64)
+    frames = np.unique(frame_values).astype(np.int64)
+    _check_table(path, frames.size, n_ids, what="the frames with data: ")
+    return frames
 
 
 def _first_rows(key: np.ndarray, qa: QAReport,
@@ -292,7 +324,7 @@ def _table_from_rows(path: Any, frame: np.ndarray, ids: np.ndarray, xy: np.ndarr
     """(frames, ids, positions) from validated rows; counts duplicates (first kept)."""
     uid, col = np.unique(ids, return_inverse=True)
     frames = _frame_axis(path, frame, uid.size)
-    row = frame - frames[0]
+    row = np.searchsorted(frames, frame)
     _, first = _first_rows(row * uid.size + col, qa, lambda j: RowIssue(
         file_label, int(lines[j]), f"duplicate of frame {int(frame[j])} id {int(ids[j])} "
         "(first kept)"))
@@ -382,6 +414,10 @@ def _finish(path: Any, fmt: str, frames: np.ndarray, ids: np.ndarray, positions:
                                       float(thr * elapsed[s])) for s in sel]
         else:
             qa.notes.append("no one-frame steps: id-switch heuristic not applied")
+    if n_f > 1 and frames[-1] - frames[0] + 1 != n_f:
+        qa.notes.append(f"sparse frames {int(frames[0])}..{int(frames[-1])}: only the {n_f} "
+                        "frames with data are rows (every frame would exceed MAX_TABLE_BYTES); "
+                        "the jumps between them are gaps")
     if fps is None:
         qa.notes.append("no frame rate in the file: time is NaN (pass fps=)")
     return Tracks(frames=frames, time=time, ids=ids.astype(np.int64), positions=positions,

@@ -12,6 +12,7 @@ keys: ``position="auto"`` takes the first of ``X#wcentroid``/``Y#wcentroid``, ``
 from __future__ import annotations
 
 import glob as _glob
+import math
 import re
 import zipfile
 import zlib
@@ -28,10 +29,12 @@ from jelly_analysis_node.tracking.tracks import (
     TrackingFileError,
     Tracks,
     _check_fps,
+    _check_table,
     _finish,
     _first_rows,
     _frame_axis,
     _not_integer,
+    _npy_header,
     _sanitize,
     _time_from_fps,
 )
@@ -73,6 +76,11 @@ def _trex_files(source: Any) -> list[Path]:
 
 def _npz_array(z: Any, path: Path, key: str) -> np.ndarray:
     try:
+        # a few KB of zip can inflate to GBs: the member's header says how many
+        member = f"{key}.npy" if f"{key}.npy" in z.zip.namelist() else key
+        with z.zip.open(member) as fh:
+            shape, dtype = _npy_header(fh)
+        _check_table(path, math.prod(shape), 1, dtype.itemsize, what=f"{key!r} claims ")
         return np.asarray(z[key])
     except KeyError:
         raise TrackingFileError(path, f"missing key (keys: {sorted(z.files)[:12]}...)",
@@ -209,8 +217,8 @@ def read_trex(source: Any, *, fps: float | None = None, position: str = "auto",
     stored_time = np.full(frames.size, np.nan)
     for col, (_ident, f, fr, xy, t, rows) in enumerate(per_file):
         xy = _sanitize(xy, qa)
-        u, first = _first_rows(fr - frames[0], qa, lambda j, f=f, fr=fr, rows=rows: RowIssue(
-            f.name, int(rows[j]), f"row {rows[j]}: duplicate frame {fr[j]} (first kept)"))
+        u, first = _first_rows(np.searchsorted(frames, fr), qa, lambda j, f=f, fr=fr,
+                               rows=rows: RowIssue(f.name, int(rows[j]), f"row {rows[j]}: duplicate frame {fr[j]} (first kept)"))
         pos[u, col] = xy[first]
         if t is not None:
             tf = t[first]
