@@ -1,8 +1,10 @@
 """Resource bombs from small inputs: a few-KB file that claims a huge table is refused, or
-read by what it really holds, before anything large is allocated (issue 20, class 1)."""
+read by what it really holds, before anything large is allocated (issue 20, class 1); a config the machine cannot hold is refused before the simulation
+allocates it."""
 
 from __future__ import annotations
 
+import tracemalloc
 import zipfile
 
 import numpy as np
@@ -10,8 +12,10 @@ import pytest
 
 from jelly_analysis_node.tracking import TrackingFileError, load_tracks
 from jelly_analysis_node.tracking.tracks import MAX_TABLE_BYTES
+from jelly_sim_node import params, simulation
+from jelly_sim_node.physics import stepper
+from jelly_sim_node.simulation import Simulation, SimulationError
 
-h5py = pytest.importorskip("h5py")
 
 
 def test_sparse_frame_numbers_are_rows_with_gaps_not_a_dense_table(tmp_path):
@@ -45,6 +49,7 @@ def test_sparse_table_still_too_large_is_refused_with_a_hint(tmp_path):
 
 
 def test_sleap_file_claiming_billions_of_frames_is_refused_before_reading(tmp_path):
+    h5py = pytest.importorskip("h5py")
     f = tmp_path / "bomb.h5"
     with h5py.File(f, "w") as h:  # chunked, nothing written: a few KB on disk
         h.create_dataset("tracks", shape=(4, 2, 3, 2_000_000_000), dtype="f4",
@@ -76,3 +81,55 @@ def test_idtracker_npy_claiming_more_than_it_holds_is_refused(tmp_path):
         fh.write(np.zeros(16).tobytes())
     with pytest.raises(TrackingFileError, match="the header claims 64000000000 bytes"):
         load_tracks(f)
+
+
+# ---------------------------------------------------------------- the simulation's memory
+
+
+def _traced_build(n: int) -> tuple[int, int]:
+    """(bytes a Simulation of n agents holds once built, its estimate)."""
+    cfg = params.Config().updated({"agents.n": n})
+    Simulation(params.Config().updated({"agents.n": 10}))  # imports and caches, untraced
+    tracemalloc.start()
+    try:
+        sim = Simulation(cfg)
+        held = tracemalloc.get_traced_memory()[0]
+    finally:
+        tracemalloc.stop()
+    return held, stepper.memory_estimate(n, sim.grid, sim.coefficients)
+
+
+def test_estimate_matches_what_a_simulation_allocates_per_agent():
+    # the difference of two sizes: what each agent costs, without fixed overheads; few
+    # enough agents that the neighbour list keeps its initial room
+    (held_a, est_a), (held_b, est_b) = _traced_build(20_000), _traced_build(40_000)
+    # the estimate also counts a frame's copy of the state, made only when a frame is taken
+    frame = 5 * 8 * 20_000
+    assert est_b - est_a == pytest.approx(held_b - held_a + frame, rel=0.1)
+
+
+def test_ten_million_agents_are_refused_before_allocating(monkeypatch):
+    monkeypatch.setattr(simulation, "available_memory", lambda: 16 << 30)
+    cfg = params.Config().updated({"agents.n": 10**7})
+    tracemalloc.start()
+    try:
+        with pytest.raises(SimulationError, match=r"10000000 agents .* need about [\d.]+ GiB, "
+                           r"more than this machine can hold \(80% of 16 GiB available\)"):
+            Simulation(cfg)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 50 << 20
+
+
+def test_a_refused_reset_keeps_the_current_state(monkeypatch):
+    sim = Simulation(params.Config().updated({"agents.n": 50}))
+    sim.advance(3)
+    before, t = sim.state.copy(), sim.time
+    monkeypatch.setattr(simulation, "available_memory", lambda: 1 << 10)
+    with pytest.raises(SimulationError, match="50 agents"):
+        sim.reset()
+    assert sim.time == t and np.array_equal(sim.state, before)
+    monkeypatch.setattr(simulation, "available_memory", lambda: None)  # unknown: no check
+    sim.reset()
+    assert sim.time == 0.0

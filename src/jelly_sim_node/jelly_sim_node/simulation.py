@@ -10,6 +10,7 @@ in as writers and callbacks (`add_writer`, `add_callback`), each with its own sc
 from __future__ import annotations
 
 import math
+import os
 import time as wall_clock
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -30,8 +31,29 @@ LIVE_SECTIONS = ("bell", "swimming", "repulsion", "noise", "counter_current", "t
                  "signaling", "walls", "tracer")
 
 
+#: Share of the available memory (MemAvailable) a simulation may plan to take.
+MEMORY_FRACTION = 0.8
+
+
 class SimulationError(RuntimeError):
-    """The state became invalid (NaN/inf); what was written before stays written."""
+    """The state became invalid (NaN/inf), what was written before stays written; or a
+    config needs more memory than the machine has (`Simulation.reset`)."""
+
+
+def available_memory() -> int | None:
+    """Bytes the kernel reports as available (/proc/meminfo MemAvailable, else the free
+    physical pages), None where neither is known."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, AttributeError):
+        return None
 
 
 @dataclass
@@ -132,8 +154,19 @@ class Simulation:
     def reset(self, state: np.ndarray | None = None) -> None:
         """Back to t = 0 with a fresh random state (or the given (5, N) agent state), phi = 0,
         and the flow from its start (a flow passed to the constructor is kept as it is).
-        Writers and callbacks stay and fire again at the new t = 0."""
+        Writers and callbacks stay and fire again at the new t = 0.
+
+        Raises SimulationError, before allocating, if the memory the agents need
+        (`stepper.memory_estimate`) exceeds MEMORY_FRACTION of the available memory; the
+        current state is then kept."""
         g = self.grid
+        n = self.cfg.agents.n if state is None else state.shape[-1]
+        need, free = stepper.memory_estimate(n, g, self.coefficients), available_memory()
+        if free is not None and need > MEMORY_FRACTION * free:
+            raise SimulationError(f"{n} agents on a {g.nx} x {g.ny} grid need about "
+                                  f"{need / 2**30:.3g} GiB, more than this machine can hold "
+                                  f"({MEMORY_FRACTION:.0%} of {free / 2**30:.3g} GiB "
+                                  "available); use fewer agents or a larger machine")
         self.flow = self._given_flow if self._given_flow is not None else flow_source(self.cfg, g)
         self.rng = np.random.Generator(np.random.SFC64(self.seed))
         init = model.initial_state(self.cfg, g, self.rng)

@@ -33,6 +33,13 @@ does a point too large for its float32 (counted as ``float32_overflow``). A file
 that cannot be read at all is an ERROR status with the reason, and the node keeps running.
 Live messages that cannot be read are counted as malformed.
 
+Bounded work and memory: a file whose table would exceed the readers' ``MAX_TABLE_BYTES`` is
+refused (an ERROR status; so is one that runs out of memory); a live message with more than
+``max_points`` points is dropped unread and counted (``oversized_messages``); the last
+position of each live identity (for the id-switch count) is forgotten when the identity has
+not been seen for ``live_id_timeout`` seconds of message stamps, and at most ``max_live_ids``
+identities are kept (the longest unseen go first; counted as ``ids_expired``).
+
 Parameters: ``source``, ``format``, ``fps`` (0 = the file's; a file without one is replayed at
 ``default_fps`` with a warning), ``calibration_file``, ``fit_tank_size``, ``fit_margin``,
 ``fit_flip_y``, ``tank_size`` (for the outside count; 0 = the calibration's, else
@@ -41,7 +48,8 @@ Parameters: ``source``, ``format``, ``fps`` (0 = the file's; a file without one 
 ``publish_poses`` (true), reader options ``trex_position``, ``fasttrack_part``,
 ``sleap_node``, ``mot_min_conf``, ``jump_factor``; live: ``live_heading`` (take the PoseArray
 yaw as theta, false), ``live_jump_threshold`` [m per frame] (0 = ``jump_factor`` x the median
-step seen so far).
+step seen so far), ``live_id_timeout`` [s] (5), ``max_live_ids`` (10000), ``max_points``
+(100000).
 """
 
 from __future__ import annotations
@@ -127,6 +135,12 @@ PARAMETERS = (
     ("live_heading", False, _d("live PoseArray: take the yaw as heading", _B)),
     ("live_jump_threshold", 0.0, _d("live id-switch threshold [m per frame]; 0 = "
                                     "jump_factor x median step", _D, 0.0, 1e9)),
+    ("live_id_timeout", 5.0, _d("forget a live identity unseen this long [s of stamps]", _D,
+                                1e-6, 1e9)),
+    ("max_live_ids", 10000, _d("most live identities remembered", _I, 1, 10_000_000,
+                               integer=True)),
+    ("max_points", 100000, _d("live messages with more points are dropped, counted", _I, 1,
+                              100_000_000, integer=True)),
 )
 
 
@@ -134,7 +148,7 @@ class _LiveCounters:
     def __init__(self) -> None:
         self.messages = self.malformed = self.points = self.nan_points = self.inf_points = 0
         self.partial_points = self.duplicate_ids = self.id_switches = self.outside_tank = 0
-        self.in_walls = self.held_back = 0
+        self.in_walls = self.held_back = self.oversized_messages = self.ids_expired = 0
         self.last_error = ""
 
 
@@ -163,7 +177,8 @@ class BridgeNode(Node):
         self.tank_size: float | None = self.p["tank_size"] or None
         self.in_walls: int | None = None
         self.live = _LiveCounters()
-        self._live_last: dict[int, np.ndarray] = {}
+        # id -> (last position, stamp [s]), in the order last seen (oldest first)
+        self._live_last: dict[int, tuple[np.ndarray, float]] = {}
         self._live_steps: deque[float] = deque(maxlen=2000)
         # replay state
         self.frame_index = 0
@@ -256,7 +271,8 @@ class BridgeNode(Node):
             elif self.tank_size is not None:
                 tracks.qa.outside_tank = count_outside(tracks.positions, self.tank_size)
             self._fit_float32(tracks.positions)
-        except (TrackingFileError, CalibrationError, ValueError, OSError, ImportError) as err:
+        except (TrackingFileError, CalibrationError, ValueError, OSError, ImportError,
+                MemoryError) as err:
             self.error = f"cannot read {source}: {err}"
             self.get_logger().error(self.error)
             return
@@ -394,6 +410,11 @@ class BridgeNode(Node):
         if self.calibration_error:
             c.held_back += 1
             return
+        n = len(msg.poses) if kind == "poses" else msg.width * msg.height
+        if n > self.p["max_points"]:
+            c.oversized_messages += 1
+            c.last_error = f"{kind}: {n} points > max_points {self.p['max_points']}; dropped"
+            return
         try:
             if kind == "points":
                 a = cv.cloud_to_agents(msg)
@@ -425,25 +446,27 @@ class BridgeNode(Node):
             ok = np.isfinite(xy).all(axis=1)
             c.outside_tank += int((ok & ((xy < 0) | (xy > self.tank_size)).any(axis=1)).sum())
         c.in_walls += int(self._in_walls(xy).sum())
-        self._count_live_switches(ids[first], xy[first])
         stamp = msg.header.stamp
         if stamp.sec == 0 and stamp.nanosec == 0:
             stamp = self.get_clock().now().to_msg()
+        self._count_live_switches(ids[first], xy[first], stamp.sec + 1e-9 * stamp.nanosec)
         self.pub_agents.publish(cv.agents_to_cloud(xy, theta, None, ids, stamp=stamp))
         if self.p["publish_poses"]:
             ok = np.isfinite(xy).all(axis=1)
             th = theta[ok] if self.p["live_heading"] or kind == "points" else None
             self.pub_poses.publish(cv.agents_to_posearray(xy[ok], th, stamp=stamp))
 
-    def _count_live_switches(self, ids: np.ndarray, xy: np.ndarray) -> None:
+    def _count_live_switches(self, ids: np.ndarray, xy: np.ndarray, now: float) -> None:
         steps = []
+        last_seen = self._live_last
         for ident, p in zip(ids.tolist(), xy):
             if not np.isfinite(p).all():
                 continue
-            last = self._live_last.get(ident)
+            last = last_seen.pop(ident, None)  # re-inserted last: the dict stays oldest first
             if last is not None:
-                steps.append(float(np.hypot(*(p - last))))
-            self._live_last[ident] = p
+                steps.append(float(np.hypot(*(p - last[0]))))
+            last_seen[ident] = (p, now)
+        self._expire_live_ids(now)
         if not steps:
             return
         threshold = self.p["live_jump_threshold"]
@@ -453,6 +476,17 @@ class BridgeNode(Node):
         if threshold > 0:
             self.live.id_switches += sum(s > threshold for s in steps)
         self._live_steps.extend(steps)
+
+    def _expire_live_ids(self, now: float) -> None:
+        """Forgets the identities unseen for live_id_timeout and those beyond max_live_ids."""
+        last_seen, timeout = self._live_last, self.p["live_id_timeout"]
+        while last_seen:
+            oldest = next(iter(last_seen))
+            if (last_seen[oldest][1] >= now - timeout
+                    and len(last_seen) <= self.p["max_live_ids"]):
+                break
+            del last_seen[oldest]
+            self.live.ids_expired += 1
 
     # -- diagnostics ------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
@@ -494,7 +528,8 @@ class BridgeNode(Node):
             values = {k: v for k, v in vars(c).items()}
             values["calibration"] = self.calibration.kind if self.calibration else "none"
             values["float32_overflow"] = self.float32_overflow
-            problems = (c.malformed + c.inf_points + c.partial_points + c.duplicate_ids
+            values["live_ids"] = len(self._live_last)
+            problems = (c.oversized_messages + c.malformed + c.inf_points + c.partial_points + c.duplicate_ids
                         + c.id_switches + c.outside_tank + c.in_walls + self.float32_overflow)
             level = "WARN" if problems else "OK"
             message = (f"{c.messages} messages relayed, {problems} problems, "

@@ -54,6 +54,7 @@ from jelly_sim_node.physics.neighbors import (
     HALF_SKIN,
     RADIUS,
     SERVED,
+    SKIN_FRACTIONS,
     NeighborList,
     build_cell_list,
     build_neighbor_list,
@@ -205,6 +206,24 @@ def allocate(agents: np.ndarray, grid: Grid, coefficients: Coefficients
     fields = TracerFields(*(np.zeros((grid.ny, grid.nx)) for _ in range(3)))
     lists = NeighborList.allocate(n, grid.size, float(coefficients.params[P_RI]))
     return swarm, fields, lists, allocate_scratch(n, grid, coefficients.noise_rows.size)
+
+
+def memory_estimate(n_agents: int, grid: Grid, coefficients: Coefficients) -> int:
+    """Bytes `allocate` and a run take for N agents in ``grid``: the swarm and its initial
+    draw, the scratch, the cell list, a frame's copy of the state, the tracer fields and
+    their scratch, and a neighbour list with room for twice the pairs of N agents spread
+    uniformly over the tank (denser swarms grow it at run time)."""
+    n, cells = int(n_agents), grid.nx * grid.ny
+    table = 1 << max(int(np.ceil(np.log2(max(2 * n, 1)))), 0)
+    per_agent_words = (2 * model.N_VARS + 2  # swarm: state, increments, two index rows
+                       + model.N_VARS  # the frame's copy
+                       + 2 * coefficients.noise_rows.size + model.N_VARS
+                       + 2 * model.N_DRIFT_ROWS + 2 + model.REPULSION_ROWS  # scratch
+                       + 4 + 4)  # cell list and the list's per-agent rows
+    reach = float(coefficients.params[P_RI]) * (1 + SKIN_FRACTIONS[0])
+    pairs = 0.5 * n * n * math.pi * reach**2 / grid.size**2
+    capacity = max(4 * n + 64, 2 * pairs)
+    return int(8 * (n * per_agent_words + 2 * table + 13 * cells) + 8 * capacity)
 
 
 def allocate_scratch(n_agents: int, grid: Grid, n_noise_rows: int) -> Scratch:

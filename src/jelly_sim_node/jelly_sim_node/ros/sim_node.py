@@ -343,7 +343,7 @@ class SimNode(Node):
     def _new_episode(self, cfg: params.Config, state: np.ndarray | None = None) -> None:
         """Start a new episode with ``cfg`` (a new Simulation if anything structural
         changed or the flow is time-dependent), optionally from a given agent state."""
-        self.time_offset = self.clock_time
+        start = self.clock_time
         same = cfg == self.sim.cfg and cfg.flow.kind in ("none", "uniform")
         if same:
             self.sim.reset(state)  # the publishers stay, due again at t = 0
@@ -353,6 +353,7 @@ class SimNode(Node):
                 sim.reset(state)
             self.sim = sim
             self._schedule_publishers()
+        self.time_offset = start  # only once the new episode exists: a refused one keeps the old
         self.cfg = self.pending_cfg = cfg
         self.episodes += 1
         self.stopped = False
