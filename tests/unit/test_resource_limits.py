@@ -17,7 +17,6 @@ from jelly_sim_node.physics import stepper
 from jelly_sim_node.simulation import Simulation, SimulationError
 
 
-
 def test_sparse_frame_numbers_are_rows_with_gaps_not_a_dense_table(tmp_path):
     # every frame from 0 to 3e8 would be a 14 GiB table; the frames with data are three rows
     f = tmp_path / "sparse.csv"
