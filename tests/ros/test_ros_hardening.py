@@ -120,3 +120,48 @@ def test_bridge_publishes_nothing_until_its_calibration_is_valid(tmp_path, ros_d
         x = cv.cloud_to_agents(out[-1][1]).positions[0, 0]
         assert 1.0 <= x <= 6.0  # calibrated: 0.1 m per unit
         assert proc.alive()
+
+
+def test_sim_node_refuses_a_reset_it_cannot_hold_and_keeps_the_episode(ros_domain):
+    node = "jelly_sim_node"
+    with NodeProcess(SIM, ros_domain, ["-p", "agents.n:=50"]) as proc, \
+            Probe(ros_domain) as probe:
+        assert probe.spin_until(lambda: node in probe.node.get_node_names(), STARTUP), \
+            proc.output()
+        assert all(r.successful for r in probe.set_parameter_dict(node, {"agents.n": 10**7}))
+        refused = probe.call(Trigger, f"/{node}/reset", Trigger.Request(), timeout=STARTUP)
+        # 10^7 agents need about 100 GiB (their neighbour list at the tank's density)
+        assert not refused.success and "GiB available" in refused.message, refused.message
+        assert all(r.successful for r in probe.set_parameter_dict(node, {"agents.n": 50}))
+        again = probe.call(Trigger, f"/{node}/reset", Trigger.Request(), timeout=STARTUP)
+        assert again.success and "50 agents" in again.message, again.message
+        assert proc.alive()
+
+
+def test_live_bridge_expires_unseen_ids_and_drops_oversized_messages(ros_domain):
+    with NodeProcess(BRIDGE, ros_domain, ["-p", "live_id_timeout:=1", "-p", "max_points:=5"]
+                     ) as proc, Probe(ros_domain) as probe:
+        out = probe.collect(PointCloud2, topics.OBSERVED_AGENTS, qos.SENSOR_QOS)
+        diag = probe.collect(DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS_QOS)
+        points = probe.publisher(PointCloud2, topics.TRACKER_POINTS, qos.SENSOR_QOS)
+        assert probe.wait_for_subscribers(points, timeout=STARTUP), proc.output()
+
+        def relayed(stamp: float) -> bool:
+            return any(cv.stamp_to_sec(m.header.stamp) == stamp for _, m in out)
+
+        old = cv.agents_to_cloud(np.ones((3, 2)), ids=np.array([1, 2, 3]), stamp=1.0)
+        assert probe.publish_until([(points, old)], lambda: relayed(1.0))
+        # ten seconds of stamps later, ids 1..3 are unseen for longer than live_id_timeout
+        new = cv.agents_to_cloud(np.ones((1, 2)), ids=np.array([4]), stamp=11.0)
+        assert probe.publish_until([(points, new)], lambda: relayed(11.0))
+        big = cv.agents_to_cloud(np.ones((6, 2)), ids=np.arange(10, 16), stamp=12.0)
+
+        def values() -> dict:
+            return reports.diagnostic_values(_statuses(diag)[-1]) if diag else {}
+
+        assert probe.publish_until([(points, big)], lambda: int(values().get(
+            "oversized_messages", 0)) >= 1)
+        assert not relayed(12.0)  # 6 points > max_points: dropped, not relayed
+        v = values()
+        assert int(v["ids_expired"]) == 3 and int(v["live_ids"]) == 1, v
+        assert "max_points" in v["last_error"] and proc.alive()
