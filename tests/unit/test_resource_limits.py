@@ -14,7 +14,7 @@ from jelly_analysis_node.tracking import TrackingFileError, load_tracks
 from jelly_analysis_node.tracking.tracks import MAX_TABLE_BYTES
 from jelly_sim_node import params, simulation
 from jelly_sim_node.physics import stepper
-from jelly_sim_node.simulation import Simulation, SimulationError
+from jelly_sim_node.simulation import Simulation
 
 
 def test_sparse_frame_numbers_are_rows_with_gaps_not_a_dense_table(tmp_path):
@@ -112,8 +112,9 @@ def test_ten_million_agents_are_refused_before_allocating(monkeypatch):
     cfg = params.Config().updated({"agents.n": 10**7})
     tracemalloc.start()
     try:
-        with pytest.raises(SimulationError, match=r"10000000 agents .* need about [\d.]+ GiB, "
-                           r"more than this machine can hold \(80% of 16 GiB available\)"):
+        with pytest.raises(params.ConfigError, match=r"agents.n = 10000000 .* needs about "
+                           r"[\d.]+ GiB, more than this machine can hold \(80% of 16 GiB "
+                           r"available\)"):
             Simulation(cfg)
         peak = tracemalloc.get_traced_memory()[1]
     finally:
@@ -126,7 +127,7 @@ def test_a_refused_reset_keeps_the_current_state(monkeypatch):
     sim.advance(3)
     before, t = sim.state.copy(), sim.time
     monkeypatch.setattr(simulation, "available_memory", lambda: 1 << 10)
-    with pytest.raises(SimulationError, match="50 agents"):
+    with pytest.raises(params.ConfigError, match="agents.n = 50 "):
         sim.reset()
     assert sim.time == t and np.array_equal(sim.state, before)
     monkeypatch.setattr(simulation, "available_memory", lambda: None)  # unknown: no check

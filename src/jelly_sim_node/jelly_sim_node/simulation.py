@@ -19,7 +19,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from jelly_sim_node.flow.sources import flow_source
-from jelly_sim_node.params import Config
+from jelly_sim_node.params import Config, ConfigError
 from jelly_sim_node.physics import kernel_cache, model, stepper
 from jelly_sim_node.physics.grid import Grid, gradient
 from jelly_sim_node.physics.neighbors import NeighborList
@@ -36,8 +36,7 @@ MEMORY_FRACTION = 0.8
 
 
 class SimulationError(RuntimeError):
-    """The state became invalid (NaN/inf), what was written before stays written; or a
-    config needs more memory than the machine has (`Simulation.reset`)."""
+    """The state became invalid (NaN/inf); what was written before stays written."""
 
 
 def available_memory() -> int | None:
@@ -156,17 +155,17 @@ class Simulation:
         and the flow from its start (a flow passed to the constructor is kept as it is).
         Writers and callbacks stay and fire again at the new t = 0.
 
-        Raises SimulationError, before allocating, if the memory the agents need
+        Raises ConfigError, before allocating, if the memory the agents need
         (`stepper.memory_estimate`) exceeds MEMORY_FRACTION of the available memory; the
         current state is then kept."""
         g = self.grid
         n = self.cfg.agents.n if state is None else state.shape[-1]
         need, free = stepper.memory_estimate(n, g, self.coefficients), available_memory()
         if free is not None and need > MEMORY_FRACTION * free:
-            raise SimulationError(f"{n} agents on a {g.nx} x {g.ny} grid need about "
-                                  f"{need / 2**30:.3g} GiB, more than this machine can hold "
-                                  f"({MEMORY_FRACTION:.0%} of {free / 2**30:.3g} GiB "
-                                  "available); use fewer agents or a larger machine")
+            raise ConfigError(f"agents.n = {n} on a {g.nx} x {g.ny} grid needs about "
+                              f"{need / 2**30:.3g} GiB, more than this machine can hold "
+                              f"({MEMORY_FRACTION:.0%} of {free / 2**30:.3g} GiB available);"
+                              " use fewer agents or a larger machine")
         self.flow = self._given_flow if self._given_flow is not None else flow_source(self.cfg, g)
         self.rng = np.random.Generator(np.random.SFC64(self.seed))
         init = model.initial_state(self.cfg, g, self.rng)
