@@ -124,6 +124,11 @@ def test_bridge_publishes_nothing_until_its_calibration_is_valid(tmp_path, ros_d
 
 def test_sim_node_refuses_a_reset_it_cannot_hold_and_keeps_the_episode(ros_domain):
     node = "jelly_sim_node"
+    start = subprocess.run([sys.executable, "-m", SIM, "--ros-args", "-p", "agents.n:=10000000"],
+                           capture_output=True, text=True, timeout=120,
+                           env=ros_env(ros_domain), cwd=REPO, check=False)
+    assert start.returncode == 2 and "Traceback" not in start.stderr, start.stderr
+    assert "agents.n = 10000000" in start.stderr and "GiB available" in start.stderr
     with NodeProcess(SIM, ros_domain, ["-p", "agents.n:=50"]) as proc, \
             Probe(ros_domain) as probe:
         assert probe.spin_until(lambda: node in probe.node.get_node_names(), STARTUP), \

@@ -87,7 +87,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from jelly_msgs_py import conversions as cv
 from jelly_msgs_py import qos, reports, topics
-from jelly_msgs_py.parameters import declare, descriptor
+from jelly_msgs_py.parameters import StartupError, declare, descriptor
 from jelly_msgs_py.spin import spin_until_shutdown
 from jelly_sim_node import params
 from jelly_sim_node.physics import model
@@ -170,7 +170,10 @@ class SimNode(Node):
         self.create_service(Trigger, "~/reset_from_observed", self._srv_reset_from_observed,
                             qos_profile=qos.SERVICE_QOS)
 
-        self.sim = Simulation(self.cfg)
+        try:
+            self.sim = Simulation(self.cfg)
+        except params.ConfigError as err:  # e.g. more agents than the memory holds
+            raise StartupError(str(err)) from None
         self._schedule_publishers()
         self._reanchor()
         self._stats_wall, self._stats_sim = time.monotonic(), self.clock_time
