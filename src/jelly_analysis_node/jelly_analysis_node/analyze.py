@@ -45,7 +45,14 @@ import numpy as np
 import xarray as xr
 
 from jelly_analysis_node import timeseries as ts
-from jelly_analysis_node.run_files import RunFileError, open_run, run_tank, run_times, run_variable
+from jelly_analysis_node.run_files import (
+    RunFileError,
+    incomplete_note,
+    open_run,
+    run_tank,
+    run_times,
+    run_variable,
+)
 from jelly_analysis_node.statistics import (
     M_NEAREST,
     N_NEAREST,
@@ -357,6 +364,9 @@ def analyze_runs(paths: Sequence[str | Path], *, cluster_radius: float | None = 
     for path in paths:
         started = wallclock.perf_counter()
         with open_run(path) as ds:
+            note = incomplete_note(ds, str(path))
+            if note and log:
+                log(note)
             if cluster_radius is None:
                 size, _ = run_tank(ds, str(path), need_solid=not positions_only)
                 cluster_radius = default_cluster_radius(size)

@@ -6,7 +6,9 @@ Layout (dims ``time``, ``agent``, ``y``, ``x``; names, types, units and long nam
 (time, y, x) at cell centres; solid (y, x); bell_closures, wall_resets, tracer_mean (time).
 Coordinates: time [s], x_centre (x), y_centre (y) [m] (named apart from the agent positions
 x, y), agent. Attributes: ``config`` (the full resolved config as JSON, also one
-``param.<key>`` attribute per key), ``seed``, ``code_version``.
+``param.<key>`` attribute per key), ``seed``, ``code_version``, ``frames_complete`` (the
+frames written in full; frames beyond it were cut short by a full disk or a crash, and
+:func:`open_run` drops them, counting them in the attribute ``frames_incomplete``).
 
 The layout lives here, with its reader, so that the analysis reads simulated and tracked
 swarms without the simulator installed. :func:`run_dataset` builds the layout in memory (for
@@ -119,14 +121,33 @@ def run_dataset(x: np.ndarray, y: np.ndarray, time: np.ndarray, *, size: float,
 # -- reading ---------------------------------------------------------------------------------------
 
 def open_run(path: str | Path) -> xr.Dataset:
-    """Open a run file lazily (times as plain seconds). Raises RunFileError if unreadable."""
+    """Open a run file lazily (times as plain seconds). Raises RunFileError if unreadable.
+
+    Frames beyond the attribute ``frames_complete`` (never completed) are left out; their
+    number is the attribute ``frames_incomplete`` (see :func:`incomplete_note`)."""
     path = Path(path)
     if not path.exists():
         raise RunFileError(f"{path}: no such run file")
     try:
-        return xr.open_dataset(path, decode_times=False, decode_timedelta=False)
+        ds = xr.open_dataset(path, decode_times=False, decode_timedelta=False)
     except (OSError, ValueError) as err:
         raise RunFileError(f"{path}: not a readable NetCDF run file ({err})") from err
+    complete = ds.attrs.get("frames_complete")
+    if complete is None or "time" not in ds.dims or int(complete) >= ds.sizes["time"]:
+        return ds
+    trimmed = ds.isel(time=slice(0, int(complete)))
+    trimmed.attrs["frames_incomplete"] = ds.sizes["time"] - int(complete)
+    trimmed.set_close(ds.close)
+    return trimmed
+
+
+def incomplete_note(ds: xr.Dataset, source: str = "run") -> str | None:
+    """A line saying how many frames of a run :func:`open_run` left out, or None."""
+    dropped = ds.attrs.get("frames_incomplete")
+    if not dropped:
+        return None
+    return (f"{source}: {dropped} frame(s) never completed (the run was cut short while "
+            f"writing them) are ignored; {ds.sizes['time']} complete frame(s) are used")
 
 
 def run_variable(ds: xr.Dataset, name: str, source: str = "run", hint: str = ""

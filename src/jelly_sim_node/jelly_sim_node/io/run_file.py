@@ -6,11 +6,18 @@ than the simulation between two frames) and syncs every block to disk: at most
 ``BLOCK_FRAMES`` frames or ``BLOCK_SECONDS`` of wall time are held in memory. A run that stops
 early (an error, a Ctrl-C) closes the writer, which writes what it holds, so the file keeps
 everything computed up to its last frame.
+
+The attribute ``frames_complete`` counts the frames written in full; it is updated after each
+block, so a block cut short (a full disk, a crash in the middle of a write) leaves frames the
+reader ignores (``jelly_analysis_node.run_files.open_run``). Before each block the writer checks
+that the folder's free space holds it (with a margin) and raises ENOSPC naming the file if not,
+so that a full disk stops the run between two blocks, not in the middle of one.
 """
 
 from __future__ import annotations
 
 import json
+import shutil
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Self
@@ -20,12 +27,20 @@ import numpy as np
 
 from jelly_analysis_node.run_files import LAYOUT
 from jelly_sim_node import __version__
+from jelly_sim_node.io.output_files import no_space
 
 if TYPE_CHECKING:
     from jelly_sim_node.simulation import Frame, Simulation
 
 BLOCK_FRAMES = 64
 BLOCK_SECONDS = 2.0
+#: Free space [bytes] a block must leave on the disk: HDF5's metadata and chunk overhead.
+SPACE_MARGIN = 1 << 20
+
+
+def free_bytes(folder: Path) -> int:
+    """Free space [bytes] of the file system holding ``folder``."""
+    return shutil.disk_usage(folder).free
 
 
 class NetCDFWriter:
@@ -79,6 +94,7 @@ class NetCDFWriter:
         self.closures = var("bell_closures")
         self.resets = var("wall_resets")
         self.tracer_mean = var("tracer_mean")
+        ds.frames_complete = 0
         self.n = 0  # frames written to the file
         self._pending: list[Frame] = []
         self._last_flush = time.monotonic()
@@ -96,7 +112,21 @@ class NetCDFWriter:
         if not frames:
             return
         k0, k1 = self.n, self.n + len(frames)
+        need = SPACE_MARGIN + sum(v.nbytes for f in frames for v in (
+            f.x, f.y, f.theta, f.bell_phase, f.tracer, f.u, f.v))
+        if free_bytes(self.path.parent) < need:
+            raise no_space(self.path)
+        try:
+            self._write_block(frames, k0, k1)
+        except RuntimeError as err:  # netCDF4 reports a full disk as "NetCDF: HDF error"
+            if free_bytes(self.path.parent) < need:
+                raise no_space(self.path) from err
+            raise
+        self.ds.frames_complete = k1
+        self.n = k1
+        self.ds.sync()
 
+    def _write_block(self, frames: list[Frame], k0: int, k1: int) -> None:
         def stack(name):
             return np.stack([getattr(f, name) for f in frames])
 
@@ -112,13 +142,19 @@ class NetCDFWriter:
         self.closures[k0:k1] = [f.bell_closures for f in frames]
         self.resets[k0:k1] = [f.wall_resets for f in frames]
         self.tracer_mean[k0:k1] = tracer[:, self._fluid].mean(axis=1)
-        self.n = k1
-        self.ds.sync()
 
     def close(self) -> None:
-        if self.ds.isopen():
+        if not self.ds.isopen():
+            return
+        try:
             self.flush()
-            self.ds.close()
+        finally:
+            try:
+                self.ds.close()
+            except RuntimeError as err:
+                if free_bytes(self.path.parent) < SPACE_MARGIN:
+                    raise no_space(self.path) from err
+                raise
 
     def __enter__(self) -> Self:
         return self
