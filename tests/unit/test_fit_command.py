@@ -1,5 +1,5 @@
 """`jelly-sim fit` refuses what it cannot fit with one line naming the problem (no
-traceback), and never overwrites an output without --force."""
+traceback), and never overwrites an output without --overwrite (or its alias --force)."""
 
 from __future__ import annotations
 
@@ -84,12 +84,12 @@ def test_a_missing_file_is_named(tmp_path, capsys, metres):
     assert code == 2 and "nothing.csv: no such file" in err
 
 
-def test_an_existing_output_is_kept_without_force(tmp_path, capsys, metres):
+def test_an_existing_output_is_kept_without_overwrite(tmp_path, capsys, metres):
     csv = write_csv(tmp_path / "t.csv", walkers(300, 4))
     out = tmp_path / "fit.yaml"
     out.write_text("mine\n")
     code, err = run_fit(capsys, csv, "--calibration", metres, "--fps", 10, "--out", out)
-    assert code == 2 and "exists; pass --force" in err
+    assert code == 2 and "exists; pass --overwrite" in err
     assert out.read_text() == "mine\n"
 
 

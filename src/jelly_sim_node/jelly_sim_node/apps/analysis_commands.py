@@ -18,11 +18,15 @@ from jelly_analysis_node.figures.panels import DPI, PANELS, make_figures
 from jelly_analysis_node.figures.results import FigureError
 from jelly_analysis_node.run_files import RunFileError
 from jelly_analysis_node.statistics import DEFAULT_CLUSTER_RADIUS_RULE, M_NEAREST, N_NEAREST
+from jelly_sim_node.io.output_files import OVERWRITE_HELP, check_outputs, staged
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
     """``jelly-sim analyze``: run files -> METRICS.nc. Returns the exit code."""
     log = (lambda line: None) if args.quiet else (lambda line: print(line, file=sys.stderr))
+    out = check_outputs({"--out": args.out},
+                        {f"run file {k + 1}": run for k, run in enumerate(args.runs)},
+                        overwrite=args.overwrite)["--out"]
     try:
         metrics = analyze_runs(
             args.runs, cluster_radius=args.rc, n_nearest=args.n_nearest,
@@ -34,7 +38,8 @@ def cmd_analyze(args: argparse.Namespace) -> int:
             log=log)
         metrics.attrs["history"] = "jelly-sim analyze " + " ".join(
             str(r) for r in args.runs)
-        write_metrics(metrics, args.out)
+        with staged({"out": out}) as part:
+            write_metrics(metrics, part["out"])
     except (RunFileError, ValueError) as err:
         print(f"jelly-sim analyze: {err}", file=sys.stderr)
         return 2
@@ -61,6 +66,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
     if not path.exists():
         print(f"jelly-sim plot: {path}: no such metrics file", file=sys.stderr)
         return 2
+    check_outputs({"--out-dir": args.out_dir or path.parent}, folders=["--out-dir"])
     return _report_pictures("plot", lambda: plot_metrics(path, args.out_dir),
                             (RunFileError, OSError, ValueError))
 
@@ -86,6 +92,7 @@ def _add_analyze_and_plot(subparsers) -> None:
                     "as one ensemble, smooth, and write METRICS.nc.")
     p.add_argument("runs", nargs="+", metavar="RUN.nc", help="run files of one ensemble")
     p.add_argument("--out", required=True, metavar="METRICS.nc", help="output NetCDF file")
+    p.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     p.add_argument("--rc", type=float, default=None, metavar="M",
                    help=f"cluster radius R_c [m] (default {DEFAULT_CLUSTER_RADIUS_RULE}: the "
                         f"paper's grid-1 and grid-2 values)")
@@ -129,6 +136,9 @@ def _add_analyze_and_plot(subparsers) -> None:
 
 def cmd_figures(args: argparse.Namespace) -> int:
     """``jelly-sim figures``: sweep results -> PNG panels. Returns the exit code."""
+    check_outputs({"--out": args.out}, {f"results {k + 1}": r for k, r in enumerate(args.results)},
+                  folders=["--out"])
+
     def draw():
         return [path for results in args.results
                 for path in make_figures(results, args.out, args.panels, dpi=args.dpi,

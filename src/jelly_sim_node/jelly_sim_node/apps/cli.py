@@ -11,6 +11,14 @@ from pathlib import Path
 from jelly_sim_node import params
 from jelly_sim_node.apps import analysis_commands, fit_command, flow_command, sweep
 from jelly_sim_node.apps.run import run_to_file
+from jelly_sim_node.io.output_files import (
+    OVERWRITE_HELP,
+    OutputError,
+    check_outputs,
+    describe_os_error,
+    partial_path,
+    staged,
+)
 
 
 def config_from_args(args) -> params.Config:
@@ -23,18 +31,30 @@ def config_from_args(args) -> params.Config:
     return cfg
 
 
+def config_inputs(args, cfg: params.Config) -> dict:
+    """The files a config-driven command reads: the config and its flow file."""
+    return {"config": args.config,
+            "flow.file": cfg.flow.file if cfg.flow.kind == "file" else None}
+
+
 def cmd_run(args) -> int:
     cfg = config_from_args(args)
+    outputs = check_outputs({"--out": args.out, "--png": args.png, "--rrd": args.rrd},
+                            config_inputs(args, cfg), overwrite=args.overwrite)
+    partial = partial_path(outputs["--out"])
     t0 = time.perf_counter()
     try:
-        run_to_file(cfg, Path(args.out), Path(args.png) if args.png else None,
-                    progress=not args.quiet, command=shlex.join(sys.argv),
-                    rrd=Path(args.rrd) if args.rrd else None)
-    except KeyboardInterrupt:
-        kept = (f"{args.out} keeps the frames written so far" if Path(args.out).exists()
-                else "nothing written")
-        print(f"jelly-sim run: interrupted; {kept}", file=sys.stderr)
-        return 130
+        with staged({"out": outputs["--out"], "png": outputs.get("--png"),
+                     "rrd": outputs.get("--rrd")}, keep_partial=True) as part:
+            run_to_file(cfg, part["out"], part["png"], progress=not args.quiet,
+                        command=shlex.join(sys.argv), rrd=part["rrd"])
+    except (KeyboardInterrupt, OSError) as err:
+        why = ("interrupted" if isinstance(err, KeyboardInterrupt)
+               else describe_os_error(err))
+        kept = (f"{partial} keeps the frames written so far ({args.out} untouched)"
+                if partial.exists() else "nothing written")
+        print(f"jelly-sim run: {why}; {kept}", file=sys.stderr)
+        return 130 if isinstance(err, KeyboardInterrupt) else 1
     if not args.quiet:
         print(f"wrote {args.out} ({cfg.run.duration:g} s simulated in "
               f"{time.perf_counter() - t0:.1f} s)")
@@ -97,6 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--png", help="also write a picture of the final swarm")
     p.add_argument("--rrd", metavar="RUN.rrd",
                    help="also write a rerun recording (view it with `rerun RUN.rrd`)")
+    p.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_run)
 
@@ -123,6 +144,12 @@ def main(argv: list[str] | None = None) -> int:
     except params.ConfigError as err:
         print(f"jelly-sim: {err}", file=sys.stderr)
         return 2
+    except OutputError as err:
+        print(f"jelly-sim {args.command}: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:  # writing an output failed: a full disk, a folder gone
+        print(f"jelly-sim {args.command}: {describe_os_error(err)}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("jelly-sim: interrupted", file=sys.stderr)
         return 130

@@ -10,6 +10,7 @@ from pathlib import Path
 from jelly_analysis_node.tracking import FORMATS, load_tracks
 from jelly_analysis_node.tracking.calibration import Calibration, CalibrationError
 from jelly_sim_node import params
+from jelly_sim_node.io.output_files import OVERWRITE_HELP, check_outputs
 from jelly_sim_node.twin.fit.tank import FitError
 
 
@@ -47,7 +48,8 @@ def register_cli(sub) -> None:
     p.add_argument("--out", required=True, metavar="FIT.yaml", help="the fitted config")
     p.add_argument("--report", metavar="REPORT.nc", help="the estimates and diagnostics")
     p.add_argument("--png", metavar="REPORT.png", help="the fit quality as overlaid curves")
-    p.add_argument("--force", action="store_true", help="overwrite existing outputs")
+    p.add_argument("--overwrite", "--force", dest="overwrite", action="store_true",
+                   help=OVERWRITE_HELP + " (--force: the same)")
     p.add_argument("--quiet", action="store_true", help="no progress messages")
     p.set_defaults(func=cmd_fit)
 
@@ -87,13 +89,10 @@ def cmd_fit(args) -> int:
 
     log = (lambda message: None) if args.quiet else (
         lambda message: print(f"fit: {message}", file=sys.stderr))
-    outputs = [Path(p) for p in (args.out, args.report, args.png) if p]
     try:
-        for path in outputs:
-            if path.exists() and not args.force:
-                raise FitError(f"{path} exists; pass --force to overwrite it")
-            if not path.parent.is_dir():
-                raise FitError(f"{path.parent}: no such folder for {path.name}")
+        check_outputs({"--out": args.out, "--report": args.report, "--png": args.png},
+                      {"tracks": args.tracks, "--calibration": args.calibration,
+                       "--base": args.base}, overwrite=args.overwrite)
         base = params.load_config(args.base, params.parse_set(args.set or []))
         priors = None
         if args.collective or args.infer:
@@ -119,6 +118,9 @@ def cmd_fit(args) -> int:
         print(f"jelly-sim fit: {err}", file=sys.stderr)
         return 2
     command = shlex.join(["jelly-sim", *sys.argv[1:]])
+    for path in (args.out, args.report, args.png):
+        if path:
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
     write_fit_config(fit, Path(args.out), command)
     if args.report:
         write_report(fit, Path(args.report), command)

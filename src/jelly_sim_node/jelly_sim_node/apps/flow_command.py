@@ -28,6 +28,13 @@ import time as wallclock
 import numpy as np
 
 from jelly_sim_node import params
+from jelly_sim_node.io.output_files import (
+    OVERWRITE_HELP,
+    OutputError,
+    check_outputs,
+    describe_os_error,
+    staged,
+)
 from jelly_sim_node.physics.grid import Grid
 
 
@@ -42,6 +49,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="time between written frames [s] (default: every agent snapshot "
                              "of the solver, for exact replay)")
     parser.add_argument("--out", required=True, metavar="FLOW.nc", help="output NetCDF file")
+    parser.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -74,7 +82,9 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         cfg = params.load_config(args.config, params.parse_set(args.overrides))
-    except (params.ConfigError, OSError) as exc:
+        out = check_outputs({"--out": args.out}, {"config": args.config},
+                            overwrite=args.overwrite)["--out"]
+    except (params.ConfigError, OutputError, OSError) as exc:
         print(f"jelly-sim flow: {exc}", file=sys.stderr)
         return 2
     if cfg.flow.kind != "navier_stokes":
@@ -101,24 +111,31 @@ def run(args: argparse.Namespace) -> int:
 
     flow = SolverFlow(solver, spinup, progress)
     eps = 1e-9 * max(1.0, duration)
-    with FlowWriter(args.out, cfg, grid, spinup=solver.time, pressure=True,
-                    solver_dt=solver.dt) as writer:
-        writer.append(flow.first, solver.pressure)
-        if args.interval is None:
-            last = flow.first
-            while last.time < duration - eps:
-                last = flow.next_snapshot()
-                writer.append(last, solver.pressure)
-        else:
-            targets = [k * args.interval for k in range(1, int(duration / args.interval) + 1)]
-            targets = [t for t in targets if t < duration - eps]
-            if duration > eps:
-                targets.append(duration)
-            for target in targets:
-                solver.advance(flow.time_offset + target, progress)
-                writer.append(solver.snapshot(flow.time_offset), solver.pressure)
-        frames = writer.frames
-    bar.close()
+    try:
+        with staged({"out": out}) as part, FlowWriter(
+                part["out"], cfg, grid, spinup=solver.time, pressure=True,
+                solver_dt=solver.dt) as writer:
+            writer.append(flow.first, solver.pressure)
+            if args.interval is None:
+                last = flow.first
+                while last.time < duration - eps:
+                    last = flow.next_snapshot()
+                    writer.append(last, solver.pressure)
+            else:
+                targets = [k * args.interval
+                           for k in range(1, int(duration / args.interval) + 1)]
+                targets = [t for t in targets if t < duration - eps]
+                if duration > eps:
+                    targets.append(duration)
+                for target in targets:
+                    solver.advance(flow.time_offset + target, progress)
+                    writer.append(solver.snapshot(flow.time_offset), solver.pressure)
+            frames = writer.frames
+    except OSError as err:
+        print(f"jelly-sim flow: {describe_os_error(err)}; {out} untouched", file=sys.stderr)
+        return 1
+    finally:
+        bar.close()
     div = np.abs(solver.divergence()).max()
     print(f"wrote {frames} frame(s) to {args.out}: solver time {solver.time:.6g} s, "
           f"{solver.steps} steps (dt = {solver.dt:.4g} s), {wallclock.perf_counter() - started:.1f}"

@@ -16,6 +16,7 @@ from jelly_sim_node.apps.sweep.cluster import run_sweep
 from jelly_sim_node.apps.sweep.plan import load_sweep
 from jelly_sim_node.apps.sweep.spec import SweepError
 from jelly_sim_node.apps.sweep.tasks import task_status
+from jelly_sim_node.io.output_files import OutputError, check_outputs
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -27,6 +28,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         print(f"jelly-sim sweep: {err}", file=sys.stderr)
         return 2
     out = Path(args.out)
+    try:  # a resumable folder: its run files are the sweep's own, replaced only when complete
+        check_outputs({"--out": out}, {"sweep file": args.sweep}, folders=["--out"])
+    except OutputError as err:
+        print(f"jelly-sim sweep: {err}", file=sys.stderr)
+        return 2
     if args.dry_run:
         print(sweep.summary())
         for t in sweep.tasks(out):
