@@ -126,7 +126,7 @@ def test_scientific_notation_without_a_dot_is_a_number_in_files_and_set(tmp_path
 
 
 def test_sigint_during_a_run_is_one_line_and_keeps_the_frames_written(tmp_path):
-    out = tmp_path / "long.nc"
+    out, partial = tmp_path / "long.nc", tmp_path / "long.partial.nc"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(
         str(REPO / "src" / p) for p in ("jelly_sim_node", "jelly_analysis_node",
                                         "jelly_msgs_py"))}
@@ -136,7 +136,7 @@ def test_sigint_during_a_run_is_one_line_and_keeps_the_frames_written(tmp_path):
         env=env, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 120
-        while not (out.exists() and out.stat().st_size > 0) and time.monotonic() < deadline:
+        while not (partial.exists() and partial.stat().st_size > 0) and time.monotonic() < deadline:
             time.sleep(0.2)
         time.sleep(1.0)  # some frames past the first
         proc.send_signal(signal.SIGINT)
@@ -144,9 +144,10 @@ def test_sigint_during_a_run_is_one_line_and_keeps_the_frames_written(tmp_path):
     finally:
         proc.kill()
     assert proc.returncode == 130, err
-    assert err.strip().splitlines() == [
-        f"jelly-sim run: interrupted; {out} keeps the frames written so far"]
-    with xr.open_dataset(out) as ds:
+    assert err.strip().splitlines() == [f"jelly-sim run: interrupted; {partial} keeps the "
+                                        f"frames written so far ({out} untouched)"]
+    assert not out.exists()
+    with xr.open_dataset(partial) as ds:
         assert ds.sizes["time"] >= 1 and np.isfinite(ds["x"].values).all()
 
 
