@@ -144,8 +144,9 @@ def test_sigint_during_a_run_is_one_line_and_keeps_the_frames_written(tmp_path):
     finally:
         proc.kill()
     assert proc.returncode == 130, err
-    assert err.strip().splitlines() == [f"jelly-sim run: interrupted; {partial} keeps the "
-                                        f"frames written so far ({out} untouched)"]
+    expected = (f"jelly-sim run: interrupted; {partial} keeps the frames written so far "
+                f"({out} untouched)")
+    assert err.strip().splitlines() == [expected]
     assert not out.exists()
     with xr.open_dataset(partial) as ds:
         assert ds.sizes["time"] >= 1 and np.isfinite(ds["x"].values).all()
