@@ -13,8 +13,9 @@ import pytest
 
 from jelly_analysis_node.analyze import analyze_runs
 from jelly_analysis_node.run_files import incomplete_note, open_run, run_times
+from jelly_sim_node.apps import analysis_commands
 from jelly_sim_node.apps.cli import build_parser, main
-from jelly_sim_node.io import run_file
+from jelly_sim_node.io import output_files, run_file
 from jelly_sim_node.io.output_files import partial_path
 
 RUN = ["run", "--quiet", "--duration", "2", "--set", "agents.n=16"]  # frames at 0, 0.5 .. 2 s
@@ -143,3 +144,22 @@ def test_frames_cut_short_are_ignored_and_reported(tmp_path, capsys, monkeypatch
     metrics = analyze_runs([partial], voronoi=False, log=lines.append)
     assert metrics.sizes["time"] == 3
     assert any(f"{partial}: 1 frame(s) never completed" in line for line in lines)
+
+
+def test_a_full_disk_under_analyze_is_named_and_the_old_metrics_kept(tmp_path, capsys,
+                                                                     monkeypatch,
+                                                                     short_run_file):
+    out = tmp_path / "metrics.nc"
+    out.write_bytes(b"the good metrics")
+
+    def half_written(metrics, path):  # what netCDF4 does on a full disk
+        Path(path).write_bytes(b"half")
+        raise RuntimeError("NetCDF: HDF error")
+
+    monkeypatch.setattr(analysis_commands, "write_metrics", half_written)
+    monkeypatch.setattr(output_files, "free_bytes", lambda folder: 0)
+    code, err = _cli(capsys, "analyze", short_run_file, "--out", out, "--overwrite",
+                     "--no-voronoi", "--quiet")
+    assert code == 1
+    assert _one_line(err) == f"jelly-sim analyze: no space left on {partial_path(out)}"
+    assert out.read_bytes() == b"the good metrics" and not partial_path(out).exists()

@@ -8,23 +8,33 @@ written (probed by creating a file, which also catches read-only mounts). :func:
 writes each output as ``<stem>.partial<suffix>`` (the suffix kept, so that the writers that
 choose a format by it still do) and renames it when the work succeeds; a file already at the
 final path is untouched until then. On failure the partial files are removed, or kept (a run
-interrupted keeps the frames written so far) when asked.
+interrupted keeps the frames written so far) when asked; a failure on a full disk (netCDF4
+says "NetCDF: HDF error") is raised as ENOSPC naming the file.
 """
 
 from __future__ import annotations
 
 import errno
 import os
+import shutil
 import tempfile
 from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 
 OVERWRITE_HELP = "replace existing output files"
+#: Free space [bytes] below which a failed write is taken for a full disk (and a writer's
+#: block must leave free: HDF5's metadata and chunk overhead).
+SPACE_MARGIN = 1 << 20
 
 
 class OutputError(ValueError):
     """An output path that cannot be used: names the path and why."""
+
+
+def free_bytes(folder: Path) -> int:
+    """Free space [bytes] of the file system holding ``folder``."""
+    return shutil.disk_usage(folder).free
 
 
 def no_space(path: str | Path) -> OSError:
@@ -120,11 +130,16 @@ def staged(outputs: Mapping[str, Path | None], keep_partial: bool = False
             path.parent.mkdir(parents=True, exist_ok=True)
     try:
         yield partial
-    except BaseException:
+    except BaseException as err:
         if not keep_partial:
             for path in partial.values():
                 if path is not None:
                     path.unlink(missing_ok=True)
+        written = [path for path in partial.values() if path is not None]
+        if (isinstance(err, (OSError, RuntimeError)) and written
+                and getattr(err, "errno", None) != errno.ENOSPC
+                and free_bytes(written[0].parent) < SPACE_MARGIN):
+            raise no_space(written[0]) from err
         raise
     for name, path in partial.items():
         if path is not None and path.exists():

@@ -17,7 +17,6 @@ so that a full disk stops the run between two blocks, not in the middle of one.
 from __future__ import annotations
 
 import json
-import shutil
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Self
@@ -27,20 +26,13 @@ import numpy as np
 
 from jelly_analysis_node.run_files import LAYOUT
 from jelly_sim_node import __version__
-from jelly_sim_node.io.output_files import no_space
+from jelly_sim_node.io.output_files import SPACE_MARGIN, free_bytes, no_space
 
 if TYPE_CHECKING:
     from jelly_sim_node.simulation import Frame, Simulation
 
 BLOCK_FRAMES = 64
 BLOCK_SECONDS = 2.0
-#: Free space [bytes] a block must leave on the disk: HDF5's metadata and chunk overhead.
-SPACE_MARGIN = 1 << 20
-
-
-def free_bytes(folder: Path) -> int:
-    """Free space [bytes] of the file system holding ``folder``."""
-    return shutil.disk_usage(folder).free
 
 
 class NetCDFWriter:
