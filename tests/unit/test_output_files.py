@@ -46,6 +46,12 @@ def test_an_existing_output_is_kept_without_overwrite_and_replaced_with_it(tmp_p
     assert not partial_path(out).exists()
 
 
+def test_missing_output_folders_are_made(tmp_path, capsys):
+    out = tmp_path / "new" / "folder" / "run.nc"
+    assert _cli(capsys, *RUN, "--out", out)[0] == 0
+    assert out.is_file() and list(out.parent.iterdir()) == [out]  # no partial, no probe left
+
+
 def test_an_output_equal_to_an_input_is_refused(tmp_path, capsys, short_run_file):
     config = tmp_path / "c.yaml"
     config.write_text("agents:\n  n: 16\n")
