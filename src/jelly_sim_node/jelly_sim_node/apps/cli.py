@@ -78,9 +78,11 @@ def cmd_demo(args) -> int:
 
     out = Path(args.out)
     cfg = params.Config().updated({"run.duration": args.duration})
+    check_outputs({"--out": out}, folders=["--out"])  # the demo's own files are replaced
     run_file, png = out / "grid1_quiescent.nc", out / "grid1_quiescent.png"
     t0 = time.perf_counter()
-    run_to_file(cfg, run_file, png, progress=True, command=shlex.join(sys.argv))
+    with staged({"run": run_file, "png": png}) as part:
+        run_to_file(cfg, part["run"], part["png"], progress=True, command=shlex.join(sys.argv))
     wall = time.perf_counter() - t0
     with xr.open_dataset(run_file) as ds:
         x, y = ds["x"].values[-1], ds["y"].values[-1]
