@@ -300,6 +300,26 @@ def test_sync_restarts_from_the_observed_frame_with_headings_from_the_tracks_mot
         assert probe.get_parameters(NODE, ["agents.n"]) == [n]
 
 
+def test_step_advances_exactly_step_count_steps_while_paused():
+    domain = DOMAINS.next()
+    with NodeProcess("jelly_sim_node.ros.sim_node", domain,
+                     ["-p", "agents.n:=50", "-p", "start_paused:=true",
+                      "-p", "step_count:=37"]) as proc, Probe(domain) as probe:
+        clock = probe.collect(Clock, topics.CLOCK, qos.CLOCK_QOS,
+                              lambda m: cv.stamp_to_sec(m.clock))
+        assert probe.spin_until(lambda: clock, STARTUP), proc.output()
+        assert clock[-1][1] == 0.0  # paused: the clock stands
+        for k in (1, 2):
+            res = probe.call(Trigger, f"/{NODE}/step", Trigger.Request())
+            assert res.success and res.message.startswith("37 steps"), res.message
+            assert probe.spin_until(lambda k=k: clock[-1][1] >= 0.37 * k - 1e-9, 5.0)
+            probe.spin_for(0.3)
+            assert clock[-1][1] == pytest.approx(37 * k * 0.01, abs=1e-9)  # and paused again
+        assert probe.call(SetBool, f"/{NODE}/pause", SetBool.Request(data=False)).success
+        res = probe.call(Trigger, f"/{NODE}/step", Trigger.Request())
+        assert not res.success and "paused" in res.message
+
+
 def test_an_invalid_params_file_stops_the_node_with_the_reason(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("jelly_sim_node:\n  ros__parameters:\n    agents:\n      init_box: 29.9\n")

@@ -57,7 +57,8 @@ Topics (``jelly_msgs_py.topics``; every stamp is sim time)
 Services (``qos.SERVICE_QOS``: a burst of up to 100 calls is queued, each answered)
     ``~/reset`` (std_srvs/Trigger): a new episode with a fresh random state from ``run.seed``
     (pending structural changes applied). ``~/pause`` (std_srvs/SetBool): true pauses, false
-    resumes. ``~/reset_from_observed`` (std_srvs/Trigger): a new episode whose agents start at
+    resumes. ``~/step`` (std_srvs/Trigger): while paused, exactly ``step_count`` steps (1)
+    and paused again, /clock published after them. ``~/reset_from_observed`` (std_srvs/Trigger): a new episode whose agents start at
     the positions of the latest observed frame, headings from the message where it has them,
     else from the tracks' recent motion, and turning rates from that motion; lost tracks are
     skipped, agents in walls or outside the tank are moved to the nearest fluid cell centre,
@@ -101,7 +102,8 @@ MAX_LAG = 0.5  # [s] of wall time behind schedule before the schedule is re-anch
 _FLOAT_MAX = sys.float_info.max
 
 
-_DBL, _BOOL = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_BOOL
+_DBL, _BOOL, _INT = (ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_BOOL,
+                     ParameterType.PARAMETER_INTEGER)
 #: (name, default, descriptor) of the node's own parameters (the model's: `ModelParameters`).
 NODE_PARAMETERS = (
     ("real_time_factor", 1.0, descriptor(
@@ -121,6 +123,8 @@ NODE_PARAMETERS = (
     ("sync_period", 0.0, descriptor(
         "re-initialise from the latest observed frame every this many seconds of sim "
         "time [s]; 0 = never", _DBL, 0.0, _FLOAT_MAX)),
+    ("step_count", 1, descriptor(
+        "steps ~/step advances while paused", _INT, 1, 10**7, integer=True)),
     ("motion_window", 1.0, descriptor(
         "observed frames the headings and turning rates of a sync come from [s]", _DBL,
         0.01, 60.0, read_only=True)),
@@ -167,6 +171,7 @@ class SimNode(Node):
                                  qos.SENSOR_QOS)
         self.create_service(Trigger, "~/reset", self._srv_reset, qos_profile=qos.SERVICE_QOS)
         self.create_service(SetBool, "~/pause", self._srv_pause, qos_profile=qos.SERVICE_QOS)
+        self.create_service(Trigger, "~/step", self._srv_step, qos_profile=qos.SERVICE_QOS)
         self.create_service(Trigger, "~/reset_from_observed", self._srv_reset_from_observed,
                             qos_profile=qos.SERVICE_QOS)
 
@@ -388,6 +393,26 @@ class SimNode(Node):
         response.success = True
         response.message = (f"{'paused' if self.paused else 'running'} at "
                             f"{self.clock_time:.3f} s")
+        return response
+
+    def _srv_step(self, request: Trigger.Request, response: Trigger.Response):
+        """While paused: exactly ``step_count`` steps (publishers firing as they fall due),
+        then paused again."""
+        if not self.paused:
+            response.success, response.message = False, "~/step needs the node paused"
+            return response
+        start = self.sim.step_count
+        end = start + int(self.get_parameter("step_count").value)
+        try:
+            self.sim.run_until(end * self.sim.dt)
+        except SimulationError as err:
+            self.error = str(err)
+            response.success, response.message = False, f"step failed: {err}"
+            return response
+        self._publish_clock()
+        response.success = True
+        response.message = (f"{self.sim.step_count - start} steps, clock at "
+                            f"{self.clock_time:.6f} s")
         return response
 
     def _on_observed(self, msg: PointCloud2) -> None:
