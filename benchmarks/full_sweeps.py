@@ -8,8 +8,8 @@ Per experiment: the wall time of `jelly-sim sweep` (cluster start-up, every task
 results.nc), the number of tasks, and from results.nc the summed per-task simulation and
 analysis times (their ratio to the wall time is the parallel efficiency achieved). Figures
 go to benchmarks/full_sweeps.json (merged with earlier entries, so experiments can be timed
-separately). Run files are dropped once analysed (--run-files drop): metrics and snapshots
-are kept. A sweep that was partly done before is resumed, and then its time is not the
+separately). Run files are dropped once analysed unless --run-files keep: metrics and
+snapshots are kept. A sweep that was partly done before is resumed, and then its time is not the
 whole experiment's: the JSON marks it (``tasks_skipped``). `bench_sweep.py` estimates the
 same figures in minutes instead of hours.
 """
@@ -40,10 +40,10 @@ def task_seconds(results: Path) -> dict:
                 "task_analysis_s": round(float(ds["wall_analysis_s"].values[done].sum()), 1)}
 
 
-def time_sweep(name: str, out: Path, workers: int) -> dict:
+def time_sweep(name: str, out: Path, workers: int, run_files: str) -> dict:
     cmd = [str(Path(sys.executable).with_name("jelly-sim")), "sweep", str(HERE.parent / "sweeps"
            / f"{name}.yaml"), "--out", str(out / name), "--workers", str(workers),
-           "--run-files", "drop", "--no-progress"]
+           "--run-files", run_files, "--no-progress"]
     load = os.getloadavg()
     started = time.perf_counter()
     proc = subprocess.run(cmd, check=False, capture_output=True, text=True)
@@ -68,11 +68,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", required=True, type=Path, help="folder for the sweeps' results")
     ap.add_argument("--only", nargs="+", choices=SWEEPS, help="time these experiments only")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--run-files", choices=("keep", "drop"), default="drop",
+                    help="keep the run files (for analyses that read them) or drop them")
     ap.add_argument("--json", type=Path, default=HERE / "full_sweeps.json")
     args = ap.parse_args(argv)
     figures = json.loads(args.json.read_text()) if args.json.exists() else {}
     for name in args.only or SWEEPS:
-        figures[name] = time_sweep(name, args.out, args.workers)
+        figures[name] = time_sweep(name, args.out, args.workers, args.run_files)
         e = figures[name]
         print(f"{name:16s} {e['wall_s'] / 60:6.1f} min  ({e['tasks_done']} tasks, "
               f"{e['tasks_skipped']} resumed, efficiency {e['parallel_efficiency']})")

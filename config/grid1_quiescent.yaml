@@ -19,6 +19,7 @@ signaling:
 tracer:
   c_phi: 0.0083
   r_s: 1.0
+  deposit_cutoff: 1.0          # a closure deposits on the fluid cells within R_s (Appendix B)
   d_phi: 0.01
   gamma: 0.0
 flow:

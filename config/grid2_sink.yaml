@@ -17,6 +17,7 @@ signaling:
 tracer:
   c_phi: 0.00031
   r_s: 2.0
+  deposit_cutoff: 1.0          # a closure deposits on the fluid cells within R_s (Appendix B)
   d_phi: 0.001
   gamma: 0.0022
 flow:

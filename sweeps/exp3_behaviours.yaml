@@ -8,8 +8,10 @@
 # front of the inlet, a long filament, a group in the quiescent upper right, a loose
 # conglomerate at the turning shock; (s-x) all three: clusters form and persist at the inlet,
 # the turning shock and the quiescent vortex centres.
-# The paper shows single runs; M = 1 here (raise with --runs). Statistics without the Voronoi
-# variants, every fourth frame (2 s): these figures use snapshots and density maps only.
+# The paper shows single runs; M = 4 here, for the spread of the occupancy numbers of
+# REPRODUCTION.md (near the inlet and outlet, the quiet quarter, the turning shock), which
+# read the run files (kept: ~0.6 GB each). Statistics without the Voronoi variants, every
+# fourth frame (2 s).
 #
 #   jelly-sim sweep sweeps/exp3_behaviours.yaml --out results/exp3_behaviours
 name: exp3_behaviours
@@ -24,7 +26,7 @@ grid:
     tracer: {eps_phi0: 0.04, eps_u0: 0.0, eps_c0: 0.0, v1: 0.0}
     cc_ta: {eps_phi0: 0.0}
     all: {eps_phi0: 0.04}
-runs: 1
+runs: 4
 duration: 7200
 analysis:
   cluster_radius: 1.0
@@ -33,12 +35,13 @@ analysis:
   stride: 4
 snapshots: [300, 600, 900, 1200, 3600, 4800]
 snapshot_at_tau: false
-run_files: drop
+run_files: keep
 figures:
   panels: [snapshots, flow, density, timeseries]
   snapshots: {rows: behaviour, show: ["t=300", "t=600", "t=900", "t=1200", "t=3600", "t=4800"]}
   flow: {select: {behaviour: all}, time: 4800}
 quick:                         # smoke variant (run by the tests): 4 tasks of 40 s
+  runs: 1
   duration: 40
   snapshots: [30]
   run_files: keep

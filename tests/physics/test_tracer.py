@@ -51,8 +51,10 @@ def test_tank_mean_follows_the_sink_law():
         assert tank_mean(sim) == pytest.approx(expected, rel=0.02), t
 
 
-def test_total_tracer_equals_total_deposited_to_round_off():
-    sim = Simulation(params.Config().updated({"tracer.d_phi": 0.05}))
+@pytest.mark.parametrize("cutoff", [1.0, 4.0])
+def test_total_tracer_equals_total_deposited_to_round_off(cutoff):
+    sim = Simulation(params.Config().updated({"tracer.d_phi": 0.05,
+                                              "tracer.deposit_cutoff": cutoff}))
     sim.advance(3000)
     total = sim.tracer.sum() * sim.grid.dx**2
     deposited = sim.counters[0] * sim.cfg.tracer.c_phi
@@ -66,6 +68,60 @@ def test_saturation_keeps_tracer_at_most_one():
     sim.advance(500)
     assert sim.tracer.max() <= 1.0
     assert sim.tracer.max() > 0.9
+
+
+def _one_closure(grid: Grid, x: float, y: float, r_s: float, cutoff: float) -> np.ndarray:
+    source = np.zeros(grid.solid.shape)
+    scratch_x, scratch_y = np.zeros(grid.solid.shape[1]), np.zeros(grid.solid.shape[0])
+    tracer.deposit(x, y, grid.dx, r_s, cutoff * r_s, 1.0, grid.solid, source, scratch_x,
+                   scratch_y)
+    return source
+
+
+def _grid2() -> Grid:
+    return Grid.from_config(params.Config().updated({"tank.size": 90.0, "tank.cells": 41}))
+
+
+@pytest.mark.parametrize("cutoff", [1.0, 4.0])
+def test_a_closure_deposits_c_phi_on_the_fluid_cells_within_the_cut(cutoff):
+    """Appendix B: the cells within the cut get the Gaussian's share of C_phi, none beyond."""
+    grid, r_s = _grid2(), 2.0
+    rng = np.random.default_rng(1)
+    xx, yy = np.meshgrid(grid.x_centres, grid.y_centres)
+    counts = []
+    for x, y in rng.uniform(3.0, 87.0, (200, 2)):
+        source = _one_closure(grid, x, y, r_s, cutoff)
+        d2 = (xx - x) ** 2 + (yy - y) ** 2
+        assert source.sum() * grid.dx**2 == pytest.approx(1.0, rel=1e-12)
+        assert np.all(source[grid.solid] == 0.0)
+        marked = source > 0
+        if marked.sum() > 1:  # else the nearest fluid cell took it all
+            assert np.all(d2[marked] <= (cutoff * r_s) ** 2)
+            expected = np.exp(-d2 / r_s**2) * marked
+            np.testing.assert_allclose(source, expected / (expected.sum() * grid.dx**2),
+                                       rtol=1e-12, atol=1e-300)
+            assert marked.sum() == ((d2 <= (cutoff * r_s) ** 2) & grid.fluid).sum()
+        counts.append(int(marked.sum()))
+    if cutoff == 1.0:  # R_s = 2 m on dx = 2.2 m: the paper's footprint of 1-4 cells
+        assert 1 <= min(counts) and max(counts) <= 4 and len(set(counts)) >= 3
+    else:
+        assert np.median(counts) > 30  # ~40 cells away from the walls
+
+
+def test_a_closure_with_no_fluid_cell_within_the_cut_goes_to_the_nearest_fluid_cell():
+    grid = _grid2()
+    # Beside the west wall, between two cell centres: no fluid centre within 0.3 m.
+    x, y = grid.dx * 1.05, grid.dx * 20.2
+    source = _one_closure(grid, x, y, 0.3, 1.0)
+    (j, i), = np.argwhere(source > 0)
+    assert grid.fluid[j, i] and source[j, i] * grid.dx**2 == pytest.approx(1.0, rel=1e-12)
+    xx, yy = np.meshgrid(grid.x_centres, grid.y_centres)
+    d2 = np.where(grid.fluid, (xx - x) ** 2 + (yy - y) ** 2, np.inf)
+    assert d2[j, i] == d2.min()
+    # Inside a wall cell too, the nearest fluid cell takes it.
+    source = _one_closure(grid, grid.dx * 0.5, grid.dx * 7.3, 0.3, 1.0)
+    (j, i), = np.argwhere(source > 0)
+    assert (j, i) == (7, 1)
 
 
 def _blob(grid: Grid, x0: float, y0: float, width: float) -> np.ndarray:

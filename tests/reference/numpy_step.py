@@ -152,25 +152,19 @@ def _gradient(f, solid, dx):
     return gx, gy
 
 
-def _deposit(x, y, solid, dx, r_s, c_phi, reach=4.0):
+def _deposit(x, y, solid, dx, r_s, c_phi, cutoff):
+    """Each closure's C_phi over the fluid cell centres within cutoff R_s, weighted by the
+    Gaussian and renormalised; all of it into the nearest fluid cell when none lies within."""
     ny, nx = solid.shape
-    source = np.zeros(solid.shape)
-    half = int(np.ceil(reach * r_s / dx)) + 1
-    offs = np.arange(-half, half + 1)
-    ic = np.floor(x / dx).astype(int)[:, None] + offs
-    jc = np.floor(y / dx).astype(int)[:, None] + offs
-    wx = np.exp(-(((ic + 0.5) * dx - x[:, None]) / r_s) ** 2)
-    wy = np.exp(-(((jc + 0.5) * dx - y[:, None]) / r_s) ** 2)
-    wx = np.where(np.abs((ic + 0.5) * dx - x[:, None]) <= reach * r_s + dx, wx, 0.0)
-    wy = np.where(np.abs((jc + 0.5) * dx - y[:, None]) <= reach * r_s + dx, wy, 0.0)
-    inside = (ic[:, None, :] >= 0) & (ic[:, None, :] < nx) & (jc[:, :, None] >= 0) & (
-        jc[:, :, None] < ny)
-    jj = np.clip(jc, 0, ny - 1)[:, :, None]
-    ii = np.clip(ic, 0, nx - 1)[:, None, :]
-    k = wy[:, :, None] * wx[:, None, :] * inside * ~solid[jj, ii]
+    cx = (np.arange(nx) + 0.5) * dx
+    cy = (np.arange(ny) + 0.5) * dx
+    d2 = (cx[None, None, :] - x[:, None, None]) ** 2 + (cy[None, :, None] - y[:, None, None]) ** 2
+    k = np.exp(-d2 / r_s**2) * (d2 <= (cutoff * r_s) ** 2) * ~solid
+    for m in np.flatnonzero(k.sum(axis=(1, 2)) == 0):
+        nearest = np.argmin(np.where(solid, np.inf, d2[m]))
+        k[m].flat[nearest] = 1.0
     k /= k.sum(axis=(1, 2), keepdims=True) * dx * dx
-    np.add.at(source, (np.broadcast_to(jj, k.shape), np.broadcast_to(ii, k.shape)), c_phi * k)
-    return source
+    return c_phi * k.sum(axis=0)
 
 
 _WORD = np.uint64(0xFFFFFFFF)
@@ -237,7 +231,8 @@ class NumpyStepper:
         new[4] = np.where(closing, new[4] - 2 * np.pi, new[4])
         new[2] = np.angle(np.exp(1j * new[2]))
         if closing.any() and tr.c_phi > 0:
-            src = _deposit(new[0, closing], new[1, closing], g.solid, g.dx, tr.r_s, tr.c_phi)
+            src = _deposit(new[0, closing], new[1, closing], g.solid, g.dx, tr.r_s, tr.c_phi,
+                           tr.deposit_cutoff)
             sat = 1.0 - s.tracer - src <= 0
             s.tracer[:] = np.where(src != 0, np.where(sat, s.tracer + tr.c_phi * (1 - s.tracer),
                                                       s.tracer + src), s.tracer)

@@ -80,9 +80,10 @@ def test_compiled_drift_equals_numpy_drift(velocity, window):
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
 
 
-def test_compiled_step_equals_numpy_step():
-    a = crowded_sim({"tracer.c_phi": 0.05})
-    b = crowded_sim({"tracer.c_phi": 0.05})
+@pytest.mark.parametrize("cutoff", [1.0, 4.0])
+def test_compiled_step_equals_numpy_step(cutoff):
+    a = crowded_sim({"tracer.c_phi": 0.05, "tracer.deposit_cutoff": cutoff})
+    b = crowded_sim({"tracer.c_phi": 0.05, "tracer.deposit_cutoff": cutoff})
     ref = numpy_step.NumpyStepper(b)
     for _ in range(30):
         a.advance(1)

@@ -149,7 +149,10 @@ def test_paper_sweep_files_and_their_quick_variants_validate():
         assert quick.runs <= full.runs and quick.duration < full.duration
         assert len(quick.tasks("x")) <= 8
     gamma = sw.load_sweep(ROOT / "sweeps" / "exp2_gamma.yaml")
-    assert gamma.axes[0].values == (0.0016, 0.0019, 0.0022, 0.0027, 0.003)
+    cutoff, rates = gamma.axes
+    assert cutoff.values == (1.0, 4.0)  # the paper's deposit cut, and a wide one
+    assert rates.values[0] == 0.0014 and rates.values[-1] == 0.0032
+    assert max(abs(d - 0.0002) for d in np.diff(rates.values)) < 1e-12  # Gamma steps 0.0002
     assert (gamma.runs, gamma.duration, gamma.base.agents.n) == (4, 7200.0, 1024)
 
 

@@ -151,6 +151,8 @@ class Tracer(_Section):
     c_phi: float = _p(0.0083, "1", "mixing factor: tracer per bell closure (0.00031 grid 2)",
                       "C_phi", ge=0, le=1)
     r_s: float = _p(1.0, "m", "spreading radius of the deposition kernel (2 m grid 2)", "R_s", gt=0)
+    deposit_cutoff: float = _p(1.0, "R_s", "a closure deposits on the fluid cells within this "
+                               "many R_s (1 in the paper; 4 is a smoother source)", gt=0, le=16)
     d_phi: float = _p(0.01, "m^2/s", "tracer diffusivity", "D_phi", ge=0)
     gamma: float = _p(0.0, "1/s", "tracer decay rate (sink)", "Gamma", ge=0)
 

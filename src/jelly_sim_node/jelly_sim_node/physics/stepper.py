@@ -105,6 +105,7 @@ class Coefficients(NamedTuple):
     noise_amplitude: np.ndarray  # (k,) their g sqrt(dt)
     noise_key: np.ndarray  # (2,) uint64: the Philox key of the seed
     source_radius: float  # R_s [m]
+    deposit_reach: float  # the deposit's cut, tracer.deposit_cutoff R_s [m]
     tracer_per_closure: float  # C_phi: the tracer a bell closure deposits
     tracer_diffusivity: float  # D_phi [m^2/s]
     tracer_decay_rate: float  # Gamma [1/s]
@@ -187,7 +188,8 @@ def coefficients(cfg: Config, seed: int) -> Coefficients:
     rows, amplitude = noise_rows(model.diffusion(cfg), cfg.run.dt)
     tr = cfg.tracer
     return Coefficients(p, model.affine(p), model.wall_torque(p), rows, amplitude,
-                        philox.key(seed), tr.r_s, tr.c_phi, tr.d_phi, tr.gamma)
+                        philox.key(seed), tr.r_s, tr.deposit_cutoff * tr.r_s, tr.c_phi, tr.d_phi,
+                        tr.gamma)
 
 
 def tank(grid: Grid) -> Tank:
@@ -292,8 +294,8 @@ def _advance(n_steps, dt, t0, step0, coefficients, tank, swarm, fields, flow, li
 
     The tuples are unpacked by position, so plain tuples in the fields' order do as well
     (`plain_tuples`)."""
-    p, affine, wall_torque, noise_rows, noise_amplitude, key, r_s, c_phi, d_phi, gamma = \
-        coefficients
+    (p, affine, wall_torque, noise_rows, noise_amplitude, key, r_s, reach, c_phi, d_phi,
+     gamma) = coefficients
     dx, size, solid, interior, corner_masks, stencil = tank
     agents, state, slot_agent, agent_slot = swarm
     tracer, tracer_gx, tracer_gy = fields
@@ -385,7 +387,7 @@ def _advance(n_steps, dt, t0, step0, coefficients, tank, swarm, fields, flow, li
             bell_new = predicted[BELL]
             for j in range(n):
                 if bell_new[j] >= TWO_PI:
-                    deposit(state[X, j], state[Y, j], dx, r_s, c_phi, solid, source,
+                    deposit(state[X, j], state[Y, j], dx, r_s, reach, c_phi, solid, source,
                             kernel_x, kernel_y)
         # The corrector's bell phase is the predictor's (varphi + Omega dt), up to the last bit
         # and 2 pi: its pulse serves the next predictor.

@@ -15,37 +15,27 @@ import numba as nb
 
 from jelly_sim_node.physics.elementary import FMA, exp
 
-# The Gaussian deposition kernel is evaluated within KERNEL_CUTOFF * R_s of the agent; beyond,
-# it is below e^-16 of its peak, and the renormalisation over the cells visited keeps the
-# deposited total exactly C_phi per closure.
-KERNEL_CUTOFF = 4.0
-
-
 @nb.njit(cache=True, error_model="numpy", fastmath=FMA, inline="always")
 def _gaussian_1d(lo, count, dx, centre, inv_r, out):
     """exp(-((c + 1/2) dx - centre)^2 / R_s^2) of the cells c = lo ... lo + count - 1 into
-    ``out``; returns their sum."""
+    ``out``."""
     for a in range(count):
         d = ((lo + a + 0.5) * dx - centre) * inv_r
         out[a] = exp(-d * d)
-    total = 0.0
-    for a in range(count):
-        total += out[a]
-    return total
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=FMA)
-def deposit(x, y, dx, r_s, c_phi, solid, source, wx, wy):
-    """Add one bell closure at (x, y) to ``source`` (ny, nx): each fluid cell centre gains
-    C_phi K, K = exp(-|x_c - x|^2 / R_s^2) / (pi R_s^2) renormalised over fluid cells so that
-    sum K dx^2 = 1 (no tracer goes into walls). ``wx`` (nx,), ``wy`` (ny,) are scratch.
+def deposit(x, y, dx, r_s, reach, c_phi, solid, source, wx, wy):
+    """Add one bell closure at (x, y) to ``source`` (ny, nx): each fluid cell centre within
+    ``reach`` (the cut, `tracer.deposit_cutoff` R_s) gains C_phi K,
+    K = exp(-|x_c - x|^2 / R_s^2) / (pi R_s^2) renormalised over those cells so that
+    sum K dx^2 = 1 (no tracer goes into walls); when no fluid cell centre lies within the cut,
+    the nearest fluid cell takes it all. ``wx`` (nx,), ``wy`` (ny,) are scratch.
 
-    The kernel is separable, exp(-(a^2 + b^2)/R^2) = exp(-a^2/R^2) exp(-b^2/R^2): its sum
-    over the box is (sum wx)(sum wy) less the solid cells', and each row of the box gets a
-    multiple of wx (loops without branches, which LLVM compiles to SIMD); the solid cells of
-    the box, where ``source`` is always 0, are reset to 0 after."""
+    The kernel is separable, exp(-(a^2 + b^2)/R^2) = exp(-a^2/R^2) exp(-b^2/R^2), so each
+    cell's weight is wy[b] wx[a] masked by the disk and the walls (loops with a select and no
+    branch, which LLVM compiles to SIMD)."""
     ny, nx = solid.shape
-    reach = KERNEL_CUTOFF * r_s
     i_lo = max(math.floor((x - reach) / dx), 0)
     i_hi = min(math.floor((x + reach) / dx), nx - 1)
     j_lo = max(math.floor((y - reach) / dx), 0)
@@ -53,27 +43,62 @@ def deposit(x, y, dx, r_s, c_phi, solid, source, wx, wy):
     width = i_hi - i_lo + 1
     height = j_hi - j_lo + 1
     inv_r = 1.0 / r_s
-    total = (_gaussian_1d(i_lo, width, dx, x, inv_r, wx)
-             * _gaussian_1d(j_lo, height, dx, y, inv_r, wy))
-    walls = 0
+    _gaussian_1d(i_lo, width, dx, x, inv_r, wx)
+    _gaussian_1d(j_lo, height, dx, y, inv_r, wy)
+    reach2 = reach * reach
+    total = 0.0
     for b in range(height):
+        ry = (j_lo + b + 0.5) * dx - y
+        ry2 = ry * ry
+        walls = solid[j_lo + b]
+        row = 0.0
         for a in range(width):
-            if solid[j_lo + b, i_lo + a]:
-                total -= wy[b] * wx[a]
-                walls += 1
+            rx = (i_lo + a + 0.5) * dx - x
+            inside = rx * rx + ry2 <= reach2 and not walls[i_lo + a]
+            row += wx[a] if inside else 0.0
+        total += wy[b] * row
     if total <= 0.0:
+        _deposit_nearest(x, y, dx, c_phi, solid, source)
         return
     scale = c_phi / (total * dx * dx)
     for b in range(height):
+        ry = (j_lo + b + 0.5) * dx - y
+        ry2 = ry * ry
         weight = scale * wy[b]
-        row = source[j_lo + b]
+        walls = solid[j_lo + b]
+        out = source[j_lo + b]
         for a in range(width):
-            row[i_lo + a] += weight * wx[a]
-    if walls:
-        for b in range(height):
-            for a in range(width):
-                if solid[j_lo + b, i_lo + a]:
-                    source[j_lo + b, i_lo + a] = 0.0
+            rx = (i_lo + a + 0.5) * dx - x
+            inside = rx * rx + ry2 <= reach2 and not walls[i_lo + a]
+            out[i_lo + a] += weight * wx[a] if inside else 0.0
+
+
+@nb.njit(cache=True, error_model="numpy", fastmath=False)
+def _deposit_nearest(x, y, dx, c_phi, solid, source):
+    """The whole closure C_phi / dx^2 into the fluid cell whose centre is nearest (x, y),
+    searched in square rings around the agent's cell until a ring lies wholly beyond the best
+    distance."""
+    ny, nx = solid.shape
+    ci = min(max(math.floor(x / dx), 0), nx - 1)
+    cj = min(max(math.floor(y / dx), 0), ny - 1)
+    best = math.inf
+    best_i = -1
+    best_j = -1
+    for ring in range(max(nx, ny)):
+        if best_i >= 0 and (ring - 1) * dx > math.sqrt(best):
+            break
+        for j in range(max(cj - ring, 0), min(cj + ring, ny - 1) + 1):
+            step = 1 if abs(j - cj) == ring else 2 * ring
+            for i in range(ci - ring, ci + ring + 1, max(step, 1)):
+                if i < 0 or i >= nx or solid[j, i]:
+                    continue
+                rx = (i + 0.5) * dx - x
+                ry = (j + 0.5) * dx - y
+                d2 = rx * rx + ry * ry
+                if d2 < best:
+                    best, best_i, best_j = d2, i, j
+    if best_i >= 0:
+        source[best_j, best_i] += c_phi / (dx * dx)
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=False)
