@@ -3,7 +3,7 @@ machine only.
 
 Every process (the pytest process too) runs with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
 and a ``ROS_DOMAIN_ID`` of its own test: each test module owns a block of ten domain ids in
-100..209 (see ``DOMAIN_BLOCKS``; `jelly-twin-demo` takes one of 210..229), so modules running
+10..209 (see ``DOMAIN_BLOCKS``; `jelly-twin-demo` takes one of 210..229), so modules running
 in parallel (pytest-xdist) and a demo never see each other's traffic; the ``ros_domain``
 fixture (conftest.py beside this file) hands a test
 its id. The probe joins the same domain through its own rclpy context
@@ -50,6 +50,8 @@ from jelly_msgs_py.spin import call_service
 
 #: First domain id of each test module's block of ten.
 DOMAIN_BLOCKS = {
+    "test_ros_bag": 20,
+    "test_ros_web_viewer": 30,
     "test_installed_package": 100,
     "test_ros_sim_node": 110,
     "test_ros_analysis_node": 120,

@@ -45,7 +45,7 @@ from jelly_analysis_node.data import TREX_SWARM, TREX_SWARM_TWIN_CALIBRATION
 from jelly_msgs_py.processes import local_ros_env, stop_process
 from jelly_sim_node.data import TREX_SWARM_TWIN
 
-DOMAIN_RANGE = (210, 230)  # the demo's block of domain ids (tests and benchmarks: 100-209)
+DOMAIN_RANGE = (210, 230)  # the demo's block of domain ids (tests and benchmarks: 10-209)
 RECORDING_END = 49.5  # [s] the bundled window's last frames (0 - 49.9 s)
 SUMMARY_METRICS = ("R", "hex", "mean_nearest_distance", "mean_cluster_size", "n_agents")
 SUMMARY_COMPARISON = ("R_difference", "hex_difference", "mean_cluster_size_difference",
