@@ -60,7 +60,7 @@ def conversion_costs(n: int = N_LARGE, repeats: int = 20) -> dict[str, float]:
         "cloud_to_agents_ms": per_call(lambda: cv.cloud_to_agents(cloud)),
         "serialize_ms": per_call(lambda: serialize_message(cloud)),
         "deserialize_ms": per_call(lambda: deserialize_message(wire, PointCloud2)),
-        "agents_to_posearray_ms": per_call(lambda: cv.agents_to_posearray(xy, theta), 3),
+        "posearray_bytes_ms": per_call(lambda: cv.posearray_bytes(xy, theta), 3),
         "message_bytes": len(wire),
     }
 

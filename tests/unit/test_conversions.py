@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import PoseArray
+from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion
 from nav_msgs.msg import OccupancyGrid
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Image, JointState, PointCloud2, PointField
@@ -208,11 +208,30 @@ def test_cloud_is_vectorised(rng):
 
 # ---------------------------------------------------------------- agents: PoseArray
 
+@pytest.mark.parametrize("frame_id", ["tank", "", "abc", "a_frame_of_eleven"])
+def test_posearray_bytes_are_what_rclpy_serialises(rng, frame_id):
+    """The bytes written from the arrays are rclpy's serialisation of the message built pose
+    by pose, up to the padding's (unset) values: the same length and the same message (every
+    string length, hence every alignment of the sequence)."""
+    pos, theta = rng.random((7, 2)) * 30, rng.uniform(-np.pi, np.pi, 7)
+    msg = PoseArray(header=cv.make_header(12.25, frame_id))
+    msg.poses = [Pose(position=Point(x=x, y=y), orientation=Quaternion(z=np.sin(t / 2),
+                                                                      w=np.cos(t / 2)))
+                 for (x, y), t in zip(pos.tolist(), theta.tolist())]
+    written = cv.posearray_bytes(pos, theta, stamp=12.25, frame_id=frame_id)
+    assert len(written) == len(serialize_message(msg))
+    assert deserialize_message(written, PoseArray) == msg
+    empty = PoseArray(header=cv.make_header(None, frame_id))
+    written = cv.posearray_bytes(np.zeros((0, 2)), frame_id=frame_id)
+    assert len(written) == len(serialize_message(empty))
+    assert deserialize_message(written, PoseArray) == empty
+
+
 def test_posearray_round_trip(rng):
     pos = rng.random((50, 2)) * 30
     theta = rng.uniform(-np.pi, np.pi, 50)
     theta[3] = np.nan
-    msg = wire(cv.agents_to_posearray(pos, theta, stamp=2.0))
+    msg = deserialize_message(cv.posearray_bytes(pos, theta, stamp=2.0), PoseArray)
     assert isinstance(msg, PoseArray) and len(msg.poses) == 50
     assert msg.poses[3].orientation.w == 1.0  # unknown heading -> identity
     got = cv.posearray_to_agents(msg)
@@ -221,7 +240,7 @@ def test_posearray_round_trip(rng):
     assert np.allclose(got.theta[ok], theta[ok], atol=1e-12)
     assert got.theta[3] == 0.0 and np.array_equal(got.ids, np.arange(50))
     with pytest.raises(ValueError, match="PoseArray positions"):
-        cv.agents_to_posearray([[np.nan, 1.0]])
+        cv.posearray_bytes([[np.nan, 1.0]])
     assert cv.posearray_to_agents(PoseArray()).positions.shape == (0, 2)
 
 

@@ -12,8 +12,9 @@ Messages (all in frame ``topics.TANK_FRAME``, conventions in ``jelly_msgs_py.top
   (e.g. a tracker's x, y, z cloud), any endianness, padding and row_step; missing
   ``theta``/``bell_phase`` become NaN, a missing ``z`` 0 and a missing ``id`` 0..N-1.
 - **Poses for viewers** -> ``geometry_msgs/PoseArray``: z = 0, yaw = theta (identity
-  orientation when theta is not finite). A PoseArray is a list of Pose objects, so building
-  and reading it needs one object per agent; the numbers are computed vectorised.
+  orientation when theta is not finite), published as serialised bytes written from the
+  arrays (a PoseArray message is a list of Pose objects, one per agent); reading one still
+  takes an object per pose, the numbers are computed vectorised.
 - **Scalar grid** -> ``sensor_msgs/Image`` 32FC1; **flow** (u, v) -> 32FC2 (interleaved u, v
   per cell). Image row 0 = grid row 0 = south; height = ny, width = nx. ``mac_to_centres``
   turns the solver's staggered faces into the cell-centred (u, v) that the Image carries.
@@ -34,6 +35,7 @@ from __future__ import annotations
 
 import array
 import math
+import struct
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -45,6 +47,8 @@ from std_msgs.msg import Header
 
 from jelly_msgs_py.topics import TANK_FRAME
 
+CDR_LITTLE_ENDIAN = b"\x00\x01\x00\x00"  # the encapsulation header of a serialised message
+
 __all__ = [
     "AGENT_DTYPE",
     "AGENT_FIELDS",
@@ -53,7 +57,6 @@ __all__ = [
     "AgentArrays",
     "TankMap",
     "agents_to_cloud",
-    "agents_to_posearray",
     "check_finite",
     "cloud_to_agents",
     "cloud_to_array",
@@ -65,6 +68,7 @@ __all__ = [
     "mac_to_centres",
     "make_header",
     "occupancy_to_tank",
+    "posearray_bytes",
     "posearray_to_agents",
     "stamp_to_sec",
     "tank_to_occupancy",
@@ -315,22 +319,28 @@ def cloud_to_agents(msg: PointCloud2, *, require_finite: bool = False) -> AgentA
 
 # ---------------------------------------------------------------- agents: PoseArray
 
-def agents_to_posearray(positions: Any, theta: Any = None, *,
-                        stamp: Time | float | None = None,
-                        frame_id: str = TANK_FRAME) -> PoseArray:
-    """PoseArray for viewers: position (x, y, 0), yaw theta. Positions must be finite
-    (a viewer cannot draw NaN; filter missing agents first)."""
+def posearray_bytes(positions: Any, theta: Any = None, *, stamp: Time | float | None = None,
+                    frame_id: str = TANK_FRAME) -> bytes:
+    """The serialised PoseArray (CDR, little endian, as rclpy's ``publish`` takes bytes) for
+    viewers: position (x, y, 0), yaw theta. Written from the arrays in one buffer: a PoseArray
+    message needs a Python object per pose, which costs far more than the step at 10^4 agents.
+    Positions must be finite (a viewer cannot draw NaN; filter missing agents first)."""
     p = check_finite(_positions(positions), "PoseArray positions").astype(np.float64)
     n = p.shape[0]
     half = np.zeros(n) if theta is None else 0.5 * _as_1d(theta, n, "theta", np.float64)
     ok = np.isfinite(half)
-    qz = np.where(ok, np.sin(np.where(ok, half, 0.0)), 0.0).tolist()
-    qw = np.where(ok, np.cos(np.where(ok, half, 0.0)), 1.0).tolist()
-    xs, ys = p[:, 0].tolist(), p[:, 1].tolist()
-    msg = PoseArray(header=make_header(stamp, frame_id))
-    msg.poses = [Pose(position=Point(x=x, y=y, z=0.0), orientation=Quaternion(z=z, w=w))
-                 for x, y, z, w in zip(xs, ys, qz, qw)]
-    return msg
+    t = to_stamp(stamp)
+    name = frame_id.encode() + b"\0"
+    # CDR aligns each primitive to its size, counted from after the 4-byte encapsulation.
+    head = struct.pack("<iII", t.sec, t.nanosec, len(name)) + name
+    head += b"\0" * (-len(head) % 4) + struct.pack("<I", n)
+    if n:  # the first double's alignment (none without one)
+        head += b"\0" * (-len(head) % 8)
+    poses = np.zeros((n, 7), dtype="<f8")  # position x, y, z; orientation x, y, z, w
+    poses[:, 0:2] = p
+    poses[:, 5] = np.where(ok, np.sin(np.where(ok, half, 0.0)), 0.0)
+    poses[:, 6] = np.where(ok, np.cos(np.where(ok, half, 0.0)), 1.0)
+    return CDR_LITTLE_ENDIAN + head + poses.tobytes()
 
 
 def posearray_to_agents(msg: PoseArray) -> AgentArrays:

@@ -339,7 +339,7 @@ class BridgeNode(Node):
         self.pub_agents.publish(cv.agents_to_cloud(p, ids=self._ids, stamp=stamp))
         if self.p["publish_poses"]:
             ok = np.isfinite(p).all(axis=1)
-            self.pub_poses.publish(cv.agents_to_posearray(p[ok], stamp=stamp))
+            self.pub_poses.publish(cv.posearray_bytes(p[ok], stamp=stamp))
         self.frames_published += 1
 
     def _tick(self) -> None:
@@ -454,7 +454,7 @@ class BridgeNode(Node):
         if self.p["publish_poses"]:
             ok = np.isfinite(xy).all(axis=1)
             th = theta[ok] if self.p["live_heading"] or kind == "points" else None
-            self.pub_poses.publish(cv.agents_to_posearray(xy[ok], th, stamp=stamp))
+            self.pub_poses.publish(cv.posearray_bytes(xy[ok], th, stamp=stamp))
 
     def _count_live_switches(self, ids: np.ndarray, xy: np.ndarray, now: float) -> None:
         steps = []

@@ -322,7 +322,7 @@ class SimNode(Node):
         self.pub_agents.publish(cv.agents_to_cloud(
             positions, theta, np.mod(s[model.BELL], 2.0 * np.pi), stamp=stamp))
         if self.publish_poses:
-            self.pub_poses.publish(cv.agents_to_posearray(positions, theta, stamp=stamp))
+            self.pub_poses.publish(cv.posearray_bytes(positions, theta, stamp=stamp))
         self._published(t0)
 
     def _before_publishing(self) -> float:
