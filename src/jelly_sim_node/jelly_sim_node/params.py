@@ -325,17 +325,38 @@ def resolve_key(key: str) -> str:
     raise ConfigError(f"unknown config key '{key}'{hint}")
 
 
+def range_text(key: str) -> str:
+    """``0 <= s_phi2 <= 0.5`` for a dotted key: its bounds around its leaf name."""
+    b = parameter_table()[key]["bounds"]
+    lo = f"{b['ge']} <=" if "ge" in b else (f"{b['gt']} <" if "gt" in b else "")
+    hi = f"<= {b['le']}" if "le" in b else (f"< {b['lt']}" if "lt" in b else "")
+    return " ".join(x for x in (lo, key.split(".")[1], hi) if x)
+
+
 def describe_bounds(key: str) -> str:
     """`` (allowed: 0 <= s_phi2 <= 0.5 [phi_0], type float)`` for a dotted key ('' if unknown)."""
     meta = parameter_table().get(key)
     if not meta:
         return ""
-    b = meta["bounds"]
-    lo = f"{b['ge']} <=" if "ge" in b else (f"{b['gt']} <" if "gt" in b else "")
-    hi = f"<= {b['le']}" if "le" in b else (f"< {b['lt']}" if "lt" in b else "")
-    rng = " ".join(x for x in (lo, key.split(".")[1], hi) if x)
     unit = f" [{meta['unit']}]" if meta["unit"] else ""
-    return f" (allowed: {rng}{unit}, type {getattr(meta['type'], '__name__', meta['type'])})"
+    return (f" (allowed: {range_text(key)}{unit}, "
+            f"type {getattr(meta['type'], '__name__', meta['type'])})")
+
+
+def to_yaml(cfg: Config) -> str:
+    """The config as a YAML file that `load_config` reads back to the same config: every key
+    with its value, and a comment with its unit, range and meaning."""
+    table = parameter_table()
+    lines = ["# jelly-twin config: every key, with [unit], allowed range and meaning."]
+    for section, values in cfg.model_dump(mode="json").items():
+        lines.append(f"{section}:")
+        for leaf, value in values.items():
+            meta = table[f"{section}.{leaf}"]
+            unit = f"[{meta['unit']}] " if meta["unit"] and meta["unit"] != "1" else ""
+            bounds = range_text(f"{section}.{leaf}")
+            bounds = f"{bounds}; " if bounds != leaf else ""
+            lines.append(f"  {leaf}: {json.dumps(value)}  # {unit}{bounds}{meta['doc']}")
+    return "\n".join(lines) + "\n"
 
 
 def _format_error(err: ValidationError) -> str:

@@ -18,6 +18,7 @@ from jelly_analysis_node.figures.panels import DPI, PANELS, make_figures
 from jelly_analysis_node.figures.results import FigureError
 from jelly_analysis_node.run_files import RunFileError
 from jelly_analysis_node.statistics import DEFAULT_CLUSTER_RADIUS_RULE, M_NEAREST, N_NEAREST
+from jelly_sim_node.apps.options import add_quiet
 from jelly_sim_node.io.output_files import OVERWRITE_HELP, check_outputs, staged
 
 
@@ -66,8 +67,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
     if not path.exists():
         print(f"jelly-sim plot: {path}: no such metrics file", file=sys.stderr)
         return 2
-    check_outputs({"--out-dir": args.out_dir or path.parent}, folders=["--out-dir"])
-    return _report_pictures("plot", lambda: plot_metrics(path, args.out_dir),
+    check_outputs({"--out": args.out or path.parent}, folders=["--out"])
+    return _report_pictures("plot", lambda: plot_metrics(path, args.out),
                             (RunFileError, OSError, ValueError))
 
 
@@ -102,7 +103,7 @@ def _add_analyze_and_plot(subparsers) -> None:
                         "cluster sizes (default 30 200)")
     p.add_argument("--n", dest="n_nearest", type=int, default=N_NEAREST, metavar="N",
                    help="nearest neighbours n of R_n (default 6)")
-    p.add_argument("--m", dest="m_nearest", type=int, default=M_NEAREST, metavar="M",
+    p.add_argument("--m", dest="m_nearest", type=int, default=M_NEAREST, metavar="N",
                    help="nearest neighbours m of Hex_m (default 24)")
     p.add_argument("--smoothing", type=float, default=ts.SMOOTHING_WINDOW, metavar="S",
                    help="Gaussian smoothing window (kernel standard deviation) [s] "
@@ -121,7 +122,7 @@ def _add_analyze_and_plot(subparsers) -> None:
                         "'tracer' and 'solid' not needed")
     p.add_argument("--no-voronoi", action="store_true",
                    help="skip the Delaunay (Voronoi) variants of R and Hex")
-    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    add_quiet(p, "print nothing but errors")
     p.set_defaults(func=cmd_analyze)
 
     p = subparsers.add_parser(
@@ -129,8 +130,9 @@ def _add_analyze_and_plot(subparsers) -> None:
         description="Draw metric-vs-time panels, the cluster-size distribution on log axes "
                     "and the density map of a METRICS.nc written by `analyze`.")
     p.add_argument("metrics", metavar="METRICS.nc")
-    p.add_argument("--out-dir", default=None,
+    p.add_argument("--out", default=None, metavar="DIR",
                    help="folder of the PNG files (default: beside METRICS.nc)")
+    p.add_argument("--out-dir", dest="out", help=argparse.SUPPRESS)  # its earlier name
     p.set_defaults(func=cmd_plot)
 
 

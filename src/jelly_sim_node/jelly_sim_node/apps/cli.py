@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import sys
 import time
@@ -16,6 +17,7 @@ from jelly_sim_node.apps import (
     sweep,
     transition_command,
 )
+from jelly_sim_node.apps.options import add_quiet
 from jelly_sim_node.apps.run import run_to_file
 from jelly_sim_node.io.output_files import (
     OVERWRITE_HELP,
@@ -69,11 +71,16 @@ def cmd_run(args) -> int:
 
 def cmd_config(args) -> int:
     cfg = config_from_args(args)
+    if args.yaml:
+        print(params.to_yaml(cfg), end="")
+        return 0
     table = params.parameter_table()
     for key, value in cfg.flat().items():
         meta = table[key]
         unit = f" [{meta['unit']}]" if meta["unit"] and meta["unit"] != "1" else ""
-        print(f"{key} = {value}{unit}    # {meta['doc']}")
+        bounds = params.range_text(key)
+        bounds = f"    ({bounds})" if bounds != key.split(".")[1] else ""
+        print(f"{key} = {value}{unit}{bounds}    # {meta['doc']}")
     return 0
 
 
@@ -107,8 +114,20 @@ def _mean_nearest_neighbour(points):
     return float(dist[:, 1].mean())
 
 
+def version() -> str:
+    """The installed distribution's version."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as installed
+
+    try:
+        return installed("jelly-twin")
+    except PackageNotFoundError:
+        return "(not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="jelly-sim", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {version()}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     def add_config_args(p, config_required=False):
@@ -117,25 +136,43 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--set", action="append", metavar="KEY=VALUE",
                        help="override a parameter by dotted key or leaf name (repeatable)")
 
-    p = sub.add_parser("run", help="run a simulation to a NetCDF file")
+    p = sub.add_parser(
+        "run", help="run a simulation to a NetCDF file",
+        description="Run the model of a config (default: the embedded grid-1 defaults) and "
+                    "write the agents, tracer and flow frames to a run file every "
+                    "output.interval; `jelly-sim analyze` measures it. An interrupted run "
+                    "keeps its frames in OUT.partial.nc.")
     add_config_args(p)
-    p.add_argument("--duration", type=float, help="simulated time [s] (run.duration)")
-    p.add_argument("--seed", type=int, help="random seed (run.seed)")
-    p.add_argument("--out", required=True, help="output NetCDF file")
-    p.add_argument("--png", help="also write a picture of the final swarm")
+    p.add_argument("--duration", type=float, metavar="S",
+                   help="simulated time [s] (default: run.duration of the config)")
+    p.add_argument("--seed", type=int, metavar="N", help="random seed (default: run.seed)")
+    p.add_argument("--out", required=True, metavar="RUN.nc", help="output NetCDF file")
+    p.add_argument("--png", metavar="RUN.png", help="also write a picture of the final swarm")
     p.add_argument("--rrd", metavar="RUN.rrd",
                    help="also write a rerun recording (view it with `rerun RUN.rrd`)")
     p.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_quiet(p)
     p.set_defaults(func=cmd_run)
 
-    p = sub.add_parser("config", help="print the resolved parameters with units")
+    p = sub.add_parser(
+        "config", help="print the resolved parameters with units and ranges",
+        description="Print every key of a config (default: the embedded grid-1 defaults) "
+                    "after --set, with its unit, allowed range and meaning; with --yaml as "
+                    "a config file that `jelly-sim run` reads back.")
     add_config_args(p)
+    p.add_argument("--yaml", action="store_true",
+                   help="print a YAML config file (save it and edit it) instead of the list")
     p.set_defaults(func=cmd_config)
 
-    p = sub.add_parser("demo", help="grid-1 quiescent demo: run file, PNG and summary")
-    p.add_argument("--out", default="demo_output", help="output folder")
-    p.add_argument("--duration", type=float, default=180.0, help="simulated time [s]")
+    p = sub.add_parser(
+        "demo", help="grid-1 quiescent demo: run file, PNG and summary",
+        description="Run the paper's grid-1 quiescent scenario on the embedded defaults "
+                    "and write its run file and picture to DIR (replacing the demo's own "
+                    "files there), with a short summary. `jelly-twin-demo` is the ROS twin.")
+    p.add_argument("--out", default="demo_output", metavar="DIR",
+                   help="output folder (default: demo_output)")
+    p.add_argument("--duration", type=float, default=180.0, metavar="S",
+                   help="simulated time [s] (default 180)")
     p.set_defaults(func=cmd_demo)
 
     flow_command.register_cli(sub)
@@ -156,6 +193,9 @@ def main(argv: list[str] | None = None) -> int:
     except OutputError as err:
         print(f"jelly-sim {args.command}: {err}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader of the output left (`jelly-sim config | head`)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     except OSError as err:  # writing an output failed: a full disk, a folder gone
         print(f"jelly-sim {args.command}: {describe_os_error(err)}", file=sys.stderr)
         return 1

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from jelly_analysis_node.tracking import FORMATS, load_tracks
 from jelly_analysis_node.tracking.calibration import Calibration, CalibrationError
+from jelly_sim_node.apps.options import add_quiet
 from jelly_sim_node import params
 from jelly_sim_node.io.output_files import OVERWRITE_HELP, check_outputs
 from jelly_sim_node.twin.fit.tank import FitError
@@ -24,7 +25,7 @@ def register_cli(sub) -> None:
     p.add_argument("--tank-size", type=float, metavar="M",
                    help="the tank's edge between its walls [m]; without --calibration the "
                         "tracks' extent is scaled to it")
-    p.add_argument("--fps", type=float, help="frame rate, for files that do not store it")
+    p.add_argument("--fps", type=float, metavar="HZ", help="frame rate, for files that do not store it")
     p.add_argument("--base", metavar="CONFIG",
                    help="the config to start from and keep what the data do not identify "
                         "(default: the embedded grid-1 defaults)")
@@ -37,20 +38,20 @@ def register_cli(sub) -> None:
     p.add_argument("--scheduler", metavar="ADDR",
                    help="dask scheduler for the collective simulations (default: a local "
                         "cluster)")
-    p.add_argument("--workers", type=int, default=2, help="local dask workers (default 2)")
-    p.add_argument("--population", type=int, help="ABC-SMC population size")
-    p.add_argument("--generations", type=int, help="ABC-SMC generations at most")
-    p.add_argument("--bootstrap", type=int, default=20,
+    p.add_argument("--workers", type=int, default=2, metavar="N", help="local dask workers (default 2)")
+    p.add_argument("--population", type=int, metavar="N", help="ABC-SMC population size")
+    p.add_argument("--generations", type=int, metavar="N", help="ABC-SMC generations at most")
+    p.add_argument("--bootstrap", type=int, default=20, metavar="N",
                    help="bootstrap replicates of the heading fit (default 20)")
-    p.add_argument("--quality-runs", type=int, default=1,
+    p.add_argument("--quality-runs", type=int, default=1, metavar="N",
                    help="twin runs per config for the fit quality (default 1; 0: none)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the bootstraps and twin runs")
+    p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the bootstraps and twin runs")
     p.add_argument("--out", required=True, metavar="FIT.yaml", help="the fitted config")
     p.add_argument("--report", metavar="REPORT.nc", help="the estimates and diagnostics")
     p.add_argument("--png", metavar="REPORT.png", help="the fit quality as overlaid curves")
     p.add_argument("--overwrite", "--force", dest="overwrite", action="store_true",
                    help=OVERWRITE_HELP + " (--force: the same)")
-    p.add_argument("--quiet", action="store_true", help="no progress messages")
+    add_quiet(p, "no progress messages")
     p.set_defaults(func=cmd_fit)
 
 

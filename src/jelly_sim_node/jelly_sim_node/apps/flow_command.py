@@ -27,6 +27,7 @@ import time as wallclock
 
 import numpy as np
 
+from jelly_sim_node.apps.options import add_quiet
 from jelly_sim_node import params
 from jelly_sim_node.io.output_files import (
     OVERWRITE_HELP,
@@ -50,14 +51,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "of the solver, for exact replay)")
     parser.add_argument("--out", required=True, metavar="FLOW.nc", help="output NetCDF file")
     parser.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_quiet(parser)
 
 
 def register_cli(subparsers) -> argparse.ArgumentParser:
     """Add the ``flow`` subcommand to an argparse ``subparsers`` object."""
     parser = subparsers.add_parser(
         "flow", help="compute the Navier-Stokes tank flow alone and write it to NetCDF",
-        description=__doc__.split("\n\n")[1], formatter_class=argparse.RawDescriptionHelpFormatter)
+        description=__doc__.split("\n", 1)[1].replace("``", "`").strip(),
+        formatter_class=argparse.RawDescriptionHelpFormatter)
     add_arguments(parser)
     parser.set_defaults(func=run)
     return parser
@@ -103,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
 
     started = wallclock.perf_counter()
     bar = tqdm(total=round(spinup + duration, 6), unit="s", unit_scale=False,
-               disable=args.no_progress, desc="flow", leave=False,
+               disable=args.quiet, desc="flow", leave=False,
                bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s [{elapsed}<{remaining}]")
 
     def progress(s: NavierStokes) -> None:

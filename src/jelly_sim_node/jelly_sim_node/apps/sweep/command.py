@@ -11,6 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from jelly_sim_node.apps.options import add_quiet
 from jelly_sim_node.apps.sweep.aggregate import aggregate
 from jelly_sim_node.apps.sweep.cluster import run_sweep
 from jelly_sim_node.apps.sweep.plan import load_sweep
@@ -45,7 +46,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                       point_files=args.point_metrics)
             return 0
         report = run_sweep(sweep, out, scheduler=args.scheduler, workers=args.workers,
-                           progress=not args.no_progress, point_files=args.point_metrics)
+                           progress=not args.quiet, point_files=args.point_metrics)
     except SweepError as err:
         print(f"jelly-sim sweep: {err}", file=sys.stderr)
         return 2
@@ -67,7 +68,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="LocalCluster workers, one thread each (default: the CPU count)")
     p.add_argument("--quick", action="store_true",
                    help="the sweep file's quick variant (fewer runs, shorter)")
-    p.add_argument("--runs", type=int, default=None, metavar="M", help="override runs per point")
+    p.add_argument("--runs", type=int, default=None, metavar="N", help="override runs per point")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="override the simulated time per run [s]")
     p.add_argument("--run-files", choices=("keep", "drop"), default=None,
@@ -80,7 +81,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--point-metrics", action="store_true",
                    help="also write each point's ensemble DIR/runs/<point>/metrics.nc "
                         "(`jelly-sim plot` reads it)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_quiet(p)
 
 
 def register_cli(subparsers) -> argparse.ArgumentParser:
