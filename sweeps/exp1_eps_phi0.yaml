@@ -43,5 +43,6 @@ quick:                         # smoke variant (run by the tests): 4 tasks of 40
   runs: 2
   duration: 40
   grid:
+    tracer.deposit_cutoff: [1.0]
     signaling.eps_phi0: [0.01, 0.64]
   analysis: {csd_window: [20, 40], windows: {onset: [0, 10], end: [30, 40]}}

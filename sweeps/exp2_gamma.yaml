@@ -49,6 +49,7 @@ quick:                         # smoke variant (run by the tests): 2 tasks of 40
   runs: 1
   duration: 40
   grid:
+    tracer.deposit_cutoff: [1.0]
     tracer.gamma: [0.0016, 0.003]
   snapshots: []
   run_files: keep

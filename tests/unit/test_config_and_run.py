@@ -99,12 +99,17 @@ def run_cli(out: Path, *extra: str) -> xr.Dataset:
 
 def test_run_file_has_the_documented_layout(tmp_path):
     ds = run_cli(tmp_path / "run.nc", "--set", "agents.n=64", "--seed", "7")
-    assert ds.sizes == {"time": 7, "agent": 64, "y": 41, "x": 41}
+    assert ds.sizes == {"time": 7, "agent": 64, "y_centre": 41, "x_centre": 41}
     for name in ("x", "y", "theta", "bell_phase"):
         assert ds[name].dims == ("time", "agent")
     for name in ("tracer", "u", "v"):
-        assert ds[name].dims == ("time", "y", "x")
-    assert ds["solid"].dims == ("y", "x") and ds["solid"].values[0].all()
+        assert ds[name].dims == ("time", "y_centre", "x_centre")
+    assert ds["solid"].dims == ("y_centre", "x_centre") and ds["solid"].values[0].all()
+    # The grid dims are coordinate variables (CF axes), apart from the agents' x and y.
+    assert ds["x_centre"].attrs["axis"] == "X" and ds["y_centre"].attrs["axis"] == "Y"
+    assert {"x_centre", "y_centre"} <= set(ds.indexes)
+    cell = ds.tracer.isel(time=-1).sel(x_centre=15.0, y_centre=7.0, method="nearest")
+    assert cell.x_centre == ds.x_centre[20] and cell.y_centre == ds.y_centre[9]
     assert np.allclose(ds["time"], np.arange(7) * 0.5)
     dx = 30.0 / 41
     assert np.allclose(ds["x_centre"], (np.arange(41) + 0.5) * dx)
@@ -377,3 +382,19 @@ def test_a_schedule_off_the_time_step_is_an_error_naming_it():
         sim.run_until(math.inf)
     sim.run_until(math.inf, wall_time_limit=0.0)  # returns at the first due time
     assert sim.time == pytest.approx(0.5)
+
+
+def test_a_run_file_of_the_earlier_layout_is_read_into_todays(repo_root):
+    from jelly_analysis_node.run_files import open_run, run_tank, run_variable
+
+    path = repo_root / "tests" / "fixtures" / "before_restructure" / "quiescent.nc"
+    with xr.open_dataset(path) as raw:
+        assert raw["tracer"].dims == ("time", "y", "x")  # the grid dims of the earlier files
+    with open_run(path) as ds:
+        assert ds["tracer"].dims == ("time", "y_centre", "x_centre")
+        assert ds["x"].dims == ("time", "agent") and "x" in ds.data_vars
+        size, solid = run_tank(ds)
+        assert size == 15.0 and solid.shape == (21, 21)
+        tracer = run_variable(ds, "tracer").values
+        with xr.open_dataset(path) as raw:
+            np.testing.assert_array_equal(tracer, raw["tracer"].values)

@@ -1,11 +1,14 @@
 """The run file: the NetCDF layout the simulation writes (``jelly_sim_node.io.run_file``)
 and the analysis reads, its readers, and `run_dataset` for positions from elsewhere.
 
-Layout (dims ``time``, ``agent``, ``y``, ``x``; names, types, units and long names in
-:data:`LAYOUT`): agent variables x, y, theta, bell_phase (time, agent); fields tracer, u, v
-(time, y, x) at cell centres; solid (y, x); bell_closures, wall_resets, tracer_mean (time).
-Coordinates: time [s], x_centre (x), y_centre (y) [m] (named apart from the agent positions
-x, y), agent. Attributes: ``config`` (the full resolved config as JSON, also one
+Layout (dims ``time``, ``agent``, ``y_centre``, ``x_centre``; names, types, units and long
+names in :data:`LAYOUT`): agent variables x, y, theta, bell_phase (time, agent); fields
+tracer, u, v (time, y_centre, x_centre) at cell centres; solid (y_centre, x_centre);
+bell_closures, wall_resets, tracer_mean (time). Coordinates: time [s], and the cell centres
+x_centre, y_centre [m], each the coordinate variable of its dimension (CF axes X and Y;
+named apart from the agent positions x, y, so ``ds.tracer.sel(x_centre=15,
+method="nearest")`` works), agent. Files written before the grid dimensions were named so
+(dims ``y``, ``x``) are read into this layout by :func:`open_run`. Attributes: ``config`` (the full resolved config as JSON, also one
 ``param.<key>`` attribute per key), ``seed``, ``code_version``, ``frames_complete`` (the
 frames written in full; frames beyond it were cut short by a full disk or a crash, and
 :func:`open_run` drops them, counting them in the attribute ``frames_incomplete``).
@@ -40,14 +43,15 @@ class Variable:
 
 
 AGENT_DIMS = ("time", "agent")
-FIELD_DIMS = ("time", "y", "x")
+GRID_DIMS = ("y_centre", "x_centre")
+FIELD_DIMS = ("time", *GRID_DIMS)
 #: Every variable and coordinate of a run file, in the order the writer creates them.
 LAYOUT: dict[str, Variable] = {
     "time": Variable("f8", ("time",), "s", "simulated time"),
-    "x_centre": Variable("f8", ("x",), "m", "x of cell centres"),
-    "y_centre": Variable("f8", ("y",), "m", "y of cell centres"),
+    "x_centre": Variable("f8", ("x_centre",), "m", "x of cell centres"),
+    "y_centre": Variable("f8", ("y_centre",), "m", "y of cell centres"),
     "agent": Variable("i4", ("agent",), "1", "agent index"),
-    "solid": Variable("i1", ("y", "x"), "1", "solid (wall) cell mask"),
+    "solid": Variable("i1", GRID_DIMS, "1", "solid (wall) cell mask"),
     "x": Variable("f8", AGENT_DIMS, "m", "agent x position"),
     "y": Variable("f8", AGENT_DIMS, "m", "agent y position"),
     "theta": Variable("f8", AGENT_DIMS, "rad", "heading"),
@@ -108,8 +112,8 @@ def run_dataset(x: np.ndarray, y: np.ndarray, time: np.ndarray, *, size: float,
     coords = {
         "time": ("time", np.asarray(time, dtype=LAYOUT["time"].dtype),
                  variable_attrs("time")),
-        "x_centre": ("x", centres, variable_attrs("x_centre")),
-        "y_centre": ("y", centres, variable_attrs("y_centre")),
+        "x_centre": ("x_centre", centres, {**variable_attrs("x_centre"), "axis": "X"}),
+        "y_centre": ("y_centre", centres, {**variable_attrs("y_centre"), "axis": "Y"}),
         "agent": ("agent", np.arange(x.shape[1], dtype=LAYOUT["agent"].dtype),
                   variable_attrs("agent")),
     }
@@ -132,6 +136,7 @@ def open_run(path: str | Path) -> xr.Dataset:
         ds = xr.open_dataset(path, decode_times=False, decode_timedelta=False)
     except (OSError, ValueError) as err:
         raise RunFileError(f"{path}: not a readable NetCDF run file ({err})") from err
+    ds = _with_centre_dims(ds)
     complete = ds.attrs.get("frames_complete")
     if complete is None or "time" not in ds.dims or int(complete) >= ds.sizes["time"]:
         return ds
@@ -139,6 +144,19 @@ def open_run(path: str | Path) -> xr.Dataset:
     trimmed.attrs["frames_incomplete"] = ds.sizes["time"] - int(complete)
     trimmed.set_close(ds.close)
     return trimmed
+
+
+def _with_centre_dims(ds: xr.Dataset) -> xr.Dataset:
+    """A file of the earlier layout (grid dims ``y``, ``x``) with its grid dims renamed after
+    their coordinate variables; other files unchanged."""
+    old = {d: f"{d}_centre" for d in ("x", "y")
+           if f"{d}_centre" in ds.variables and ds[f"{d}_centre"].dims == (d,)}
+    if not old:
+        return ds
+    renamed = ds.swap_dims(old)
+    renamed = renamed.reset_coords([n for n in old if n in renamed.coords])  # agents x, y
+    renamed.set_close(ds.close)
+    return renamed
 
 
 def incomplete_note(ds: xr.Dataset, source: str = "run") -> str | None:
@@ -199,7 +217,7 @@ def run_tank(ds: xr.Dataset, source: str = "run", need_solid: bool = True
     if "solid" in ds.variables:
         solid = run_variable(ds, "solid", source).values.astype(bool)
     elif need_solid:
-        raise RunFileError(f"{source}: run file lacks the variable 'solid' ('y', 'x') "
+        raise RunFileError(f"{source}: run file lacks the variable 'solid' {GRID_DIMS} "
                            f"(pass --positions-only to analyse positions alone)")
     else:
         solid = None
@@ -217,10 +235,10 @@ def run_tank(ds: xr.Dataset, source: str = "run", need_solid: bool = True
     elif config_cells is not None:
         cells = config_cells
     else:
-        raise RunFileError(f"{source}: run file lacks the coordinate 'x_centre' (x) and "
-                           f"the variable 'solid' (y, x): cannot tell the grid")
+        raise RunFileError(f"{source}: run file lacks the coordinate 'x_centre' and the "
+                           f"variable 'solid' {GRID_DIMS}: cannot tell the grid")
     if size is None:
-        raise RunFileError(f"{source}: run file lacks the coordinate 'x_centre' (x) and the "
+        raise RunFileError(f"{source}: run file lacks the coordinate 'x_centre' and the "
                            f"attribute 'config' (tank.size): cannot tell the tank size")
     if solid is None:
         solid = np.zeros((cells, cells), dtype=bool)

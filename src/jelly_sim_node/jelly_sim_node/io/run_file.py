@@ -60,8 +60,8 @@ class NetCDFWriter:
                          else (int(value) if isinstance(value, bool) else value))
         ds.createDimension("time", None)
         ds.createDimension("agent", sim.n_agents)
-        ds.createDimension("y", g.ny)
-        ds.createDimension("x", g.nx)
+        ds.createDimension("y_centre", g.ny)
+        ds.createDimension("x_centre", g.nx)
 
         def var(name, **kw):
             spec = LAYOUT[name]
@@ -74,6 +74,7 @@ class NetCDFWriter:
         self.time.axis = "T"
         xc, yc = var("x_centre"), var("y_centre")
         xc[:], yc[:] = g.x_centres, g.y_centres
+        xc.axis, yc.axis = "X", "Y"
         var("agent")[:] = np.arange(sim.n_agents)
         solid = var("solid")
         solid[:] = g.solid.astype(np.int8)
@@ -81,8 +82,6 @@ class NetCDFWriter:
             "x", "y", "theta", "bell_phase"))
         grid_kw = {"zlib": True, "complevel": 1, "chunksizes": (1, g.ny, g.nx)}
         self.tracer, self.u, self.v = (var(name, **grid_kw) for name in ("tracer", "u", "v"))
-        for v in (self.tracer, self.u, self.v, solid):
-            v.coordinates = "y_centre x_centre"
         self.closures = var("bell_closures")
         self.resets = var("wall_resets")
         self.tracer_mean = var("tracer_mean")
