@@ -9,8 +9,8 @@ from pathlib import Path
 
 from jelly_analysis_node.tracking import FORMATS, load_tracks
 from jelly_analysis_node.tracking.calibration import Calibration, CalibrationError
-from jelly_sim_node.apps.options import add_quiet
 from jelly_sim_node import params
+from jelly_sim_node.apps.options import add_quiet
 from jelly_sim_node.io.output_files import OVERWRITE_HELP, check_outputs
 from jelly_sim_node.twin.fit.tank import FitError
 

@@ -27,8 +27,8 @@ import time as wallclock
 
 import numpy as np
 
-from jelly_sim_node.apps.options import add_quiet
 from jelly_sim_node import params
+from jelly_sim_node.apps.options import add_quiet
 from jelly_sim_node.io.output_files import (
     OVERWRITE_HELP,
     OutputError,
