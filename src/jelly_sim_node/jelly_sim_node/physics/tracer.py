@@ -15,6 +15,7 @@ import numba as nb
 
 from jelly_sim_node.physics.elementary import FMA, exp
 
+
 @nb.njit(cache=True, error_model="numpy", fastmath=FMA, inline="always")
 def _gaussian_1d(lo, count, dx, centre, inv_r, out):
     """exp(-((c + 1/2) dx - centre)^2 / R_s^2) of the cells c = lo ... lo + count - 1 into

@@ -32,7 +32,6 @@ per-frame series the tasks saved: change them and ``--aggregate-only``.
 from __future__ import annotations
 
 import json
-import os
 import time as wallclock
 from collections.abc import Callable
 from pathlib import Path
@@ -46,6 +45,7 @@ from jelly_sim_node import __version__
 from jelly_sim_node.apps.sweep.plan import Point, Sweep
 from jelly_sim_node.apps.sweep.spec import SweepError
 from jelly_sim_node.apps.sweep.tasks import Task, read_task_file, task_status
+from jelly_sim_node.io.output_files import staged
 
 
 def aggregate(sweep: Sweep, out: str | Path, log: Callable[[str], None] | None = None,
@@ -134,9 +134,8 @@ def aggregate(sweep: Sweep, out: str | Path, log: Callable[[str], None] | None =
         raise SweepError(f"{out}: no finished task to aggregate")
     results = _stack(sweep, points, point_sets, done)
     path = out / "results.nc"
-    tmp = path.with_name(path.name + ".partial")
-    an.write_metrics(results, tmp)
-    os.replace(tmp, path)
+    with staged({"results": path}) as part:
+        an.write_metrics(results, part["results"])
     log(f"wrote {path}: {int(done.sum())}/{done.size} runs over {len(points)} point(s)")
     return path
 

@@ -26,6 +26,7 @@ from jelly_sim_node.apps.sweep.plan import Sweep
 from jelly_sim_node.apps.sweep.spec import SweepError
 from jelly_sim_node.apps.sweep.tasks import Task, format_value, run_task, task_status
 from jelly_sim_node.dask_cluster import dask_client
+from jelly_sim_node.io.output_files import staged
 
 
 @dataclass
@@ -62,9 +63,9 @@ def _prepare_out(sweep: Sweep, out: Path, tasks: list[Task]) -> None:
     table = [{"point": t.point, "run": t.run, "seed": t.seed, "params": t.params,
               "run_file": os.path.relpath(t.run_file, out),
               "metrics_file": os.path.relpath(t.metrics_file, out)} for t in tasks]
-    tmp = info.with_name("sweep.json.partial")
-    tmp.write_text(json.dumps({**sweep.to_dict(), "tasks": table}, indent=1) + "\n")
-    os.replace(tmp, info)
+    with staged({"sweep": info}) as part:
+        part["sweep"].write_text(json.dumps({**sweep.to_dict(), "tasks": table}, indent=1)
+                                 + "\n")
 
 
 def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
@@ -89,7 +90,7 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
     started = wallclock.perf_counter()
     tasks = sweep.tasks(out)
     _prepare_out(sweep, out, tasks)
-    for stale in out.glob("runs/*/*.partial"):  # left by a killed task: never looks done
+    for stale in out.glob("runs/*/*.partial*"):  # left by a killed task: never looks done
         stale.unlink(missing_ok=True)
     todo = [t for t in tasks if task_status(t) != "done"]
     skipped = len(tasks) - len(todo)

@@ -28,6 +28,7 @@ import numpy as np
 
 from jelly_sim_node import __version__, params
 from jelly_sim_node.dask_cluster import set_worker_env
+from jelly_sim_node.io.output_files import staged
 
 SEED_BITS = 63
 #: The analysis settings that shape a task's per-frame series; the snapshot at tau*_R also
@@ -128,10 +129,9 @@ def run_task(task: Task) -> dict[str, Any]:
     sim_wall = 0.0
     if status == "run":
         cfg = params.from_dict(json.loads(task.config))
-        partial = run_path.with_name(run_path.name + ".partial")
-        run_to_file(cfg, partial, progress=False,
-                    command=f"jelly-sim sweep {task.sweep}: {task.describe()}")
-        os.replace(partial, run_path)
+        with staged({"run": run_path}) as part:
+            run_to_file(cfg, part["run"], progress=False,
+                        command=f"jelly-sim sweep {task.sweep}: {task.describe()}")
         sim_wall = wallclock.perf_counter() - started
     analysed = wallclock.perf_counter()
     a = task.analysis
@@ -170,9 +170,8 @@ def run_task(task: Task) -> dict[str, Any]:
         "density_frames": series.density_frames, "wall_sim_s": sim_wall,
         "wall_analysis_s": analysis_wall, "code_version": __version__,
     })
-    tmp = metrics_path.with_name(metrics_path.name + ".partial")
-    an.write_metrics(metrics, tmp)
-    os.replace(tmp, metrics_path)
+    with staged({"metrics": metrics_path}) as part:
+        an.write_metrics(metrics, part["metrics"])
     if task.run_files == "drop":
         run_path.unlink(missing_ok=True)
     return {"point": task.point, "run": task.run, "status": status, "seed": task.seed,

@@ -5,11 +5,11 @@ data do not identify it and the base's value is kept)."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import yaml
 
+from jelly_sim_node.io.output_files import staged
 from jelly_sim_node.params import from_dict
 from jelly_sim_node.twin.fit.pipeline import TankFit
 
@@ -69,7 +69,6 @@ def write_fit_config(fit: TankFit, path: Path, command: str = "") -> Path:
     text = render(fit, command)
     if from_dict(yaml.safe_load(text)) != fit.config:
         raise RuntimeError("FIT.yaml does not read back as the fitted config")
-    tmp = path.with_name(path.name + ".partial")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    with staged({"fit": path}) as part:
+        part["fit"].write_text(text)
     return path

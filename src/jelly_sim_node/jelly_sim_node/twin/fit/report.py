@@ -5,13 +5,13 @@ Written under a temporary name and renamed when complete."""
 
 from __future__ import annotations
 
-import os
 from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
 
+from jelly_sim_node.io.output_files import staged
 from jelly_sim_node.twin.fit.estimates import rows_as_arrays
 from jelly_sim_node.twin.fit.pipeline import TankFit
 
@@ -57,7 +57,12 @@ def estimates_dataset(fit: TankFit, command: str = "") -> xr.Dataset:
 
 
 def write_report(fit: TankFit, path: Path, command: str = "") -> Path:
-    tmp = path.with_name(path.name + ".partial")
+    with staged({"report": path}) as part:
+        _write_report(fit, part["report"], command)
+    return path
+
+
+def _write_report(fit: TankFit, tmp: Path, command: str) -> None:
     estimates_dataset(fit, command).to_netcdf(tmp, mode="w")
     c = fit.kinematics.contacts
     xr.Dataset({"pair_correlation": ("r", c.pair_correlation)},
@@ -68,5 +73,3 @@ def write_report(fit: TankFit, path: Path, command: str = "") -> Path:
         fit.quality.to_dataset().to_netcdf(tmp, mode="a", group="quality")
     if fit.collective is not None:
         fit.collective.to_dataset().to_netcdf(tmp, mode="a", group="collective")
-    os.replace(tmp, path)
-    return path
