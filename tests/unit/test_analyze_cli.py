@@ -197,3 +197,25 @@ def test_register_cli_plugs_into_another_parser_and_plot_draws_pngs(tmp_path):
         png = tmp_path / "png" / f"metrics_{panel}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", panel
     assert main(["plot", str(run)]) == 2  # a run file is not a metrics file
+
+
+def test_plot_replaces_pictures_only_when_asked(tmp_path, capsys):
+    run = write_run(tmp_path / "r.nc", *swarm(6, contract=0.5))
+    metrics = tmp_path / "metrics.nc"
+    assert main(["analyze", str(run), "--out", str(metrics), "--window", "5", "30",
+                 "--quiet"]) == 0
+    out = tmp_path / "png"
+    assert main(["plot", str(metrics), "--out", str(out)]) == 0
+    first = {p.name: p.read_bytes() for p in out.glob("*.png")}
+    assert set(first) == {f"metrics_{p}.png" for p in ("timeseries", "csd", "density")}
+    (out / "metrics_csd.png").write_bytes(b"mine")  # a picture the user changed
+    capsys.readouterr()
+    assert main(["plot", str(metrics), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "exist: pass --overwrite" in err and err.count("\n") == 1
+    assert (out / "metrics_csd.png").read_bytes() == b"mine"  # nothing replaced
+    kept = out / ".partial-plot"
+    assert {p.name for p in kept.glob("*.png")} == set(first)  # nothing drawn is lost
+    assert main(["plot", str(metrics), "--out", str(out), "--overwrite"]) == 0
+    assert (out / "metrics_csd.png").read_bytes()[:4] == b"\x89PNG"
+    assert not kept.exists()

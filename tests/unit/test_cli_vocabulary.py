@@ -29,7 +29,7 @@ def test_every_subcommand_has_a_description_and_the_shared_names():
         options = {s for a in p._actions for s in a.option_strings if a.help != argparse.SUPPRESS}
         assert "--out" in options or name in ("config", "transition"), name
         for action in p._actions:
-            if action.type is int and action.metavar and action.dest not in ("dpi",):
+            if action.type is int and action.metavar:
                 assert action.metavar == "N", f"{name} {action.option_strings}"
     # flow's description is its whole text, not a paragraph cut mid-sentence
     assert "with `--interval S`: every S seconds" in subs["flow"].description

@@ -19,7 +19,13 @@ from jelly_analysis_node.figures.results import FigureError
 from jelly_analysis_node.run_files import RunFileError
 from jelly_analysis_node.statistics import DEFAULT_CLUSTER_RADIUS_RULE, M_NEAREST, N_NEAREST
 from jelly_sim_node.apps.options import add_quiet
-from jelly_sim_node.io.output_files import OVERWRITE_HELP, check_outputs, staged
+from jelly_sim_node.io.output_files import (
+    OVERWRITE_HELP,
+    OutputError,
+    check_outputs,
+    staged,
+    staged_folder,
+)
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
@@ -67,17 +73,21 @@ def cmd_plot(args: argparse.Namespace) -> int:
     if not path.exists():
         print(f"jelly-sim plot: {path}: no such metrics file", file=sys.stderr)
         return 2
-    check_outputs({"--out": args.out or path.parent}, folders=["--out"])
-    return _report_pictures("plot", lambda: plot_metrics(path, args.out),
+    out = Path(args.out) if args.out else path.parent
+    check_outputs({"--out": out}, folders=["--out"])
+    return _report_pictures("plot", out, args.overwrite,
+                            lambda folder: plot_metrics(path, folder),
                             (RunFileError, OSError, ValueError))
 
 
-def _report_pictures(command: str, draw, errors) -> int:
-    """Print the paths ``draw()`` wrote; one of ``errors`` is the command's one-line message
-    and exit code 2."""
+def _report_pictures(command: str, out: Path, overwrite: bool, draw, errors) -> int:
+    """Draw into a staging folder of ``out`` (``draw(folder)`` returns the paths), move the
+    pictures into ``out`` (replacing files only with --overwrite) and print them; one of
+    ``errors`` is the command's one-line message and exit code 2."""
     try:
-        written = draw()
-    except errors as err:
+        with staged_folder(out, command, overwrite) as folder:
+            written = [out / Path(p).relative_to(folder) for p in draw(folder)]
+    except (*errors, OutputError) as err:
         print(f"jelly-sim {command}: {err}", file=sys.stderr)
         return 2
     for path in written:
@@ -133,6 +143,7 @@ def _add_analyze_and_plot(subparsers) -> None:
     p.add_argument("--out", default=None, metavar="DIR",
                    help="folder of the PNG files (default: beside METRICS.nc)")
     p.add_argument("--out-dir", dest="out", help=argparse.SUPPRESS)  # its earlier name
+    p.add_argument("--overwrite", action="store_true", help="replace existing pictures")
     p.set_defaults(func=cmd_plot)
 
 
@@ -141,12 +152,12 @@ def cmd_figures(args: argparse.Namespace) -> int:
     check_outputs({"--out": args.out}, {f"results {k + 1}": r for k, r in enumerate(args.results)},
                   folders=["--out"])
 
-    def draw():
+    def draw(folder):
         return [path for results in args.results
-                for path in make_figures(results, args.out, args.panels, dpi=args.dpi,
+                for path in make_figures(results, folder, args.panels, dpi=args.dpi,
                                          log=lambda line: print(line, file=sys.stderr))]
 
-    return _report_pictures("figures", draw, FigureError)
+    return _report_pictures("figures", Path(args.out), args.overwrite, draw, (FigureError,))
 
 
 def _add_figures(subparsers) -> None:
@@ -161,7 +172,9 @@ def _add_figures(subparsers) -> None:
     p.add_argument("--panels", nargs="+", choices=PANELS, default=None,
                    help="panels to draw (default: the sweep file's figures.panels, else by "
                         "the sweep's shape)")
-    p.add_argument("--dpi", type=int, default=DPI, help=f"resolution (default {DPI})")
+    p.add_argument("--dpi", type=int, default=DPI, metavar="N",
+                   help=f"resolution (default {DPI})")
+    p.add_argument("--overwrite", action="store_true", help="replace existing pictures")
     p.set_defaults(func=cmd_figures)
 
 

@@ -144,3 +144,32 @@ def staged(outputs: Mapping[str, Path | None], keep_partial: bool = False
     for name, path in partial.items():
         if path is not None and path.exists():
             os.replace(path, outputs[name])
+
+
+@contextmanager
+def staged_folder(out: Path, command: str, overwrite: bool = False) -> Iterator[Path]:
+    """A fresh folder ``out/.partial-<command>`` to write a command's pictures into, whose
+    names are known only once drawn; when the block ends without an error its files move
+    into ``out``. An existing file there is replaced only with ``overwrite``: otherwise
+    :class:`OutputError` names it, and the new files stay in the staging folder (nothing
+    drawn is lost, nothing there is replaced). On an error the staging folder is removed."""
+    staging = Path(out) / f".partial-{command}"
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    try:
+        yield staging
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    made = sorted(p for p in staging.rglob("*") if p.is_file())
+    clash = [Path(out) / p.relative_to(staging) for p in made
+             if (Path(out) / p.relative_to(staging)).exists()]
+    if clash and not overwrite:
+        more = f" and {len(clash) - 1} more" if len(clash) > 1 else ""
+        raise OutputError(f"{clash[0]}{more} exist: pass --overwrite to replace them (the new "
+                          f"pictures are kept in {staging})")
+    for p in made:
+        target = Path(out) / p.relative_to(staging)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(p, target)
+    shutil.rmtree(staging, ignore_errors=True)
