@@ -8,6 +8,7 @@ message stamps::
     jelly-dashboard --connect                       # a viewer already running (`rerun`)
     jelly-dashboard --connect rerun+http://127.0.0.1:9876/proxy --save run.rrd
     jelly-dashboard --serve [--port 9876]           # viewers connect to this node
+    jelly-dashboard --serve-web [--port 9090]       # a browser opens the printed URL
     jelly-dashboard --spawn                         # start a local viewer
     jelly-dashboard --save run.rrd --ros-args -p cluster_radius:=1.0
 
@@ -22,6 +23,9 @@ Parameters: ``cluster_radius`` [m] (0: 0.5 m up to a 60 m tank, else 1 m), ``tra
 (phi at the top of the colour map, 1), ``flow_scale`` [s] (arrow length per speed; 0 = ten
 cells per m/s), ``max_rate`` (agent frames logged per second of stamp time and stream; 0 =
 every frame).
+
+Served recordings (``--serve``, ``--serve-web``) listen on 127.0.0.1 only; the node logs the
+relay's URI and the web viewer's URL at start-up.
 """
 
 from __future__ import annotations
@@ -39,9 +43,10 @@ from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import Image, JointState, PointCloud2
 from std_msgs.msg import String
 
-from jelly_analysis_node.viz.rerun_log import TwinLogger
+from jelly_analysis_node.viz.rerun_log import WEB_PORT, TwinLogger
 from jelly_msgs_py import conversions as cv
 from jelly_msgs_py import qos, reports, topics
+from jelly_msgs_py.parameters import StartupError
 from jelly_msgs_py.spin import spin_until_shutdown
 
 NODE_NAME = "jelly_dashboard"
@@ -74,6 +79,10 @@ class DashboardNode(Node):
         self.rerun: TwinLogger = logger_factory(
             cluster_radius=get("cluster_radius") or None, tracer_scale=get("tracer_scale"),
             flow_scale=get("flow_scale") or None)
+        if self.rerun.relay_uri:
+            self.get_logger().info(f"rerun relay: {self.rerun.relay_uri}")
+        if self.rerun.viewer_url:
+            self.get_logger().info(f"web viewer: {self.rerun.viewer_url}")
         self.counts = {"tank": 0, "sim": 0, "observed": 0, "tracer": 0, "flow": 0,
                        "metrics": 0, "comparison": 0, "forecasts": 0, "skills": 0,
                        "events": 0, "errors": 0}
@@ -186,14 +195,38 @@ class DashboardNode(Node):
             self._diag_levels[status.name] = level
 
 
+class _Parser(argparse.ArgumentParser):
+    """Bad options are one line naming the culprit (argparse adds the usage before it)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: {message}\n")
+
+
+def _port(text: str) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        port = 0
+    if not 1 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"not a TCP port (1..65535): {text!r}")
+    return port
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="jelly-dashboard", description=__doc__.split("\n\n")[0],
-                                epilog="ROS arguments follow --ros-args.")
+    p = _Parser(prog="jelly-dashboard", description=__doc__.split("\n\n")[0],
+                epilog="ROS arguments follow --ros-args.")
     p.add_argument("--save", metavar="RUN.rrd", help="write the recording to this file")
     p.add_argument("--connect", nargs="?", const="", metavar="URL",
                    help="stream to a running viewer (default rerun+http://127.0.0.1:9876/proxy)")
-    p.add_argument("--serve", action="store_true", help="serve the recording over gRPC")
-    p.add_argument("--port", type=int, default=None, help="gRPC port with --serve (9876)")
+    served = p.add_mutually_exclusive_group()
+    served.add_argument("--serve", action="store_true",
+                        help="serve the recording over gRPC on 127.0.0.1 (a rerun relay)")
+    served.add_argument("--serve-web", action="store_true",
+                        help="serve the recording to browsers: rerun's web viewer on "
+                             f"http://127.0.0.1:PORT (default {WEB_PORT}) and its relay")
+    p.add_argument("--port", type=_port, default=None,
+                   help=f"the port served: gRPC with --serve (9876), HTTP with --serve-web "
+                        f"({WEB_PORT})")
     p.add_argument("--spawn", action="store_true", help="start a local rerun viewer")
     p.add_argument("--recording-id", default=None, help="rerun recording id (default random)")
     return p
@@ -201,19 +234,26 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(args: list[str] | None = None) -> int:
     argv = list(sys.argv if args is None else args)
-    options = build_parser().parse_args(remove_ros_args(args=argv)[1:])
-    if not (options.save or options.connect is not None or options.serve or options.spawn):
-        print("jelly-dashboard: give --save, --connect, --serve or --spawn", file=sys.stderr)
-        return 2
+    parser = build_parser()
+    options = parser.parse_args(remove_ros_args(args=argv)[1:])
+    if not (options.save or options.connect is not None or options.serve or options.serve_web
+            or options.spawn):
+        parser.error("give --save, --connect, --serve, --serve-web or --spawn")
+    if options.port is not None and not (options.serve or options.serve_web):
+        parser.error("--port goes with --serve or --serve-web")
 
     def factory(**kw: Any) -> TwinLogger:
-        return TwinLogger.open(save=options.save, connect=options.connect,
-                               serve=options.serve, serve_port=options.port,
-                               spawn=options.spawn, recording_id=options.recording_id, **kw)
+        try:
+            return TwinLogger.open(save=options.save, connect=options.connect,
+                                   serve=options.serve, serve_port=options.port,
+                                   serve_web=options.serve_web, web_port=options.port,
+                                   spawn=options.spawn, recording_id=options.recording_id, **kw)
+        except OSError as err:
+            raise StartupError(f"cannot serve the recording ({err}); pick a free --port") \
+                from None
 
-    spin_until_shutdown(lambda: DashboardNode(factory), argv,
-                        on_close=lambda node: node.rerun.close())
-    return 0
+    return spin_until_shutdown(lambda: DashboardNode(factory), argv,
+                               on_close=lambda node: node.rerun.close())
 
 
 if __name__ == "__main__":

@@ -31,12 +31,21 @@ Entities:
 Grid maps: rerun's ``GridMap`` puts the *last* image row at its translation (the lower-left
 corner) and its first row at the top, as rerun's own ROS 2 ``OccupancyGrid`` importer shows
 (it flips the rows of the message). Our arrays have row 0 = south, so they are flipped once
-here.
+here. The walls and the tracer lie in one plane (z = 0) and ``draw_order`` puts the walls on
+top: the viewer draws a grid map's transparent cells into the depth buffer too, so walls
+lifted even 1 mm above the heat map hid all of it.
+
+Serving: ``TwinLogger.open(serve=...)`` or ``(serve_web=...)`` hosts a rerun relay (gRPC) and,
+with ``serve_web``, rerun's web viewer over HTTP, both on 127.0.0.1 only; the relay belongs to
+a stream of its own that logs nothing (same recording id: viewers show one recording), so
+that the recording can go to a file as well (a recording's own ``serve_relay`` replaces its
+other sinks).
 """
 
 from __future__ import annotations
 
 import math
+import urllib.parse
 import uuid
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -67,6 +76,10 @@ MAIN_METRICS = ("R", "hex", "mean_cluster_size", "tracer_ratio")
 KNOWN_METRICS = (*MAIN_METRICS, *(k for k in SERIES if k not in MAIN_METRICS),
                  "mean_nearest_distance", "tracer_time")
 AGENT_Z = 0.05  # [m] agents drawn just above the grid maps
+#: The one address the relay and the web viewer listen on: this machine only.
+BIND_ADDRESS = "127.0.0.1"
+#: The web viewer's HTTP port unless one is given (rerun's default).
+WEB_PORT = 9090
 
 
 def blueprint(tank_size: float, metric_names: Iterable[str] = MAIN_METRICS) -> rrb.Blueprint:
@@ -129,32 +142,58 @@ class TwinLogger:
         self._series_named: set[str] = set()
         self._metric_names: list[str] = list(KNOWN_METRICS)
         self._blueprint_sent_for: tuple | None = None
+        #: Where `open` serves the recording: the relay's gRPC URI, the web viewer's URL.
+        self.relay_uri: str | None = None
+        self.viewer_url: str | None = None
+        self._relay_host: rr.RecordingStream | None = None
         self.rec.log("/tank", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
 
     # -- construction with sinks ------------------------------------------------------------
     @classmethod
     def open(cls, *, save: str | Path | None = None, connect: str | None = None,
-             serve: bool = False, serve_port: int | None = None, spawn: bool = False,
+             serve: bool = False, serve_port: int | None = None, serve_web: bool = False,
+             web_port: int | None = None, spawn: bool = False,
              application_id: str = APPLICATION_ID, recording_id: str | None = None,
              **kw: Any) -> TwinLogger:
         """A logger on a new recording with the requested sinks: ``save`` (an .rrd path),
         ``connect`` (a viewer's gRPC URL, "" for the default
-        rerun+http://127.0.0.1:9876/proxy), ``serve`` (a gRPC server viewers connect to),
-        ``spawn`` (start a local viewer). Without any sink the data stays buffered."""
-        rec = rr.RecordingStream(application_id, recording_id=recording_id or uuid.uuid4())
+        rerun+http://127.0.0.1:9876/proxy), ``serve`` (a relay viewers connect to, on
+        ``serve_port``, default 9876 or a free port), ``serve_web`` (a relay on 9876 or a free
+        port and the web viewer on ``web_port``, default `WEB_PORT`), ``spawn`` (start a local
+        viewer). Without any sink the data stays buffered. `relay_uri` and `viewer_url` say
+        where the served recording is. OSError if a port is taken."""
+        recording_id = str(recording_id or uuid.uuid4())
+        rec = rr.RecordingStream(application_id, recording_id=recording_id)
         sinks: list[Any] = []
         if save:
             Path(save).parent.mkdir(parents=True, exist_ok=True)
             sinks.append(rr.FileSink(str(save)))
         if connect is not None:
             sinks.append(rr.GrpcSink(connect) if connect else rr.GrpcSink())
+        relay_host = relay_uri = viewer_url = None
+        if serve or serve_web:
+            relay_host = rr.RecordingStream(application_id, recording_id=recording_id,
+                                            send_properties=False)
+            try:
+                relay_uri = relay_host.serve_relay(bind_ip=BIND_ADDRESS,
+                                                   grpc_port=serve_port if serve else None)
+                if serve_web:
+                    port = WEB_PORT if web_port is None else int(web_port)
+                    rr.serve_web_viewer(bind_ip=BIND_ADDRESS, web_port=port,
+                                        open_browser=False)
+                    viewer_url = (f"http://{BIND_ADDRESS}:{port}/"
+                                  f"?url={urllib.parse.quote(relay_uri, safe='')}")
+            except RuntimeError as err:  # rerun's error for a port in use
+                relay_host.disconnect()
+                raise OSError(str(err)) from None
+            sinks.append(rr.GrpcSink(relay_uri))
         if sinks:
             rec.set_sinks(*sinks)
-        if serve:
-            rec.serve_grpc(grpc_port=serve_port)
         if spawn:
             rec.spawn(connect=True)
-        return cls(rec, **kw)
+        logger = cls(rec, **kw)
+        logger._relay_host, logger.relay_uri, logger.viewer_url = relay_host, relay_uri, viewer_url
+        return logger
 
     # -- geometry ---------------------------------------------------------------------------
     def log_tank(self, solid: np.ndarray, dx: float, origin: tuple[float, float] = (0.0, 0.0),
@@ -175,7 +214,7 @@ class TwinLogger:
             data=np.flipud(rgba).tobytes(),
             format=rr.components.ImageFormat(width=nx, height=ny, color_model="RGBA",
                                              channel_datatype="U8"),
-            cell_size=self.dx, translation=[ox, oy, 0.001], draw_order=2.0), static=True)
+            cell_size=self.dx, translation=[ox, oy, 0.0], draw_order=2.0), static=True)
         w, h = nx * self.dx, ny * self.dx
         self.rec.log("/tank/outline", rr.LineStrips3D(
             [[[ox, oy, 0], [ox + w, oy, 0], [ox + w, oy + h, 0], [ox, oy + h, 0], [ox, oy, 0]]],
@@ -327,9 +366,11 @@ class TwinLogger:
         self.rec.flush()
 
     def close(self) -> None:
-        """Flush and close every sink (an .rrd file gets its footer)."""
+        """Flush and close every sink (an .rrd file gets its footer) and a served relay."""
         self.rec.flush()
         self.rec.disconnect()
+        if self._relay_host is not None:
+            self._relay_host.disconnect()
 
 
 def read_recording(path: str | Path) -> dict[str, list[tuple[int | None, dict[str, Any]]]]:
