@@ -3,7 +3,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench lint clean
+.PHONY: demo test browser bench lint clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv $(VENV)
@@ -14,8 +14,13 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/jelly-twin-demo --out demo_output
 
-test: $(STAMP)
+test: $(STAMP) browser
 	$(PY) -m pytest -n 2 --dist loadfile -q
+
+# Chromium for the web viewer's browser test; without it (and no way to install it) that test
+# skips and says why.
+browser:
+	-.ci/install-chromium >/dev/null
 
 bench: $(STAMP)
 	$(PY) benchmarks/run_benchmarks.py --out benchmarks/results.json

@@ -55,6 +55,11 @@ def test_batch_recording_holds_the_scene_and_the_metrics(tmp_path, small_config)
     tracer = rows(rec, "/tank/tracer", "GridMap:data")
     level = np.flipud(np.array(tracer[-1][1], dtype=np.uint8).reshape(41, 41))
     np.testing.assert_array_equal(level, np.rint(np.clip(frames[-1].tracer, 0, 1) * 255))
+    # walls over the heat map by draw order in one plane: a viewer draws the walls' transparent
+    # cells into its depth buffer, so walls lifted above the heat map would hide it
+    (heat_map,) = [c for t, c in rec["/tank/tracer"] if "GridMap:translation" in c][:1]
+    assert walls["GridMap:translation"][0][2] == heat_map["GridMap:translation"][0][2]
+    assert walls["GridMap:draw_order"][0] > heat_map["GridMap:draw_order"][0]
 
 
 def test_dashboard_node_records_the_live_twin(tmp_path, ros_domain):
