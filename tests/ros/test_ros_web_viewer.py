@@ -88,7 +88,7 @@ def tank_picture(png: bytes) -> dict:
     rows, cols = ndimage.find_objects(heat_map.astype(np.int8))[0]
     box = heat_map[rows, cols]
     _, agent_dist = nearest(rgb[rows, cols].reshape(-1, 3), AGENT_COLOURS)
-    pad = 2  # [px] inside the walls' ring, a cell wide
+    pad = 2  # [px]: within the ring of wall cells around the heat map (~5 px wide here)
     band = np.zeros(rgb.shape[:2], bool)
     band[max(rows.start - pad, 0):rows.stop + pad, max(cols.start - pad, 0):cols.stop + pad] = True
     band[rows, cols] = False
