@@ -108,17 +108,6 @@ def test_summary_marks_gamma_crit_and_selection_falls_back_to_the_nearest(quick_
         j / cfg["signaling"]["s_phi2"])
 
 
-def test_lognormal_fit_recovers_its_parameters():
-    sizes = np.arange(1, 200)
-    rho = analysis.lognormal_curve(sizes, 0.3, 0.45)
-    mu, sigma, amplitude = analysis.lognormal_fit(sizes, rho)
-    assert (mu, sigma) == pytest.approx((0.3, 0.45), rel=1e-6)
-    np.testing.assert_allclose(analysis.lognormal_curve(sizes, mu, sigma, amplitude), rho,
-                               rtol=1e-6)
-    mu, sigma, _ = analysis.lognormal_fit(np.array([1, 2]), np.array([0.9, 0.1]))  # moments
-    assert mu == pytest.approx(0.1 * np.log(2)) and sigma > 0
-
-
 def test_abs_vorticity_of_solid_body_rotation_is_twice_the_rate():
     n, dx, omega = 21, 0.5, 0.01
     centre = (np.arange(n) + 0.5) * dx
@@ -205,21 +194,6 @@ def test_a_saved_figure_has_the_resolution_it_was_given(tmp_path):
     fig.subplots().plot([0, 1], [0, 1])
     path = canvas.save_figure(fig, tmp_path / "sub" / "line.png", dpi=40)
     assert imread(path).shape[:2] == (60, 80)
-
-
-def test_the_lognormal_fit_recovers_mu_and_sigma_of_sampled_cluster_sizes():
-    """rho_c(K) from 200000 cluster sizes drawn from a discrete log-normal (mu = 1.2,
-    sigma = 0.6) on K = 1..20, where every size is drawn often (at least ~80 times): the fit
-    recovers both to about one per cent. (Sizes drawn once or twice, far out in a tail,
-    weigh as much as the peak in the log-space fit and pull it.)"""
-    sizes = np.arange(1, 21)
-    p = analysis.lognormal_curve(sizes, 1.2, 0.6)
-    drawn = np.random.default_rng(11).choice(sizes, size=200_000, p=p)
-    rho = np.bincount(drawn, minlength=sizes.size + 1)[1:] / drawn.size
-    mu, sigma, amplitude = analysis.lognormal_fit(sizes, rho)
-    assert mu == pytest.approx(1.2, abs=0.02) and sigma == pytest.approx(0.6, rel=0.04)
-    np.testing.assert_allclose(analysis.lognormal_curve(sizes, mu, sigma, amplitude), rho,
-                               rtol=0.05, atol=0.002)
 
 
 def jet_fed_from_one_side(direction: float = 1.0):

@@ -1,7 +1,7 @@
 """Numbers the figure panels show, as plain functions on arrays (no drawing): the analytic
-tracer rise J and Gamma_crit, the run-to-run spread, the log-normal fit of a cluster-size
-distribution, the recruitment region, |C| and the capped arrows of a flow, the turning
-shock, and the edges of the time-binned CSD.
+tracer rise J and Gamma_crit, the run-to-run spread, the recruitment region, |C| and the
+capped arrows of a flow, the turning shock, and the edges of the time-binned CSD (the CSD's
+log-normal fit is ``jelly_analysis_node.statistics.size_distribution``).
 """
 
 from __future__ import annotations
@@ -10,9 +10,6 @@ import math
 from typing import Any
 
 import numpy as np
-
-#: The paper's log-normal CSD of Fig. 3c: ln K with mean 0.3 and standard deviation 0.45.
-PAPER_LOGNORMAL = (0.3, 0.45)
 
 
 def fluid_area(sub) -> float:
@@ -43,45 +40,6 @@ def runs_std(values: np.ndarray) -> float:
     v = np.asarray(values, dtype=float)
     v = v[np.isfinite(v)]
     return float(np.std(v, ddof=1)) if v.size > 1 else np.nan
-
-
-def lognormal_fit(sizes: np.ndarray, rho: np.ndarray) -> tuple[float, float, float]:
-    """Log-normal fit to rho_c(K) on log axes: (mu, sigma, amplitude).
-
-    rho(K) = amplitude exp(-(ln K - mu)^2 / (2 sigma^2)) / K is a parabola in
-    (ln K, ln(rho K)); it is fitted by least squares over the sizes with rho > 0. With fewer
-    than three sizes, an upward parabola or a peak far outside the data, the moments of ln K
-    under rho are used instead."""
-    sizes = np.asarray(sizes, dtype=float)
-    rho = np.where(np.isfinite(rho), rho, 0.0)
-    keep = rho > 0
-    if not keep.any():
-        return np.nan, np.nan, np.nan
-    ln = np.log(sizes[keep])
-    if keep.sum() >= 3:
-        c2, c1, c0 = np.polyfit(ln, np.log(rho[keep] * sizes[keep]), 2)
-        if c2 < 0:
-            sigma = math.sqrt(-1 / (2 * c2))
-            mu = -c1 / (2 * c2)
-            # a bimodal CSD (a few big clusters among solitary agents) can give a parabola
-            # whose peak lies far outside the data: then the moments are the better summary
-            if -1.0 <= mu <= ln.max() + 1.0 and sigma <= ln.max() + 1.0:
-                return mu, sigma, math.exp(c0 - c1 ** 2 / (4 * c2))
-    w = rho[keep] / rho[keep].sum()
-    mu = float((w * ln).sum())
-    sigma = float(np.sqrt((w * (ln - mu) ** 2).sum()))
-    if sigma <= 0:
-        return mu, np.nan, np.nan
-    shape = np.exp(-(np.log(sizes) - mu) ** 2 / (2 * sigma ** 2)) / sizes
-    return mu, sigma, float(rho.sum() / shape.sum())
-
-
-def lognormal_curve(sizes: np.ndarray, mu: float, sigma: float, amplitude: float = 1.0
-                    ) -> np.ndarray:
-    """amplitude exp(-(ln K - mu)^2 / (2 sigma^2)) / K (amplitude 1: normalised over sizes)."""
-    k = np.asarray(sizes, dtype=float)
-    p = np.exp(-(np.log(k) - mu) ** 2 / (2 * sigma ** 2)) / k
-    return p * amplitude if amplitude != 1.0 else p / p.sum()
 
 
 def recruitment_region(tracer: np.ndarray, solid: np.ndarray, cfg: dict[str, Any]) -> np.ndarray:

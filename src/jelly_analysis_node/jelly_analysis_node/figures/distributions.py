@@ -1,28 +1,28 @@
 """The cluster-size distribution panels of Fig. 3: rho_c(K, t) over time and the windowed
-CSDs on log axes with their log-normal fit.
+CSDs on log axes with their maximum-likelihood log-normal fit.
 """
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
 
-from jelly_analysis_node.figures.analysis import (
-    PAPER_LOGNORMAL,
-    csd_time_edges,
-    lognormal_curve,
-    lognormal_fit,
-)
+from jelly_analysis_node.figures.analysis import csd_time_edges
 from jelly_analysis_node.figures.canvas import new_figure, suptitle
 from jelly_analysis_node.figures.results import (
     Drawing,
     FigureError,
     figure3_point,
+    point_config,
     sweep_title,
     window_text,
     windows,
+)
+from jelly_analysis_node.statistics.size_distribution import (
+    PAPER_LOGNORMAL,
+    fit_lognormal,
+    lognormal_pmf,
 )
 
 
@@ -86,10 +86,12 @@ def fig_csd_time(drawing: Drawing) -> list[Path]:
 
 
 def fig_csd(drawing: Drawing) -> list[Path]:
-    """Fig. 3c: the CSD in each window on log axes with a log-normal fit."""
+    """Fig. 3c: the CSD in each window on log axes with the maximum-likelihood discrete
+    log-normal (per cluster, K = 1..N) of the clustering window and the paper's."""
     ds, h = drawing.ds, drawing.hints
     sub, label = figure3_point(ds, h, "csd", drawing.notes)
     sizes = sub["cluster_size"].values
+    k_max = max(int(point_config(sub)["agents"]["n"]), sizes.size)  # the largest cluster: N
     fig = new_figure(7.5, 4.8)
     ax = fig.subplots()
     window = np.atleast_1d(ds.attrs.get("csd_window", [np.nan, np.nan]))
@@ -113,14 +115,14 @@ def fig_csd(drawing: Drawing) -> list[Path]:
                        ls="-." if var == "csd" else "--",
                        label=f"N-bar = {float(sub[mean_name].values):.3g} ({text})")
         if var == "csd":
-            mu, sigma, amp = lognormal_fit(sizes, rho)
+            fit = fit_lognormal(np.where(keep, rho, 0.0), k_max)
             kk = sizes[: max(2, int(keep.nonzero()[0].max()) + 1)]
-            if math.isfinite(sigma) and sigma > 0:
-                ax.plot(kk, lognormal_curve(kk, mu, sigma, amp), color="limegreen", lw=3,
-                        alpha=0.7, label=f"log-normal fit: ln K mean {mu:.2f}, sd {sigma:.2f}")
-            paper = lognormal_curve(kk, *PAPER_LOGNORMAL)
-            ax.plot(kk, paper * rho[0] / paper[0], color="darkgreen", lw=1, ls=":",
-                    label="paper Fig. 3c: mean 0.3, sd 0.45 (scaled to K = 1)")
+            at = kk.astype(int) - 1
+            ax.plot(kk, lognormal_pmf(fit.mu, fit.sigma, k_max)[at], color="limegreen",
+                    lw=3, alpha=0.7, label=f"maximum-likelihood log-normal: ln K mean "
+                                           f"{fit.mu:.2f}, sd {fit.sigma:.2f}")
+            ax.plot(kk, lognormal_pmf(*PAPER_LOGNORMAL, k_max)[at], color="darkgreen",
+                    lw=1, ls=":", label="paper: ln K mean 0.3, sd 0.45")
     ax.set_xscale("log")
     ax.set_yscale("log")
     lowest = [np.nanmin(np.where(sub[v].values > 0, sub[v].values, np.nan))

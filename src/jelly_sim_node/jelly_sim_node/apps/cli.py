@@ -9,7 +9,13 @@ import time
 from pathlib import Path
 
 from jelly_sim_node import params
-from jelly_sim_node.apps import analysis_commands, fit_command, flow_command, sweep
+from jelly_sim_node.apps import (
+    analysis_commands,
+    csd_fit_command,
+    fit_command,
+    flow_command,
+    sweep,
+)
 from jelly_sim_node.apps.run import run_to_file
 from jelly_sim_node.io.output_files import (
     OVERWRITE_HELP,
@@ -136,6 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.register_cli(sub)
     analysis_commands.register_cli(sub)
     fit_command.register_cli(sub)
+    csd_fit_command.register_cli(sub)
     return parser
 
 
