@@ -195,6 +195,27 @@ def test_csd_fit_on_a_sweep_fits_every_window_from_the_task_files(tiny_sweep, tm
     assert "[" not in lines[2]  # no intervals without resamples
 
 
+def test_csd_fit_on_a_results_file_alone_has_intervals_in_the_csd_window_only(tiny_sweep,
+                                                                              tmp_path,
+                                                                              capsys):
+    """Without the task files (results.nc copied away) the CSD window's runs come from
+    csd_run and give the same fit; the named window is pooled, with no interval."""
+    alone = tmp_path / "results.nc"
+    alone.write_bytes((tiny_sweep / "results.nc").read_bytes())
+    out = tmp_path / "fit.json"
+    assert main(["csd-fit", str(tmp_path), "--json", str(out), "--bootstrap", "20"]) == 0
+    rows = {(r["window"], r["weighting"]): r for r in json.loads(out.read_text())["rows"]}
+    capsys.readouterr()
+    assert main(["csd-fit", str(tiny_sweep), "--json", str(tmp_path / "tasks.json"),
+                 "--bootstrap", "20"]) == 0
+    from_tasks = {(r["window"], r["weighting"]): r
+                  for r in json.loads((tmp_path / "tasks.json").read_text())["rows"]}
+    for key, row in rows.items():
+        assert row["mu"] == pytest.approx(from_tasks[key]["mu"], abs=1e-4)
+        assert (row["mu_interval"][0] is None) == (key[0] == "onset")
+        assert row["runs"] == (1 if key[0] == "onset" else 3)
+
+
 def test_the_csd_panel_draws_the_maximum_likelihood_fit(tiny_sweep, tmp_path):
     from jelly_analysis_node.figures.panels import make_figures
 
@@ -207,7 +228,8 @@ def test_the_csd_panel_draws_the_maximum_likelihood_fit(tiny_sweep, tmp_path):
     (["{sweep}", "--window", "middle"], "--window middle: not a window"),
     (["{sweep}", "--select", "gamma=1"], "'gamma' is not an axis"),
     (["{sweep}", "--select", "eps_phi0"], "expected AXIS=VALUE"),
-    (["{sweep}", "--select", "eps_phi0=0.3"], "eps_phi0"),
+    (["{sweep}", "--select", "eps_phi0=0.3"], "--select eps_phi0=0.3: not a value"),
+    (["{sweep}", "--select", "eps_phi0=high"], "--select eps_phi0=high: not a number"),
     (["{sweep}", "--bootstrap", "-1"], "--bootstrap -1"),
     (["{sweep}", "--level", "2"], "--level 2"),
     (["{text}"], "not a readable NetCDF file"),

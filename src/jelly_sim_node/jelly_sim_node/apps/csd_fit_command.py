@@ -5,10 +5,11 @@ mean size, our K95 and the paper's "average cluster size in the 95 % percentile"
 size of the clusters above the 95th percentile). Library:
 ``jelly_analysis_node.statistics.size_distribution``.
 
-The per-run distributions of every window come from the tasks' metrics files beside
-results.nc (``runs/<point>/run_XX.metrics.nc``, raw cluster-size counts); without them only
-the CSD window has per-run distributions (``csd_run``) and the named windows are fitted
-without an interval.
+The per-run distributions of every window come from the tasks' metrics files listed in the
+sweep folder's sweep.json (``runs/<point>/run_XX.metrics.nc``, raw cluster-size counts), so
+a sweep still running is fitted on the runs done; without them only the CSD window of
+results.nc has per-run distributions (``csd_run``) and the named windows are fitted without
+an interval.
 """
 
 from __future__ import annotations
@@ -64,38 +65,64 @@ def _same(a: Any, b: Any) -> bool:
     return str(a) == str(b)
 
 
-def _task_files(folder: Path, coords: dict[str, Any]) -> list[Path]:
-    """The finished task metrics files of the point at ``coords`` (sweep.json's task table)."""
+def _sweep_info(folder: Path) -> dict[str, Any] | None:
+    """sweep.json of a sweep folder (its grid, analysis windows and task table), or None."""
     table = folder / "sweep.json"
-    if not table.exists():
-        return []
     try:
-        tasks = json.loads(table.read_text()).get("tasks", [])
-    except (OSError, ValueError):
-        return []
-    files = []
-    for task in tasks:
-        params = task.get("params", {})
-        if set(params) == set(coords) and all(_same(params[a], coords[a]) for a in coords):
-            path = folder / task["metrics_file"]
-            if path.exists():
-                files.append(path)
-    return files
+        return json.loads(table.read_text()) if table.exists() else None
+    except (OSError, ValueError) as err:
+        raise CsdFitError(f"{table}: not a readable sweep table ({_first_line(err)})") from err
 
 
-def _from_task_files(files: list[Path], point: PointCsd) -> None:
+def _points_from_tasks(folder: Path, info: dict[str, Any],
+                       selection: dict[str, str]) -> list[PointCsd] | None:
+    """The points of a sweep from its finished tasks' metrics files (None if there are
+    none): works while the sweep still runs, results.nc not needed."""
     from jelly_sim_node.apps.sweep.tasks import read_task_file
 
-    series = []
-    for path in files:
+    tasks = [t for t in info.get("tasks", []) if (folder / t["metrics_file"]).exists()]
+    if not tasks:
+        return None
+    grid = {axis["name"]: axis["values"] for axis in info.get("grid", [])}
+    wanted = {}
+    for axis, text in selection.items():
+        if axis not in grid:
+            raise CsdFitError(f"'{axis}' is not an axis of the sweep "
+                              f"({', '.join(grid) or 'none'})")
+        numeric = all(isinstance(v, (int, float)) for v in grid[axis])
         try:
-            run, _, _ = read_task_file(path)
-        except (OSError, KeyError, ValueError) as err:
-            raise CsdFitError(f"{path}: not a readable task metrics file "
-                              f"({_first_line(err)})") from err
-        series.append((run.size_counts, run.times))
-    for name, window in point.windows.items():
-        point.runs[name] = sd.run_window_distributions(series, window)
+            wanted[axis] = float(text) if numeric else text
+        except ValueError as err:
+            raise CsdFitError(f"--select {axis}={text}: not a number") from err
+        if not any(_same(v, wanted[axis]) for v in grid[axis]):
+            raise CsdFitError(f"--select {axis}={text}: not a value of the sweep "
+                              f"({', '.join(str(v) for v in grid[axis])})")
+    analysis = info.get("analysis", {})
+    named = {CLUSTERING: tuple(analysis["csd_window"]),
+             **{k: tuple(v) for k, v in (analysis.get("windows") or {}).items()}}
+    by_point: dict[int, list[dict[str, Any]]] = {}
+    for task in tasks:
+        if all(_same(task["params"][a], v) for a, v in wanted.items()):
+            by_point.setdefault(task["point"], []).append(task)
+    points = []
+    for index in sorted(by_point):
+        series, k_max = [], 0
+        for task in by_point[index]:
+            path = folder / task["metrics_file"]
+            try:
+                run, _, attrs = read_task_file(path)
+                k_max = max(k_max, int(json.loads(attrs["task_config"])["agents"]["n"]))
+            except (OSError, KeyError, ValueError) as err:
+                raise CsdFitError(f"{path}: not a readable task metrics file "
+                                  f"({_first_line(err)})") from err
+            series.append((run.size_counts, run.times))
+        point = PointCsd(dict(by_point[index][0]["params"]), k_max, named)
+        for name, window in named.items():
+            point.runs[name] = sd.run_window_distributions(series, window)
+        points.append(point)
+    if not points:
+        raise CsdFitError(f"{folder}: no finished run at the selected points")
+    return points
 
 
 def _from_results_point(sub, point: PointCsd) -> None:
@@ -110,18 +137,24 @@ def _from_results_point(sub, point: PointCsd) -> None:
 
 
 def load_points(path: str | Path, selection: dict[str, str] | None = None) -> list[PointCsd]:
-    """Every point of a sweep's results.nc (or folder), or the one ensemble of a metrics file
-    written by ``jelly-sim analyze``, with its per-run CSDs per window."""
+    """Every point of a sweep (its folder or results.nc: from the tasks' metrics files when
+    there are any, else from results.nc), or the one ensemble of a metrics file written by
+    ``jelly-sim analyze``, with its per-run CSDs per window."""
     import xarray as xr
 
-    path = Path(path)
+    path, selection = Path(path), selection or {}
     if not path.exists():
         raise CsdFitError(f"{path}: no such results or metrics file")
+    folder = path if path.is_dir() else path.parent
+    info = _sweep_info(folder)
+    if path.is_dir() and info is not None:
+        points = _points_from_tasks(folder, info, selection)
+        if points is not None:
+            return points
     results = path / "results.nc" if path.is_dir() else path
     try:
         with xr.open_dataset(results, decode_times=False) as ds:
-            is_sweep = "axes" in ds.attrs and "done" in ds
-            if not is_sweep:
+            if "axes" not in ds.attrs or "done" not in ds:
                 if "csd_run" not in ds or "csd_window" not in ds.attrs:
                     raise CsdFitError(f"{results}: neither sweep results nor a metrics file "
                                       f"(no 'axes' attribute, no csd_run)")
@@ -131,23 +164,23 @@ def load_points(path: str | Path, selection: dict[str, str] | None = None) -> li
             raise
         raise CsdFitError(f"{results}: not a readable NetCDF file ({_first_line(err)})"
                           ) from err
+    if info is not None and not path.is_dir():
+        points = _points_from_tasks(folder, info, selection)
+        if points is not None:
+            return points
     try:
         ds = open_results(results)
-        ds = select(ds, _parse_selection(ds, selection or {}), strict=True)
+        ds = select(ds, _parse_selection(ds, selection), strict=True)
     except FigureError as err:
         raise CsdFitError(str(err).removeprefix("figures: ")) from err
     named = windows(ds)
     points = []
-    for coords, sub in point_iter(ds, axes_of(ds)):
+    for _, sub in point_iter(ds, axes_of(ds)):
         if not np.asarray(sub["done"].values).any():
             continue
         full = {a: sub[a].item() for a in axes_of(ds)}
         point = PointCsd(full, int(point_config(sub)["agents"]["n"]), named)
-        files = _task_files(results.parent, full)
-        if files:
-            _from_task_files(files, point)
-        else:
-            _from_results_point(sub, point)
+        _from_results_point(sub, point)
         points.append(point)
     if not points:
         raise CsdFitError(f"{results}: no finished run to fit")
