@@ -234,6 +234,7 @@ def test_the_csd_panel_draws_the_maximum_likelihood_fit(tiny_sweep, tmp_path):
     (["{sweep}", "--level", "2"], "--level 2"),
     (["{text}"], "not a readable NetCDF file"),
     (["{run}"], "neither sweep results nor a metrics file"),
+    (["{sweep}", "--json", "{text}"], "exists; pass --overwrite"),
 ])
 def test_csd_fit_bad_input_is_one_line_naming_the_culprit(args, words, tiny_sweep, tmp_path,
                                                           capsys):
