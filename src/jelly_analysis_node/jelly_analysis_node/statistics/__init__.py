@@ -31,6 +31,8 @@ Measures (positions in metres, tank origin south-west):
   least 95 % of the clusters of size <= K (the inverted-CDF percentile of rho_c).
   R_c by default follows the tank (:func:`default_cluster_radius`); :func:`cluster_labels`
   gives one frame's agents their cluster labels, the one rule every picture colours by.
+  A CSD's maximum-likelihood log-normal (per cluster or per agent), its 95 % readings and
+  the bootstrap over runs: :mod:`.size_distribution`.
 - ``density``: agents per cell divided by the cell area [1/m^2], on the tank grid.
 
 Bad input: agents with a non-finite coordinate (lost tracks) are excluded and counted in
