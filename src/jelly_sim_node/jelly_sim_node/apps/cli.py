@@ -12,6 +12,7 @@ from pathlib import Path
 from jelly_sim_node import params
 from jelly_sim_node.apps import (
     analysis_commands,
+    csd_fit_command,
     fit_command,
     flow_command,
     sweep,
@@ -180,6 +181,7 @@ def build_parser() -> argparse.ArgumentParser:
     analysis_commands.register_cli(sub)
     fit_command.register_cli(sub)
     transition_command.register_cli(sub)
+    csd_fit_command.register_cli(sub)
     return parser
 
 
