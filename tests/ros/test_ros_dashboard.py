@@ -122,3 +122,24 @@ def test_dashboard_node_records_the_live_twin(tmp_path, ros_domain):
     p = np.array(recorded[common[-1]])
     np.testing.assert_array_equal(p[:, 0], a["x"])
     np.testing.assert_array_equal(p[:, 1], a["y"])
+
+
+def test_many_agents_keep_every_point_and_every_kth_heading(tmp_path):
+    from jelly_analysis_node.viz.rerun_log import TwinLogger
+
+    path = tmp_path / "many.rrd"
+    logger = TwinLogger.open(save=path, max_headings=500, cluster_radius=0.5)
+    rng = np.random.default_rng(2)
+    n = 20_000
+    xy, theta = rng.uniform(1, 89, (n, 2)), rng.uniform(-np.pi, np.pi, n)
+    theta[::7] = np.nan  # unknown headings get no arrow
+    logger.log_agents("sim", 1.0, xy, theta, np.arange(n), labels=np.zeros(n, np.int64))
+    logger.close()
+    rec = read_recording(path)
+    (points,) = [v for _, v in rows(rec, "/tank/sim/agents", "Points3D:positions")]
+    assert len(points) == n
+    (origins,) = [v for _, v in rows(rec, "/tank/sim/headings", "Arrows3D:origins")]
+    known = np.flatnonzero(np.isfinite(theta))
+    step = -(-known.size // 500)
+    np.testing.assert_array_equal(np.array(origins)[:, :2], xy[known[::step]].astype(np.float32))
+    assert 250 < len(origins) <= 500

@@ -22,7 +22,8 @@ forecasts) and /diagnostics (status changes), both to the event log.
 Parameters: ``cluster_radius`` [m] (0: 0.5 m up to a 60 m tank, else 1 m), ``tracer_scale``
 (phi at the top of the colour map, 1), ``flow_scale`` [s] (arrow length per speed; 0 = ten
 cells per m/s), ``max_rate`` (agent frames logged per second of stamp time and stream; 0 =
-every frame).
+every frame), ``max_headings`` (heading arrows per frame and stream at most, 2000: beyond,
+every k-th agent has one; every agent's point is drawn).
 
 Served recordings (``--serve``, ``--serve-web``) listen on 127.0.0.1 only; the node logs the
 relay's URI and the web viewer's URL at start-up.
@@ -37,13 +38,18 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import OccupancyGrid
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+)
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import Image, JointState, PointCloud2
 from std_msgs.msg import String
 
-from jelly_analysis_node.viz.rerun_log import WEB_PORT, TwinLogger
+from jelly_analysis_node.viz.rerun_log import MAX_HEADINGS, WEB_PORT, TwinLogger
 from jelly_msgs_py import conversions as cv
 from jelly_msgs_py import qos, reports, topics
 from jelly_msgs_py.parameters import StartupError
@@ -74,11 +80,17 @@ class DashboardNode(Node):
         self.declare_parameter("max_rate", 0.0, _descriptor(
             "agent frames logged per second of stamp time, per stream; 0 = every frame",
             0.0, 1e6))
+        self.declare_parameter("max_headings", MAX_HEADINGS, ParameterDescriptor(
+            description="heading arrows drawn per frame and stream at most (every k-th agent "
+                        "beyond; the points are all drawn); 0 = none",
+            type=ParameterType.PARAMETER_INTEGER, read_only=True,
+            integer_range=[IntegerRange(from_value=0, to_value=10_000_000, step=1)]))
         get = lambda n: float(self.get_parameter(n).value)
         self.max_rate = get("max_rate")
         self.rerun: TwinLogger = logger_factory(
             cluster_radius=get("cluster_radius") or None, tracer_scale=get("tracer_scale"),
-            flow_scale=get("flow_scale") or None)
+            flow_scale=get("flow_scale") or None,
+            max_headings=int(self.get_parameter("max_headings").value))
         if self.rerun.relay_uri:
             self.get_logger().info(f"rerun relay: {self.rerun.relay_uri}")
         if self.rerun.viewer_url:

@@ -114,6 +114,10 @@ def blueprint(tank_size: float, metric_names: Iterable[str] = MAIN_METRICS) -> r
         collapse_panels=False)
 
 
+#: Heading arrows drawn per stream and frame at most; beyond, every k-th agent has one (an
+#: arrow costs the viewer several points, and 10^5 of them would slow the dashboard).
+MAX_HEADINGS = 2000
+
 class TwinLogger:
     """Logs the twin's state into a rerun ``RecordingStream`` (see module doc for entities).
 
@@ -127,9 +131,13 @@ class TwinLogger:
     """
 
     def __init__(self, recording: rr.RecordingStream, *, tracer_scale: float = 1.0,
-                 flow_scale: float | None = None, cluster_radius: float | None = None) -> None:
+                 flow_scale: float | None = None, cluster_radius: float | None = None,
+                 max_headings: int = MAX_HEADINGS) -> None:
         if not tracer_scale > 0:
             raise ValueError(f"tracer_scale must be positive, got {tracer_scale}")
+        if max_headings < 0:
+            raise ValueError(f"max_headings must be >= 0, got {max_headings}")
+        self.max_headings = int(max_headings)
         self.rec = recording
         self.tracer_scale = float(tracer_scale)
         self.flow_scale = flow_scale
@@ -298,8 +306,12 @@ class TwinLogger:
         self.rec.log(f"/tank/{stream}/agents", rr.Points3D(
             xyz, radii=radius, colors=colours, class_ids=np.maximum(labels[ok], 0)))
         th = None if theta is None else np.asarray(theta, dtype=np.float64)
-        if th is not None and np.isfinite(th).any():
+        if th is not None and np.isfinite(th).any() and self.max_headings:
             head = ok & np.isfinite(th)
+            known = np.flatnonzero(head)
+            if known.size > self.max_headings:  # every k-th agent: the points stay whole
+                head = np.zeros_like(head)
+                head[known[::math.ceil(known.size / self.max_headings)]] = True
             length = 3.0 * radius
             vec = np.column_stack([np.cos(th[head]) * length, np.sin(th[head]) * length,
                                    np.zeros(int(head.sum()))])
