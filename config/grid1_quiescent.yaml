@@ -1,4 +1,4 @@
-# Experiment 1 (paper Figs. 5-7): quiescent grid 1, no sink.
+# Experiment 1 (paper Figs. 6-8): quiescent grid 1, no sink.
 # 30 m tank, 41 x 41 cells, N = 256 agents starting in a 28 m square, 900 s.
 # Scanned: signaling.eps_phi0 in {0.01, 0.04, 0.16, 0.64} (S_phi2 = 0.17, D_phi = 0.01);
 # then eps_phi0 = 0.32 with signaling.s_phi2 in 0.01..0.5 and tracer.d_phi in {0.001, ...}.

@@ -1,4 +1,4 @@
-# Experiment 2 (paper Fig. 8): tracer sink on grid 2, quiescent.
+# Experiment 2 (paper Fig. 9): tracer sink on grid 2, quiescent.
 # 90 m tank, 41 x 41 cells, N = 1024 agents starting in a 72 m square, 7200 s, M = 4 runs.
 # Scanned: tracer.gamma in {0.0016, 0.0019, 0.0022, 0.0027, 0.003} 1/s; Gamma_crit = J / S_phi2.
 agents:

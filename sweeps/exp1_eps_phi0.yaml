@@ -1,4 +1,4 @@
-# Experiment 1a (paper Sec. "Coupling Strength", Fig. 5; MODEL.md experiment 1):
+# Experiment 1a (paper Sec. "Coupling Strength", Fig. 6; MODEL.md experiment 1):
 # quiescent grid 1 (30 m tank, N = 256 from a 28 m square, U = 0, Gamma = 0), 900 s, M = 16,
 # S_phi2 = 0.17, D_phi = 0.01 m^2/s; eps_phi0 in quarter decades from 0.01 to 0.16 rad/s and
 # 0.64 (the paper ran 0.01, 0.04, 0.16, 0.64), with the deposit cut at R_s (the paper's,
@@ -9,7 +9,7 @@
 #   jelly-sim figures results/exp1_eps_phi0 --out figures
 #   jelly-sim sweep sweeps/exp1_eps_phi0.yaml --quick --out results/exp1_eps_phi0_quick
 name: exp1_eps_phi0
-paper: "Fig. 5"
+paper: "Fig. 6"
 description: >
   Clustering against the tracer turning strength eps_phi0 on grid 1 (S_phi2 = 0.17,
   D_phi = 0.01 m^2/s).
@@ -29,7 +29,7 @@ analysis:
   windows: {onset: [0, 10], end: [800, 900]}
   voronoi: true
   stride: 1                    # every frame (0.5 s), as the paper
-snapshots: []                  # Fig. 5a-d: the run's most clustered state (tau*_R) + 900 s
+snapshots: []                  # Fig. 6a-d: the run's most clustered state (tau*_R) + 900 s
 snapshot_at_tau: true
 run_files: keep                # ~0.9 MB per simulated minute per run; 256 runs ~ 3.4 GB
 figures:

@@ -1,4 +1,4 @@
-# Experiment 2 (paper Sec. "Effect of a Tracer Sink", Fig. 8; MODEL.md experiment 2):
+# Experiment 2 (paper Sec. "Effect of a Tracer Sink", Fig. 9; MODEL.md experiment 2):
 # quiescent grid 2 (90 m tank, N = 1024 from a 72 m square), 7200 s, M = 4,
 # eps_phi0 = 0.32 rad/s, D_phi = 0.001 m^2/s, S_phi2 = 0.03, R_c = 1 m;
 # Gamma scanned from 0.0014 to 0.0032 1/s in steps of 0.0002 around Gamma_crit = J / S_phi2
@@ -15,7 +15,7 @@
 #
 #   jelly-sim sweep sweeps/exp2_gamma.yaml --out results/exp2_gamma
 name: exp2_gamma
-paper: "Fig. 8"
+paper: "Fig. 9"
 description: >
   Clustering transition against the tracer sink Gamma on grid 2 (eps_phi0 = 0.32 rad/s,
   D_phi = 0.001 m^2/s, S_phi2 = 0.03).
@@ -35,7 +35,7 @@ analysis:
   windows: {onset: [0, 10]}
   voronoi: false
   stride: 4
-snapshots: [1800, 3600]        # Fig. 8a-d: 7200 s (the final frame)
+snapshots: [1800, 3600]        # Fig. 9a-d: 7200 s (the final frame)
 snapshot_at_tau: true
 run_files: drop
 figures:

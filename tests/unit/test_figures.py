@@ -122,7 +122,7 @@ def test_abs_vorticity_of_solid_body_rotation_is_twice_the_rate():
 
 
 def test_quick_time_resolved_csd_averages_to_every_windowed_csd(quick_results):
-    """Fig. 3b against Fig. 3c: over the bins that tile a window (the quick runs' bins are
+    """Fig. 4b against Fig. 4c: over the bins that tile a window (the quick runs' bins are
     single 0.5 s frames) the sample-weighted mean of csd_over_time is that window's csd."""
     results_nc, _ = quick_results["exp1_sphi2_dphi"]
     ds = results.open_results(results_nc)
@@ -157,7 +157,7 @@ def test_cluster_colours_follow_the_cluster_labels():
 
 def test_figures_and_dashboard_give_a_cluster_the_same_colour(quick_results, tmp_path,
                                                                monkeypatch):
-    """Fig. 3a of a quick sweep and the rerun recording of the same snapshot: every agent
+    """Fig. 4a of a quick sweep and the rerun recording of the same snapshot: every agent
     gets the same colour from the one palette and the one labelling rule."""
     from jelly_analysis_node.viz.rerun_log import TwinLogger, read_recording
 

@@ -25,7 +25,7 @@ tau_hex, R_voronoi_max, tau_R_voronoi, hex_voronoi_max, tau_hex_voronoi, tracer_
 tau_tracer_ratio`` (and ``..._run(run)`` from each smoothed run); ``R_min_absolute`` [m].
 Cluster-size distribution: ``csd(cluster_size)`` averaged over the window and the runs,
 ``csd_run(run, cluster_size)``; over time ``csd_over_time(csd_time, cluster_size)`` (paper
-Fig. 3b), the same per-cluster fractions averaged over the frames of time bins of about
+Fig. 4b), the same per-cluster fractions averaged over the frames of time bins of about
 duration / 200 (a whole number of frames, width in the ``csd_time`` attribute ``bin_width``)
 and the runs, with the sample counts ``csd_time_samples(csd_time)`` (the ``csd`` of a window
 the bins tile is their sample-weighted mean); windowed means

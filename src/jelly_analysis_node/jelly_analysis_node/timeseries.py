@@ -24,7 +24,7 @@ from scipy.ndimage import convolve1d
 SMOOTHING_WINDOW = 20.0  # [s], the paper's kernel smoother
 NORMALISATION_SPAN = 5.0  # [s], "the value near t = 0": mean over the first 5 s
 CSD_WINDOW = (30.0, 200.0)  # [s], the paper's cluster-maintenance window
-CSD_TIME_BINS = 200  # about this many time bins for rho_c(K, t) (paper Fig. 3b)
+CSD_TIME_BINS = 200  # about this many time bins for rho_c(K, t) (paper Fig. 4b)
 KERNEL_TRUNCATE = 4.0  # Gaussian cut at 4 standard deviations (weight < 3.4e-4)
 
 

@@ -77,7 +77,7 @@ def _mark_gamma_crit(ax, ds, h) -> None:
 
 
 def fig_summary(drawing: Drawing) -> list[Path]:
-    """Figs. 5e-f / 8e-f (one numeric axis) and 6c-d (with a series axis: one line each).
+    """Figs. 6e-f / 9e-f (one numeric axis) and 7c-d (with a series axis: one line each).
 
     The paper draws R_min, Hex_max and Phi_max on one panel with two y axes; here they get a
     panel each (with the Voronoi variants beside), which stays readable with several lines."""
@@ -149,7 +149,7 @@ def fig_summary(drawing: Drawing) -> list[Path]:
 
 
 def fig_transients(drawing: Drawing) -> list[Path]:
-    """Fig. 6a: phi_J and phi_tank against time, the J slope, tau_sat and the tau*_R range."""
+    """Fig. 7a: phi_J and phi_tank against time, the J slope, tau_sat and the tau*_R range."""
     ds, h = drawing.ds, drawing.hints
     spec = h.get("transients") or {}
     sub_all = drawing.select(spec.get("select"))
@@ -195,7 +195,7 @@ def fig_transients(drawing: Drawing) -> list[Path]:
 
 
 def fig_times(drawing: Drawing) -> list[Path]:
-    """Fig. 6b: tau*_R (solid, dots) and tau*_Phi (dashed, squares) against the parameter."""
+    """Fig. 7b: tau*_R (solid, dots) and tau*_Phi (dashed, squares) against the parameter."""
     ds, h = drawing.ds, drawing.hints
     x, series = _x_and_series(ds, h)
     xs = ds[x].values.astype(float)

@@ -1,4 +1,4 @@
-"""The cluster-size distribution panels of Fig. 3: rho_c(K, t) over time and the windowed
+"""The cluster-size distribution panels of Fig. 4: rho_c(K, t) over time and the windowed
 CSDs on log axes with their maximum-likelihood log-normal fit.
 """
 
@@ -39,14 +39,14 @@ def _integer_log_axis(axis) -> None:
     axis.set_minor_formatter(NullFormatter())
 
 
-#: Window colours as in the paper's Fig. 3 (onset green, clustering red; end blue as in 3c).
+#: Window colours as in the paper's Fig. 4 (onset green, clustering red; end blue as in 4c).
 WINDOW_COLOURS = {"onset": "tab:green", "clustering": "tab:red", "end": "tab:blue"}
 
 
 def fig_csd_time(drawing: Drawing) -> list[Path]:
-    """Fig. 3b: rho_c(K, t) (``csd_over_time``: per-cluster fractions averaged over the frames
+    """Fig. 4b: rho_c(K, t) (``csd_over_time``: per-cluster fractions averaged over the frames
     of each time bin and the runs) on a log K axis and log colours; dashed lines: the
-    averaging windows of ``csd`` (Fig. 3c)."""
+    averaging windows of ``csd`` (Fig. 4c)."""
     from matplotlib.colors import LogNorm
 
     ds, h = drawing.ds, drawing.hints
@@ -80,13 +80,13 @@ def fig_csd_time(drawing: Drawing) -> list[Path]:
     ax.set_title(f"(b) CSD over time in {width:g} s bins, R_c = "
                  f"{float(ds.attrs.get('cluster_radius', np.nan)):g} m", fontsize=10)
     fig.legend(fontsize=8, loc="outside lower center", ncol=3,
-               title="dashed: averaging windows of the CSDs (Fig. 3c)", title_fontsize=8)
+               title="dashed: averaging windows of the CSDs (Fig. 4c)", title_fontsize=8)
     suptitle(fig, f"{sweep_title(ds)}; {label}", fontsize=9)
     return drawing.save(fig, "csd_time")
 
 
 def fig_csd(drawing: Drawing) -> list[Path]:
-    """Fig. 3c: the CSD in each window on log axes with the maximum-likelihood discrete
+    """Fig. 4c: the CSD in each window on log axes with the maximum-likelihood discrete
     log-normal (per cluster, K = 1..N) of the clustering window and the paper's."""
     ds, h = drawing.ds, drawing.hints
     sub, label = figure3_point(ds, h, "csd", drawing.notes)

@@ -78,7 +78,7 @@ def _draw_swarm(ax, sub, k_snap: int, cfg: dict[str, Any], *, run: int = 0,
 
 
 def fig_snapshots(drawing: Drawing) -> list[Path]:
-    """Swarm snapshots over the tracer (Figs. 5a-d, 7, 8a-d, 11, 12a-f)."""
+    """Swarm snapshots over the tracer (Figs. 6a-d, 8, 9a-d, 11, 12a-f)."""
     ds, h = drawing.ds, drawing.hints
     spec = h.get("snapshots") or {}
     sub_all = drawing.select(spec.get("select"))
@@ -140,7 +140,7 @@ def fig_snapshots(drawing: Drawing) -> list[Path]:
 
 
 def fig_clusters(drawing: Drawing) -> list[Path]:
-    """Fig. 3a: one snapshot's decomposition into clusters (links shorter than R_c), each
+    """Fig. 4a: one snapshot's decomposition into clusters (links shorter than R_c), each
     cluster (K >= 2) in its own colour, solitary agents grey, over the tank."""
     from matplotlib.lines import Line2D
 

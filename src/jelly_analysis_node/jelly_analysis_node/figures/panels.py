@@ -11,19 +11,19 @@ panel (file suffix)       content (paper figure)
 ``summary``               mean cluster size N-bar with its spread sigma-bar and the 95th
                           percentile; R_min and R_max (Voronoi); Hex_max (nearest and
                           Voronoi); Phi_max; each against the swept parameter, error bars
-                          the run-to-run spread (Figs. 5e-f, 8e-f; 6c-d with ``series``)
+                          the run-to-run spread (Figs. 6e-f, 9e-f; 7c-d with ``series``)
 ``transients``            phi_J (dashed) and phi_tank (solid) against time with the
-                          analytic slope J, tau_sat = 1/J and the range of tau*_R (Fig. 6a)
-``times``                 tau*_R and tau*_Phi against the swept parameter (Fig. 6b)
+                          analytic slope J, tau_sat = 1/J and the range of tau*_R (Fig. 7a)
+``times``                 tau*_R and tau*_Phi against the swept parameter (Fig. 7b)
 ``clusters``              a swarm snapshot, each cluster (links < R_c) in its own colour,
-                          solitary agents grey (Fig. 3a)
+                          solitary agents grey (Fig. 4a)
 ``csd_time``              rho_c(K, t), the run-averaged CSD in time bins, as a colour map
-                          with the averaging windows dashed (Fig. 3b)
+                          with the averaging windows dashed (Fig. 4b)
 ``csd``                   cluster-size distributions on log axes in the analysis windows
-                          with a log-normal fit (Fig. 3c)
+                          with a log-normal fit (Fig. 4c)
 ``snapshots``             swarm over the tracer, the recruitment region
                           S_phi2 < phi < 1 - S_phi2 marked, flow arrows where the flow
-                          moves (Figs. 5a-d, 7, 8a-d, 11, 12a-f)
+                          moves (Figs. 6a-d, 8, 9a-d, 11, 12a-f)
 ``flow``                  |C| with the flow, and the decision regions |U| > S_U2
                           (counter-current) and |C| > S_C2 (turbulence avoidance) with the
                           turning shock (``analysis.turning_shock``) (Fig. 10)
@@ -44,13 +44,13 @@ The ``figures:`` block (all optional)::
       gamma_crit: true                    # mark Gamma_crit = J / S_phi2 on the x axis
       transients: {select: {d_phi: 0.001}}
       csd: {select: {s_phi2: 0.01, d_phi: 0.001}}
-      csd_time: {select: {...}}           # (default: the csd selection, one point for Fig. 3)
+      csd_time: {select: {...}}           # (default: the csd selection, one point for Fig. 4)
       clusters: {select: {...}, time: 100}  # the snapshot nearest 100 s (default: csd's)
       snapshots: {show: [tau_R], rows: d_phi, select: {...}}
       flow: {select: {behaviour: all}, time: 4800}
 
 Everything is drawn from results.nc alone (no run files needed). The panels are drawn by
-:mod:`.curves` (numbers against the parameter or time), :mod:`.distributions` (Fig. 3's CSDs)
+:mod:`.curves` (numbers against the parameter or time), :mod:`.distributions` (Fig. 4's CSDs)
 and :mod:`.maps` (pictures of the tank), from :mod:`.results` with the numbers of
 :mod:`.analysis`, on the figures of :mod:`.canvas`.
 """

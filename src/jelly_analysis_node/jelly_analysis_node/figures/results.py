@@ -157,7 +157,7 @@ def window_text(ds, which: str) -> str:
 
 
 def figure3_selection(h: dict[str, Any], panel: str) -> dict[str, Any] | None:
-    """Fig. 3 shows one point: ``figures.<panel>.select``, else the csd panel's."""
+    """Fig. 4 shows one point: ``figures.<panel>.select``, else the csd panel's."""
     return (h.get(panel) or {}).get("select", (h.get("csd") or {}).get("select"))
 
 

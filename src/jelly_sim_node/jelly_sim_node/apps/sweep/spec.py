@@ -6,7 +6,7 @@ Sweep file (YAML; paths relative to the sweep file)::
 
     name: exp1_eps_phi0            # identifies the sweep; part of every seed
     description: ...               # free text (optional)
-    paper: "Fig. 5"                # what it reproduces (optional)
+    paper: "Fig. 6"                # what it reproduces (optional)
     base: ../config/grid1_quiescent.yaml
     set: {signaling.s_phi2: 0.17}  # fixed overrides of the base config (optional)
     grid:                          # axes of a full Cartesian product, in this order
