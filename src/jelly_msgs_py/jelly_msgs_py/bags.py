@@ -21,6 +21,7 @@ Every problem with a bag (missing, empty, not a bag, corrupt, an unknown topic) 
 from __future__ import annotations
 
 import functools
+import struct
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import NamedTuple
@@ -189,7 +190,7 @@ class Bag:
                             if wanted is None or topic in wanted:
                                 yield BagMessage(topic, msgtype, record.log_time,
                                                  bytes(record.data))
-            except (McapError, OSError, ValueError, KeyError, IndexError) as err:
+            except (McapError, OSError, ValueError, KeyError, IndexError, struct.error) as err:
                 failure = f"{file.name}: {type(err).__name__} {err}".strip()
         if count and not self.topics:
             raise BagError(self.path, "not a readable bag: no complete MCAP record"

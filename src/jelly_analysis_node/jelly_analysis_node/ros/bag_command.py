@@ -12,6 +12,7 @@ bag does not hold).
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from typing import Any
 
@@ -67,6 +68,9 @@ def main(args: list[str] | None = None) -> int:
     options = build_parser().parse_args(remove_ros_args(args=argv)[1:])
     overrides = _overrides(options)
     if options.command == "record":
+        # rclpy turns SIGINT into a shutdown and then calls Python's handler, whose
+        # KeyboardInterrupt could cut a message short in the bag: this handler does nothing.
+        signal.signal(signal.SIGINT, lambda *_: None)
         make = lambda: bag_record.RecorderNode(parameter_overrides=overrides)  # noqa: E731
         return spin_until_shutdown(make, argv, on_close=lambda node: node.close(),
                                    parameters=lambda: bag_record.PARAMETERS)

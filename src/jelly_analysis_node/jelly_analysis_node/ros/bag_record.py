@@ -6,13 +6,14 @@ of ROS 2 Jazzy, so Foxglove, rerun and ``ros2 bag`` open the bag as it is.
 
 Topics: ``topics`` (the names given), or every ``/jelly/*`` topic, ``/clock`` and
 ``/diagnostics``. The graph is polled every ``discovery_period`` s (wall), so topics that
-appear later are recorded from then on. Each is subscribed with the twin's QoS profile
+appear later are recorded from then on (a topic is taken once it has a publisher). Each is subscribed with the twin's QoS profile
 (``jelly_msgs_py.qos``; a latched topic's stored sample is recorded too), a topic of another
 node with the reliability and durability its publishers offer; a topic whose type is not a
 standard Jazzy message is left out and named on /diagnostics.
 
 Log time (the bag's timestamp of each message): the latest ``/clock`` (sim time) when
-``clock`` is ``sim``: messages that arrive before the first ``/clock`` are held and written
+``clock`` is ``sim`` (a frame and the /clock sent before it can be taken in either order, so
+a message can be dated a clock tick early); messages that arrive before the first ``/clock`` are held and written
 with it (if none ever comes, with the wall time at the end); ``wall``: the system time.
 
 Stopping: SIGINT or SIGTERM closes the bag (MCAP summary and ``metadata.yaml``). Every
@@ -122,6 +123,8 @@ class RecorderNode(Node):
                 continue
             if not (name in self.wanted if self.wanted else bags.recorded_by_default(name)):
                 continue
+            if self.count_publishers(name) == 0:  # only subscribed to so far
+                continue
             msgtype = types[0]
             try:
                 cls = message_class(msgtype)
@@ -147,8 +150,10 @@ class RecorderNode(Node):
                                       for q in offered)
             reliability = ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT
             durability = DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE
-        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
-                          reliability=reliability, durability=durability)
+        # /clock keeps the last only: its value is the log time, and a queue of clock
+        # messages behind the other topics' would date them too early
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1 if name == topics.CLOCK
+                          else DEPTH, reliability=reliability, durability=durability)
 
     # -- messages ---------------------------------------------------------------------------
     def _on_clock_msg(self, msg: ClockMsg) -> None:

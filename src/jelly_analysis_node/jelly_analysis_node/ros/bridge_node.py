@@ -7,7 +7,9 @@ sources:
 
 - **A tracking file** (``source``: a TRex folder/glob/.npz, an idtracker.ai
   ``trajectories.npy``, a FastTrack ``tracking.txt``, a SLEAP analysis ``.h5``, a plain CSV
-  ``frame,id,x,y`` or a MOT-style text; ``format`` forces one), replayed at its frame rate
+  ``frame,id,x,y``, a MOT-style text, or a rosbag2 bag (folder or ``.mcap``: its
+  ``/jelly/observed/agents``, or ``bag_topic``, any PointCloud2/PoseArray topic; see
+  :mod:`.bag_source`); ``format`` forces one), replayed at its frame rate
   times ``replay_speed`` on the node's clock (so with ``use_sim_time`` the replay follows the
   simulation's /clock), or as fast as possible (``replay_speed`` 0). Each message holds every
   identity of the recording in a fixed order, with NaN for the ones not seen in that frame:
@@ -40,7 +42,7 @@ position of each live identity (for the id-switch count) is forgotten when the i
 not been seen for ``live_id_timeout`` seconds of message stamps, and at most ``max_live_ids``
 identities are kept (the longest unseen go first; counted as ``ids_expired``).
 
-Parameters: ``source``, ``format``, ``fps`` (0 = the file's; a file without one is replayed at
+Parameters: ``source``, ``format``, ``bag_topic``, ``fps`` (0 = the file's; a file without one is replayed at
 ``default_fps`` with a warning), ``calibration_file``, ``fit_tank_size``, ``fit_margin``,
 ``fit_flip_y``, ``tank_size`` (for the outside count; 0 = the calibration's, else
 /jelly/tank), ``replay_speed`` (1), ``loop`` (false), ``frame_step`` (publish every k-th frame,
@@ -70,6 +72,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 
+from jelly_analysis_node.ros import bag_source
 from jelly_analysis_node.tracking import (
     Calibration,
     CalibrationError,
@@ -104,8 +107,12 @@ _S, _D, _I, _B = (ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_DOUBLE
                   ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_BOOL)
 #: (name, default, descriptor) of every parameter (all read-only: set them at start-up).
 PARAMETERS = (
-    ("source", "", _d("tracking file/folder/glob to replay; '' = live topics", _S)),
-    ("format", "", _d("trex, idtracker, fasttrack, sleap, csv, mot; '' = detect", _S)),
+    ("source", "", _d("tracking file/folder/glob or rosbag2 bag to replay; '' = live topics",
+                      _S)),
+    ("format", "", _d("trex, idtracker, fasttrack, sleap, csv, mot, rosbag; '' = detect",
+                      _S)),
+    ("bag_topic", "", _d("rosbag source: the PointCloud2/PoseArray topic; '' = "
+                         "/jelly/observed/agents, else the bag's only one", _S)),
     ("fps", 0.0, _d("frame rate [Hz]; 0 = the file's", _D, 0.0, 1e6)),
     ("default_fps", 25.0, _d("frame rate assumed for files without one [Hz]", _D,
                              1e-6, 1e6)),
@@ -254,10 +261,16 @@ class BridgeNode(Node):
     def _load_file(self) -> None:
         source = self.p["source"]
         try:
-            fmt = self.p["format"] or detect_format(source)
-            tracks = load_tracks(source, fmt, fps=self.p["fps"] or None,
-                                 jump_factor=self.p["jump_factor"],
-                                 **self._reader_options(fmt))
+            fmt = self.p["format"] or (bag_source.FORMAT if bag_source.is_bag(source)
+                                       else detect_format(source))
+            if fmt == bag_source.FORMAT:
+                tracks = bag_source.load_bag_tracks(source, self.p["bag_topic"],
+                                                    fps=self.p["fps"] or None,
+                                                    jump_factor=self.p["jump_factor"])
+            else:
+                tracks = load_tracks(source, fmt, fps=self.p["fps"] or None,
+                                     jump_factor=self.p["jump_factor"],
+                                     **self._reader_options(fmt))
             if self.p["fit_tank_size"] > 0:
                 if self.calibration is not None:
                     self.notes.append("fit_tank_size given: calibration_file ignored")

@@ -14,7 +14,8 @@ its reader in its own module:
 - ``sleap`` (``sleap``): SLEAP analysis HDF5.
 
 ``tracks`` holds the ``Tracks`` table, its ``QAReport`` (what is counted, and the id-switch
-heuristic) and the table-building steps all readers share; ``calibration`` holds
+heuristic), the table-building steps all readers share and ``tracks_from_frames`` (a table
+from a stream of frames, such as a bag's messages); ``calibration`` holds
 ``Calibration`` (scale/offset or homography, YAML).
 """
 
@@ -42,6 +43,7 @@ from jelly_analysis_node.tracking.tracks import (
     Tracks,
     _record_outside,
     count_outside,
+    tracks_from_frames,
 )
 from jelly_analysis_node.tracking.trex import is_identity_file, read_trex
 
@@ -62,6 +64,7 @@ __all__ = [
     "read_mot",
     "read_sleap",
     "read_trex",
+    "tracks_from_frames",
 ]
 
 _READERS = {"trex": read_trex, "idtracker": read_idtracker, "fasttrack": read_fasttrack,

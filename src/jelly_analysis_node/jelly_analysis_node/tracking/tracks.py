@@ -433,3 +433,35 @@ def _finish_dense(path: Any, fmt: str, positions: np.ndarray, fps: float | None,
     ids = np.arange(positions.shape[1], dtype=np.int64)
     return _finish(path, fmt, frames, ids, positions, None, fps, units, qa, meta, jump_factor,
                    jump_threshold)
+
+
+def tracks_from_frames(path: Any, fmt: str, stamps: Sequence[float],
+                       frames: Sequence[tuple[np.ndarray, np.ndarray]], qa: QAReport, *,
+                       fps: float | None = None, units: str = "m",
+                       jump_factor: float = DEFAULT_JUMP_FACTOR,
+                       jump_threshold: float | None = None) -> Tracks:
+    """Tracks of a stream of frames (a message per frame, e.g. from a bag): frame k is
+    ``frames[k] = (ids, positions (m, 2))`` at ``stamps[k]`` seconds. The frame rate is
+    ``fps`` or, without it, one over the median interval between stamps; time is the stamps
+    (frame / fps with ``fps``)."""
+    n = len(frames)
+    if n == 0:
+        raise TrackingFileError(path, "no frames")
+    counts = [len(ids) for ids, _ in frames]
+    qa.rows = int(sum(counts))
+    frame = np.repeat(np.arange(n, dtype=np.int64), counts)
+    ids = np.concatenate([np.asarray(i, dtype=np.int64) for i, _ in frames])
+    xy = np.concatenate([np.asarray(p, dtype=np.float64).reshape(-1, 2) for _, p in frames])
+    _check_table(path, n, np.unique(ids).size)
+    rows, uid, pos = _table_from_rows(path, frame, ids, _sanitize(xy, qa),
+                                      np.arange(frame.size), qa, str(path))
+    stamps = np.asarray(stamps, dtype=np.float64)
+    if fps is None:
+        step = np.diff(stamps)
+        step = step[step > 0]
+        fps = float(1.0 / np.median(step)) if step.size else None
+        time = stamps[rows]
+    else:
+        fps, time = _check_fps(fps, path), None
+    return _finish(path, fmt, rows, uid, pos, time, fps, units, qa, {}, jump_factor,
+                   jump_threshold)
