@@ -15,13 +15,14 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-xarray</exec_depend>
   <exec_depend>python3-netcdf4</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- not in rosdep: pip install numba pykdtree rerun-sdk lazy-loader (the repo's pyproject.toml has them all) -->
+  <!-- not in rosdep: pip install numba pykdtree rerun-sdk lazy-loader rosbags mcap (the repo's pyproject.toml has them all) -->
   <exec_depend>python3-numba</exec_depend>
   <!-- only for SLEAP analysis .h5 files; imported on demand -->
   <exec_depend>python3-h5py</exec_depend>

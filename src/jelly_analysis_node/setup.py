@@ -28,6 +28,7 @@ setup(
             "jelly-analysis-node = jelly_analysis_node.ros.analysis_node:main",
             "jelly-bridge-node = jelly_analysis_node.ros.bridge_node:main",
             "jelly-dashboard = jelly_analysis_node.ros.dashboard_node:main",
+            "jelly-bag = jelly_analysis_node.ros.bag_command:main",
         ],
     },
 )

@@ -213,10 +213,11 @@ def test_rerun_imports_the_bag_as_points_a_grid_and_scalars(recording, tmp_path)
     closed, _ = recording
     rrd = tmp_path / "twin.rrd"
     run = subprocess.run([str(RERUN), "mcap", "convert", str(next(closed.glob("*.mcap"))),
-                          "-o", str(rrd)], capture_output=True, text=True, timeout=120)
+                          "-o", str(rrd)], capture_output=True, text=True, timeout=120,
+                         check=False)
     assert run.returncode == 0, run.stderr
     listing = subprocess.run([str(RERUN), "rrd", "print", str(rrd)], capture_output=True,
-                             text=True, timeout=120)
+                             text=True, timeout=120, check=False)
     assert listing.returncode == 0, listing.stderr
     rows: Counter = Counter()  # (entity, component) -> rows
     for line in listing.stdout.splitlines():
@@ -264,7 +265,7 @@ def test_bridge_replays_a_bag_like_a_tracking_file(recording, ros_domain):
 
 
 def test_a_killed_recorder_leaves_a_readable_bag(recording):
-    closed, killed = recording
+    _, killed = recording
     assert not (killed / bags.METADATA_FILE).exists()  # it never closed the bag
     bag = bags.Bag(killed)
     assert not bag.complete and TWIN_TOPICS - {topics.COMPARISON} <= set(bag.topics)
@@ -287,7 +288,8 @@ def test_a_killed_recorder_leaves_a_readable_bag(recording):
 
 def _run(*args: str, domain: int, timeout: float = 60.0) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", BAG_COMMAND, *args], env=ros_env(domain),
-                          capture_output=True, text=True, timeout=timeout, cwd=REPO)
+                          capture_output=True, text=True, timeout=timeout, cwd=REPO,
+                          check=False)
 
 
 def test_bad_bags_and_topics_are_one_line_errors(recording, ros_domain, tmp_path):

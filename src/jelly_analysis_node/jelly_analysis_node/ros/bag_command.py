@@ -71,10 +71,10 @@ def main(args: list[str] | None = None) -> int:
         # rclpy turns SIGINT into a shutdown and then calls Python's handler, whose
         # KeyboardInterrupt could cut a message short in the bag: this handler does nothing.
         signal.signal(signal.SIGINT, lambda *_: None)
-        make = lambda: bag_record.RecorderNode(parameter_overrides=overrides)  # noqa: E731
+        make = lambda: bag_record.RecorderNode(parameter_overrides=overrides)
         return spin_until_shutdown(make, argv, on_close=lambda node: node.close(),
                                    parameters=lambda: bag_record.PARAMETERS)
-    make = lambda: bag_play.PlayerNode(parameter_overrides=overrides)  # noqa: E731
+    make = lambda: bag_play.PlayerNode(parameter_overrides=overrides)
     return spin_until_shutdown(make, argv, parameters=lambda: bag_play.PARAMETERS)
 
 
