@@ -239,29 +239,36 @@ def test_rerun_imports_the_bag_as_points_a_grid_and_scalars(recording, tmp_path)
 
 def test_bridge_replays_a_bag_like_a_tracking_file(recording, ros_domain):
     closed, _ = recording
-    recorded = {}
+    speed = 1.0
+    recorded = []  # (stamp [s], agents) of the bag's observed clouds
     for m in bags.Bag(closed).messages([topics.OBSERVED_AGENTS]):
         msg = deserialize_message(m.data, PointCloud2)
-        recorded[_ns(msg.header.stamp)] = cv.cloud_to_agents(msg)
+        recorded.append((cv.stamp_to_sec(msg.header.stamp), cv.cloud_to_agents(msg)))
+    key = lambda a: np.nan_to_num(a.positions, nan=-1e30).tobytes()
+    frame_of = {key(a): k for k, (_, a) in enumerate(recorded)}
     deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
     with Probe(ros_domain) as probe:
-        clouds = probe.collect(PointCloud2, topics.OBSERVED_AGENTS, deep,
-                               transform=lambda m: (_ns(m.header.stamp), cv.cloud_to_agents(m)))
+        clouds = probe.collect(PointCloud2, topics.OBSERVED_AGENTS, deep, transform=lambda m: (
+            cv.stamp_to_sec(m.header.stamp), cv.cloud_to_agents(m)))
         with NodeProcess("jelly_analysis_node.ros.bridge_node", ros_domain, [
-                "-p", f"source:={closed}", "-p", "replay_speed:=0.0",  # stamps = the bag's
+                "-p", f"source:={closed}", "-p", f"replay_speed:={speed}",
                 "-p", "wait_for_subscribers:=1"]) as bridge:
             assert probe.spin_until(lambda: "replay finished" in bridge.output(), 60.0), \
                 bridge.output()
             probe.spin_for(0.5)
-    got = dict(a for _, a in clouds)
-    assert len(set(got) & set(recorded)) >= 0.9 * len(recorded) >= FRAMES // 2
-    assert set(got) <= set(recorded)
-    for stamp, pub in got.items():  # ids: the union over the bag, NaN where unseen
-        rec = recorded[stamp]
-        order = np.searchsorted(pub.ids, rec.ids)
-        assert np.array_equal(pub.ids[order], rec.ids)
-        assert np.array_equal(pub.positions[order], rec.positions, equal_nan=True)
-        assert np.isnan(np.delete(pub.positions, order, axis=0)).all()
+            log = bridge.output()
+    # every published frame is a recorded one (ids: the bag's, in order), in order, and
+    # spaced as recorded over the replay speed
+    published = [cloud for _, cloud in clouds]
+    frames = [frame_of[key(a)] for _, a in published]
+    assert all(np.array_equal(a.ids, recorded[0][1].ids) for _, a in published)
+    assert frames == sorted(frames)
+    assert len(frames) >= 0.9 * len(recorded) >= FRAMES // 2, (
+        sorted(set(range(len(recorded))) - set(frames)), log[-800:])
+    first_pub, first_rec = published[0][0], recorded[frames[0]][0]
+    offsets = [(t - first_pub) * speed - (recorded[k][0] - first_rec)
+               for (t, _), k in zip(published, frames)]
+    assert np.abs(offsets).max() < 1e-6
 
 
 def test_a_killed_recorder_leaves_a_readable_bag(recording):
