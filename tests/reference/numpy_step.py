@@ -160,9 +160,9 @@ def _deposit(x, y, solid, dx, r_s, c_phi, cutoff):
     cy = (np.arange(ny) + 0.5) * dx
     d2 = (cx[None, None, :] - x[:, None, None]) ** 2 + (cy[None, :, None] - y[:, None, None]) ** 2
     k = np.exp(-d2 / r_s**2) * (d2 <= (cutoff * r_s) ** 2) * ~solid
-    for m in np.flatnonzero(k.sum(axis=(1, 2)) == 0):
-        nearest = np.argmin(np.where(solid, np.inf, d2[m]))
-        k[m].flat[nearest] = 1.0
+    for closure in np.flatnonzero(k.sum(axis=(1, 2)) == 0):
+        nearest = np.argmin(np.where(solid, np.inf, d2[closure]))
+        k[closure].flat[nearest] = 1.0
     k /= k.sum(axis=(1, 2), keepdims=True) * dx * dx
     return c_phi * k.sum(axis=0)
 
