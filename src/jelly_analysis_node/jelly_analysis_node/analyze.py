@@ -45,6 +45,7 @@ import numpy as np
 import xarray as xr
 
 from jelly_analysis_node import timeseries as ts
+from jelly_analysis_node.analysis_defaults import AnalysisSettings, DataShape
 from jelly_analysis_node.run_files import (
     RunFileError,
     incomplete_note,
@@ -346,44 +347,63 @@ def combine_runs(runs: Sequence[RunSeries], *, cluster_radius: float,
     return xr.Dataset(data, coords, attrs)
 
 
-def analyze_runs(paths: Sequence[str | Path], *, cluster_radius: float | None = None,
-                 n_nearest: int = N_NEAREST, m_nearest: int = M_NEAREST,
-                 voronoi: bool = True, positions_only: bool = False,
-                 csd_window: tuple[float, float] = ts.CSD_WINDOW,
-                 smoothing_window: float = ts.SMOOTHING_WINDOW,
-                 normalisation_span: float = ts.NORMALISATION_SPAN,
+def analyze_runs(paths: Sequence[str | Path | xr.Dataset], *,
+                 cluster_radius: float | None = None, n_nearest: int | None = None,
+                 m_nearest: int | None = None, voronoi: bool = True,
+                 positions_only: bool = False,
+                 csd_window: tuple[float, float] | None = None,
+                 smoothing_window: float | None = None,
+                 normalisation_span: float | None = None,
                  density_window: tuple[float, float] | None = None,
                  extremes_window: tuple[float, float] | None = None,
                  log=None) -> xr.Dataset:
-    """Analyse run files as one ensemble of M runs; see :func:`combine_runs`.
+    """Analyse run files (or run datasets, e.g. imported tracks) as one ensemble of M runs;
+    see :func:`combine_runs`.
 
-    ``cluster_radius`` None takes :func:`.statistics.default_cluster_radius` of the first
-    run's tank.
+    Imported tracks (attribute ``tracked``) are analysed positions only.
+    Settings left None are chosen for the first run by :class:`.AnalysisSettings` (the
+    paper's values where they suit it); each choice that departs from them is logged and
+    kept in the attribute ``chosen_defaults``.
     ``log`` (a callable taking a line) reports progress."""
     runs = []
+    settings = AnalysisSettings(cluster_radius, n_nearest, m_nearest,
+                                None if csd_window is None else tuple(csd_window),
+                                smoothing_window, normalisation_span)
     for path in paths:
         started = wallclock.perf_counter()
-        with open_run(path) as ds:
-            note = incomplete_note(ds, str(path))
+        source = str(path.attrs.get("source", "run")) if isinstance(path, xr.Dataset) \
+            else str(path)
+        with (contextlib.nullcontext(path) if isinstance(path, xr.Dataset)
+              else open_run(path)) as ds:
+            note = incomplete_note(ds, source)
             if note and log:
                 log(note)
-            if cluster_radius is None:
-                size, _ = run_tank(ds, str(path), need_solid=not positions_only)
-                cluster_radius = default_cluster_radius(size)
-            runs.append(analyze_run(ds, source=str(path), n_nearest=n_nearest,
-                                    m_nearest=m_nearest, cluster_radius=cluster_radius,
-                                    voronoi=voronoi, positions_only=positions_only,
+            if not runs:
+                size, _ = run_tank(ds, source, need_solid=False)
+                settings = settings.resolved(DataShape.of(
+                    size, run_variable(ds, "x", source).values, run_times(ds, source)))
+                for line in settings.warnings:
+                    if log:
+                        log(f"{source}: {line}")
+            tracked = bool(ds.attrs.get("tracked")) and "tracer" not in ds.variables
+            runs.append(analyze_run(ds, source=source, n_nearest=settings.n_nearest,
+                                    m_nearest=settings.m_nearest,
+                                    cluster_radius=settings.cluster_radius, voronoi=voronoi,
+                                    positions_only=positions_only or tracked,
                                     density_window=density_window))
         if log:
             r = runs[-1]
             missing = int(np.nansum(r.series["n_missing"]))
-            log(f"{path}: {r.times.size} frames in {wallclock.perf_counter() - started:.1f} s"
+            log(f"{source}: {r.times.size} frames in {wallclock.perf_counter() - started:.1f} s"
                 + (f", {missing} lost positions excluded" if missing else ""))
-    return combine_runs(runs, cluster_radius=cluster_radius, n_nearest=n_nearest,
-                        m_nearest=m_nearest, csd_window=csd_window,
-                        smoothing_window=smoothing_window,
-                        normalisation_span=normalisation_span, density_window=density_window,
-                        extremes_window=extremes_window)
+    metrics = combine_runs(runs, cluster_radius=settings.cluster_radius,
+                           n_nearest=settings.n_nearest, m_nearest=settings.m_nearest,
+                           csd_window=settings.csd_window,
+                           smoothing_window=settings.smoothing_window,
+                           normalisation_span=settings.normalisation_span,
+                           density_window=density_window, extremes_window=extremes_window)
+    metrics.attrs["chosen_defaults"] = "; ".join(settings.warnings) or "the paper's"
+    return metrics
 
 
 def write_metrics(metrics: xr.Dataset, path: str | Path) -> Path:

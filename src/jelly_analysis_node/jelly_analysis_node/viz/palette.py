@@ -22,6 +22,7 @@ STREAM_COLOURS = {"sim": (31, 119, 180), "observed": (255, 127, 14), "forecast":
 #: The fit report's data sets: the observed tracks, twin runs of the fitted config (the
 #: simulation's colour) and of the config the fit started from.
 FIT_COLOURS = {"observed": STREAM_COLOURS["observed"], "fitted": STREAM_COLOURS["sim"],
+               "simulation": STREAM_COLOURS["sim"],
                "base": (90, 90, 90)}
 
 

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from jelly_analysis_node import timeseries as ts
+from jelly_analysis_node.analysis_defaults import SMALL_TANK
 from jelly_analysis_node.analyze import analyze_runs, write_metrics
 from jelly_analysis_node.figures.metrics import plot_metrics
 from jelly_analysis_node.figures.panels import DPI, PANELS, make_figures
@@ -19,6 +20,12 @@ from jelly_analysis_node.figures.results import FigureError
 from jelly_analysis_node.run_files import RunFileError
 from jelly_analysis_node.statistics import DEFAULT_CLUSTER_RADIUS_RULE, M_NEAREST, N_NEAREST
 from jelly_sim_node.apps.options import add_quiet
+from jelly_sim_node.apps.tracking_source import (
+    TRACKING_ERRORS,
+    add_tracking_args,
+    import_source,
+    is_tracking_source,
+)
 from jelly_sim_node.io.output_files import (
     OVERWRITE_HELP,
     OutputError,
@@ -34,11 +41,15 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     out = check_outputs({"--out": args.out},
                         {f"run file {k + 1}": run for k, run in enumerate(args.runs)},
                         overwrite=args.overwrite)["--out"]
+    tracked = [is_tracking_source(run) for run in args.runs]
     try:
+        runs = [import_source(run, args) if is_tracked else run
+                for run, is_tracked in zip(args.runs, tracked, strict=True)]
         metrics = analyze_runs(
-            args.runs, cluster_radius=args.rc, n_nearest=args.n_nearest,
+            runs, cluster_radius=args.rc, n_nearest=args.n_nearest,
             m_nearest=args.m_nearest, voronoi=not args.no_voronoi,
-            positions_only=args.positions_only, csd_window=tuple(args.window),
+            positions_only=args.positions_only or any(tracked),
+            csd_window=tuple(args.window) if args.window else None,
             smoothing_window=args.smoothing, normalisation_span=args.normalisation_span,
             density_window=tuple(args.density_window) if args.density_window else None,
             extremes_window=tuple(args.extremes_window) if args.extremes_window else None,
@@ -47,12 +58,13 @@ def cmd_analyze(args: argparse.Namespace) -> int:
             str(r) for r in args.runs)
         with staged({"out": out}) as part:
             write_metrics(metrics, part["out"])
-    except (RunFileError, ValueError) as err:
+    except (RunFileError, *TRACKING_ERRORS, ValueError) as err:
         print(f"jelly-sim analyze: {err}", file=sys.stderr)
         return 2
     if not np.isfinite(metrics["csd"].values).any():
-        print(f"jelly-sim analyze: no frame with agents in the window {args.window[0]:g}-"
-              f"{args.window[1]:g} s: the CSD and windowed cluster sizes are NaN "
+        window = metrics.attrs["csd_window"]
+        print(f"jelly-sim analyze: no frame with agents in the window {window[0]:g}-"
+              f"{window[1]:g} s: the CSD and windowed cluster sizes are NaN "
               f"(set --window)", file=sys.stderr)
     if not args.quiet:
         print(f"wrote {args.out}: {metrics.sizes['run']} run(s), {metrics.sizes['time']} "
@@ -101,26 +113,32 @@ def _add_analyze_and_plot(subparsers) -> None:
         description="Compute the paper's swarm statistics (R, Hex, tracer ratio, clusters, "
                     "density) for each frame of the run files, average them over the runs "
                     "as one ensemble, smooth, and write METRICS.nc.")
-    p.add_argument("runs", nargs="+", metavar="RUN.nc", help="run files of one ensemble")
+    p.add_argument("runs", nargs="+", metavar="RUN.nc",
+                   help="run files of one ensemble, or tracking sources (imported as "
+                        "`jelly-sim import` does, with the options below)")
     p.add_argument("--out", required=True, metavar="METRICS.nc", help="output NetCDF file")
     p.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     p.add_argument("--rc", type=float, default=None, metavar="M",
                    help=f"cluster radius R_c [m] (default {DEFAULT_CLUSTER_RADIUS_RULE}: the "
-                        f"paper's grid-1 and grid-2 values)")
-    p.add_argument("--window", nargs=2, type=float, default=list(ts.CSD_WINDOW),
-                   metavar=("T0", "T1"),
+                        f"paper's grid-1 and grid-2 values; in a tank under "
+                        f"{SMALL_TANK:g} m the paper's fraction of the animals' spacing)")
+    p.add_argument("--window", nargs=2, type=float, default=None, metavar=("T0", "T1"),
                    help="time window [s] of the averaged cluster-size distribution and mean "
-                        "cluster sizes (default 30 200)")
-    p.add_argument("--n", dest="n_nearest", type=int, default=N_NEAREST, metavar="N",
-                   help="nearest neighbours n of R_n (default 6)")
-    p.add_argument("--m", dest="m_nearest", type=int, default=M_NEAREST, metavar="N",
-                   help="nearest neighbours m of Hex_m (default 24)")
-    p.add_argument("--smoothing", type=float, default=ts.SMOOTHING_WINDOW, metavar="S",
-                   help="Gaussian smoothing window (kernel standard deviation) [s] "
-                        "(default 20; 0 = none)")
-    p.add_argument("--normalisation-span", type=float, default=ts.NORMALISATION_SPAN,
-                   metavar="S", help="R and Hex are divided by their mean over the first S "
-                                     "seconds (default 5)")
+                        "cluster sizes (default 30 200; a shorter clip: its last 85%%)")
+    p.add_argument("--n", dest="n_nearest", type=int, default=None, metavar="N",
+                   help=f"nearest neighbours n of R_n (default {N_NEAREST}; fewer animals: "
+                        f"their number - 1)")
+    p.add_argument("--m", dest="m_nearest", type=int, default=None, metavar="N",
+                   help=f"nearest neighbours m of Hex_m (default {M_NEAREST}; fewer "
+                        f"animals: their number - 1)")
+    p.add_argument("--smoothing", type=float, default=None, metavar="S",
+                   help=f"Gaussian smoothing window (kernel standard deviation) [s] "
+                        f"(default {ts.SMOOTHING_WINDOW:g}, at most a tenth of the clip; "
+                        f"0 = none)")
+    p.add_argument("--normalisation-span", type=float, default=None,
+                   metavar="S", help=f"R and Hex are divided by their mean over the first S "
+                                     f"seconds (default {ts.NORMALISATION_SPAN:g}, at most a "
+                                     f"tenth of the clip)")
     p.add_argument("--density-window", nargs=2, type=float, default=None,
                    metavar=("T0", "T1"), help="time window [s] of the density map "
                                               "(default all frames)")
@@ -132,6 +150,7 @@ def _add_analyze_and_plot(subparsers) -> None:
                         "'tracer' and 'solid' not needed")
     p.add_argument("--no-voronoi", action="store_true",
                    help="skip the Delaunay (Voronoi) variants of R and Hex")
+    add_tracking_args(p, cells=True)
     add_quiet(p, "print nothing but errors")
     p.set_defaults(func=cmd_analyze)
 

@@ -15,6 +15,7 @@ from jelly_sim_node.apps import (
     fit_command,
     flow_command,
     sweep,
+    tracking_commands,
     transition_command,
 )
 from jelly_sim_node.apps.options import add_quiet
@@ -179,6 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.register_cli(sub)
     analysis_commands.register_cli(sub)
     fit_command.register_cli(sub)
+    tracking_commands.register_cli(sub)
     transition_command.register_cli(sub)
     return parser
 

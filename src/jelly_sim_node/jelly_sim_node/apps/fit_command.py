@@ -7,10 +7,10 @@ import shlex
 import sys
 from pathlib import Path
 
-from jelly_analysis_node.tracking import FORMATS, load_tracks
-from jelly_analysis_node.tracking.calibration import Calibration, CalibrationError
+from jelly_analysis_node.tracking.calibration import CalibrationError
 from jelly_sim_node import params
 from jelly_sim_node.apps.options import add_quiet
+from jelly_sim_node.apps.tracking_source import add_tracking_args, load_tank_tracks
 from jelly_sim_node.io.output_files import OVERWRITE_HELP, check_outputs
 from jelly_sim_node.twin.fit.tank import FitError
 
@@ -19,13 +19,7 @@ def register_cli(sub) -> None:
     p = sub.add_parser("fit", help="fit the twin of a tank to its tracked animals",
                        description=__doc__)
     p.add_argument("tracks", help="tracking file or folder (anything the bridge reads)")
-    p.add_argument("--format", choices=FORMATS, help="tracking format (default: detected)")
-    p.add_argument("--calibration", metavar="CAL.yaml",
-                       help="tracker units -> tank metres, with the tank's size")
-    p.add_argument("--tank-size", type=float, metavar="M",
-                   help="the tank's edge between its walls [m]; without --calibration the "
-                        "tracks' extent is scaled to it")
-    p.add_argument("--fps", type=float, metavar="HZ", help="frame rate, for files that do not store it")
+    add_tracking_args(p)
     p.add_argument("--base", metavar="CONFIG",
                    help="the config to start from and keep what the data do not identify "
                         "(default: the embedded grid-1 defaults)")
@@ -53,34 +47,6 @@ def register_cli(sub) -> None:
                    help=OVERWRITE_HELP + " (--force: the same)")
     add_quiet(p, "no progress messages")
     p.set_defaults(func=cmd_fit)
-
-
-def load_for_fit(args) -> tuple:
-    """(tracks in tank metres, the tank's inner size [m])."""
-    if not Path(args.tracks).exists():
-        raise FitError(f"{args.tracks}: no such file or folder")
-    cal = Calibration.from_yaml(args.calibration) if args.calibration else None
-    tracks = load_tracks(args.tracks, args.format, fps=args.fps, calibration=cal,
-                         tank_size=args.tank_size)
-    size = args.tank_size
-    if cal is not None and size is None:
-        size = cal.tank_size
-        if size is None:
-            raise FitError(f"{args.calibration}: the calibration names no tank_size; give "
-                           "--tank-size M")
-    if size is None:
-        raise FitError("the tank's size is unknown: give --calibration CAL.yaml (with "
-                       "tank_size) or --tank-size M")
-    if isinstance(size, tuple):
-        if size[0] != size[1]:
-            raise FitError(f"the tank is {size[0]:g} x {size[1]:g} m; the twin's tank is "
-                           "square: give --tank-size M")
-        size = size[0]
-    if tracks.units != "m":
-        tracks = tracks.calibrated(Calibration.fit_extent(tracks, size), size)
-        tracks.qa.notes.append(f"no calibration: the tracks' extent is scaled to the "
-                               f"{size:g} m tank")
-    return tracks, float(size)
 
 
 def cmd_fit(args) -> int:
@@ -111,7 +77,7 @@ def cmd_fit(args) -> int:
         options = {k: v for k, v in (("scheduler", args.scheduler), ("workers", args.workers),
                                      ("population_size", args.population),
                                      ("generations", args.generations)) if v is not None}
-        tracks, size = load_for_fit(args)
+        tracks, size = load_tank_tracks(args.tracks, args)
         fit = fit_tracks(tracks, size, base, collective=priors, collective_options=options,
                          quality=args.quality_runs > 0, quality_runs=max(args.quality_runs, 1),
                          n_bootstrap=args.bootstrap, seed=args.seed, log=log)
