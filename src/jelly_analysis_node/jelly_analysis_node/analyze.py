@@ -379,9 +379,9 @@ def analyze_runs(paths: Sequence[str | Path | xr.Dataset], *,
             if note and log:
                 log(note)
             if not runs:
+                x = run_variable(ds, "x", source).values  # first: a file that is no run
                 size, _ = run_tank(ds, source, need_solid=False)
-                settings = settings.resolved(DataShape.of(
-                    size, run_variable(ds, "x", source).values, run_times(ds, source)))
+                settings = settings.resolved(DataShape.of(size, x, run_times(ds, source)))
                 for line in settings.warnings:
                     if log:
                         log(f"{source}: {line}")

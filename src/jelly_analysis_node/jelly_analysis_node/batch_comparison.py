@@ -55,12 +55,9 @@ def _frames(ds: xr.Dataset, source: str, stats: SwarmStatistics, shift: float, e
             for i, k in enumerate(keep)]
 
 
-def compare_runs(sim: xr.Dataset, observed: xr.Dataset, *, cluster_radius: float,
-                 n_nearest: int, m_nearest: int, window: float = DEFAULT_WINDOW,
-                 sim_source: str = "sim", observed_source: str = "observed") -> xr.Dataset:
-    """The comparison dataset (module docstring) of two run datasets of one tank.
-
-    Raises RunFileError if the tanks differ (size or grid) or the runs do not overlap."""
+def same_tank(sim: xr.Dataset, observed: xr.Dataset, sim_source: str = "sim",
+              observed_source: str = "observed") -> tuple[float, np.ndarray]:
+    """The tank both runs share (``run_files.run_tank``); RunFileError if they differ."""
     size, solid = run_tank(sim, sim_source, need_solid=False)
     obs_size, obs_solid = run_tank(observed, observed_source, need_solid=False)
     if not np.isclose(size, obs_size, rtol=1e-6) or solid.shape != obs_solid.shape:
@@ -68,6 +65,16 @@ def compare_runs(sim: xr.Dataset, observed: xr.Dataset, *, cluster_radius: float
                            f"cells differs from {sim_source} ({size:g} m / {solid.shape[0]} "
                            f"cells): simulate the observed tank (--set tank.size=...) or "
                            f"import it with --tank-size")
+    return size, solid
+
+
+def compare_runs(sim: xr.Dataset, observed: xr.Dataset, *, cluster_radius: float,
+                 n_nearest: int, m_nearest: int, window: float = DEFAULT_WINDOW,
+                 sim_source: str = "sim", observed_source: str = "observed") -> xr.Dataset:
+    """The comparison dataset (module docstring) of two run datasets of one tank.
+
+    Raises RunFileError if the tanks differ (size or grid) or the runs do not overlap."""
+    size, solid = same_tank(sim, observed, sim_source, observed_source)
     sim_times, obs_times = run_times(sim, sim_source), run_times(observed, observed_source)
     shift = float(sim_times[0] - obs_times[0])
     end = min(sim_times[-1], obs_times[-1] + shift)
@@ -142,9 +149,10 @@ def compare_runs(sim: xr.Dataset, observed: xr.Dataset, *, cluster_radius: float
 def summary_lines(result: xr.Dataset) -> list[str]:
     """The distances of a comparison dataset, for the terminal."""
     a = result.attrs
-    lines = [f"{a['sim']} vs {a['observed']}: {result.sizes['time']} frames over "
-             f"{a['overlap']:.3g} s (observed shifted by {a['observed_time_shift']:+.3g} s), "
-             f"R_c = {a['cluster_radius']:.3g} m, n = {a['n_nearest']}, m = {a['m_nearest']}"]
+    head = (f"{a['sim']} vs {a['observed']}: {result.sizes['time']} frames over "
+            f"{a['overlap']:.3g} s (observed shifted by {a['observed_time_shift']:+.3g} s), "
+            f"R_c = {a['cluster_radius']:.3g} m, n = {a['n_nearest']}, m = {a['m_nearest']}")
+    lines = [head]
     for name, (unit, long_name) in COMPARISON_SERIES.items():
         if name.startswith("window_frames") or name == "time_offset":
             continue

@@ -12,7 +12,12 @@ import numpy as np
 
 from jelly_analysis_node.analysis_defaults import AnalysisSettings, DataShape
 from jelly_analysis_node.analyze import write_metrics
-from jelly_analysis_node.batch_comparison import compare_runs, overlay_dataset, summary_lines
+from jelly_analysis_node.batch_comparison import (
+    compare_runs,
+    overlay_dataset,
+    same_tank,
+    summary_lines,
+)
 from jelly_analysis_node.comparison import DEFAULT_WINDOW
 from jelly_analysis_node.run_files import RunFileError, open_run, run_tank, run_times, run_variable
 from jelly_sim_node.apps.options import add_quiet
@@ -60,7 +65,7 @@ def _observed_run(path: str, args: argparse.Namespace, sim) -> tuple:
     into the simulation's tank (its size unless the options say another; its grid)."""
     if not is_tracking_source(path):
         return open_run(path), path
-    size, solid = run_tank(sim, "SIM", need_solid=False)
+    size, solid = run_tank(sim, args.sim, need_solid=False)
     return import_source(path, args, default_size=size, cells=solid.shape[0]), path
 
 
@@ -74,9 +79,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
         if is_tracking_source(args.sim):
             raise RunFileError(f"{args.sim}: SIM must be a run file (`jelly-sim run`)")
         with open_run(args.sim) as sim:
+            run_variable(sim, "x", args.sim)  # first: a NetCDF file that is no run file
             observed, name = _observed_run(args.observed, args, sim)
             with observed:
-                size, _ = run_tank(observed, name, need_solid=False)
+                size, _ = same_tank(sim, observed, args.sim, name)
                 shapes = [DataShape.of(size, run_variable(ds, "x", src).values,
                                        run_times(ds, src))
                           for ds, src in ((observed, name), (sim, args.sim))]

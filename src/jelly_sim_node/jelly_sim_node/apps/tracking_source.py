@@ -10,7 +10,7 @@ import argparse
 from pathlib import Path
 
 from jelly_analysis_node.tracked_runs import DEFAULT_CELLS, is_run_file, tracks_run
-from jelly_analysis_node.tracking import FORMATS, Tracks, TrackingFileError, load_tracks
+from jelly_analysis_node.tracking import FORMATS, TrackingFileError, Tracks, load_tracks
 from jelly_analysis_node.tracking.calibration import Calibration, CalibrationError
 
 
