@@ -186,4 +186,4 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
     ds.to_netcdf(tmp_path / "big_tank.nc")
     assert main(["compare", str(tmp_path / "big_tank.nc"), str(out),
                  "--out", str(tmp_path / "c.nc")]) == 2
-    assert "differs from" in one_line_error(capsys, "compare")
+    assert "the tank's 3 m differ from" in one_line_error(capsys, "compare")

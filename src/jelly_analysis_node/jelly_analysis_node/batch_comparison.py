@@ -57,14 +57,15 @@ def _frames(ds: xr.Dataset, source: str, stats: SwarmStatistics, shift: float, e
 
 def same_tank(sim: xr.Dataset, observed: xr.Dataset, sim_source: str = "sim",
               observed_source: str = "observed") -> tuple[float, np.ndarray]:
-    """The tank both runs share (``run_files.run_tank``); RunFileError if they differ."""
+    """The simulation's tank (``run_files.run_tank``: size, wall mask), in which both runs
+    are measured (so the observed run's own grid does not matter); RunFileError if the
+    observed tank has another size."""
     size, solid = run_tank(sim, sim_source, need_solid=False)
-    obs_size, obs_solid = run_tank(observed, observed_source, need_solid=False)
-    if not np.isclose(size, obs_size, rtol=1e-6) or solid.shape != obs_solid.shape:
-        raise RunFileError(f"{observed_source}: tank {obs_size:g} m / {obs_solid.shape[0]} "
-                           f"cells differs from {sim_source} ({size:g} m / {solid.shape[0]} "
-                           f"cells): simulate the observed tank (--set tank.size=...) or "
-                           f"import it with --tank-size")
+    obs_size, _ = run_tank(observed, observed_source, need_solid=False)
+    if not np.isclose(size, obs_size, rtol=1e-6):
+        raise RunFileError(f"{observed_source}: the tank's {obs_size:g} m differ from "
+                           f"{sim_source}'s {size:g} m: simulate the observed tank (--set "
+                           f"tank.size=...) or import it with --tank-size")
     return size, solid
 
 
@@ -73,7 +74,8 @@ def compare_runs(sim: xr.Dataset, observed: xr.Dataset, *, cluster_radius: float
                  sim_source: str = "sim", observed_source: str = "observed") -> xr.Dataset:
     """The comparison dataset (module docstring) of two run datasets of one tank.
 
-    Raises RunFileError if the tanks differ (size or grid) or the runs do not overlap."""
+    Both are measured in the simulation's tank and grid (:func:`same_tank`).
+    Raises RunFileError if the tank sizes differ or the runs do not overlap."""
     size, solid = same_tank(sim, observed, sim_source, observed_source)
     sim_times, obs_times = run_times(sim, sim_source), run_times(observed, observed_source)
     shift = float(sim_times[0] - obs_times[0])
@@ -157,9 +159,9 @@ def summary_lines(result: xr.Dataset) -> list[str]:
         if name.startswith("window_frames") or name == "time_offset":
             continue
         mean = "mean |.|" if name in DIFFERENCES else "mean"
-        lines.append(f"  {name:>30} {mean:>8} = {a[f'{name}_mean']:.4g} {unit:<3} {long_name}")
+        lines.append(f"  {name:>32} {mean:>8} = {a[f'{name}_mean']:.4g} {unit:<3} {long_name}")
     for name in ("csd_distance", "csd_wasserstein", "density_distance"):
-        lines.append(f"  {name + ' (whole overlap)':>30}          = {a[f'{name}_overlap']:.4g}")
+        lines.append(f"  {name + ' (whole overlap)':>41} = {a[f'{name}_overlap']:.4g}")
     return lines
 
 
