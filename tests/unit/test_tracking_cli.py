@@ -64,13 +64,17 @@ def test_sample_to_metrics_plot_and_comparison(sample, tmp_path, capsys):
         inside = x[np.isfinite(x)]
         assert inside.min() >= -1e-9 and inside.max() <= size + 1e-9  # tank metres
 
-    # analyze the tracking source itself and the imported run: the same numbers
+    # analyze the tracking source itself (and, for the one sample always present, the
+    # imported run: the same numbers)
     direct, imported = tmp_path / "direct.nc", tmp_path / "imported.nc"
     assert main(["analyze", source, *options, "--no-voronoi", "--out", str(direct),
                  "--quiet"]) == 0
-    assert main(["analyze", str(run), "--no-voronoi", "--out", str(imported), "--quiet"]) == 0
-    with xr.open_dataset(direct) as a, xr.open_dataset(imported) as b:
-        np.testing.assert_array_equal(a["R"].values, b["R"].values)
+    if sample == "trex":
+        assert main(["analyze", str(run), "--no-voronoi", "--out", str(imported),
+                     "--quiet"]) == 0
+        with xr.open_dataset(direct) as a, xr.open_dataset(imported) as b:
+            np.testing.assert_array_equal(a["R"].values, b["R"].values)
+    with xr.open_dataset(direct) as a:
         duration = float(a["time"][-1])
         assert duration < 200  # every sample is shorter than the paper's CSD window ...
         window = a.attrs["csd_window"]

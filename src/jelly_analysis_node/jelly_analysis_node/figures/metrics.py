@@ -101,7 +101,8 @@ def plot_metrics(metrics: xr.Dataset | str | Path, out_dir: str | Path | None = 
     ax.set_ylabel("cluster size K")
     ax.set_title("(d) cluster size")
     for ax in axes.flat:
-        ax.legend(loc="upper left" if ax is axes[1, 0] else "best", fontsize=8)
+        if ax.get_legend_handles_labels()[0]:  # the tracer panel of tracks has none
+            ax.legend(loc="upper left" if ax is axes[1, 0] else "best", fontsize=8)
     for ax in axes[1]:
         ax.set_xlabel("time [s]")
     fig.suptitle(f"Swarm statistics, smoothed ensemble mean +- spread ({title})")

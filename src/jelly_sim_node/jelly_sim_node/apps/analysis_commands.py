@@ -71,6 +71,8 @@ def cmd_analyze(args: argparse.Namespace) -> int:
               f"frames, R_c = {metrics.attrs['cluster_radius']:g} m")
         for value_name, time_name in (("R_min", "tau_R"), ("hex_max", "tau_hex"),
                                       ("tracer_ratio_max", "tau_tracer_ratio")):
+            if time_name == "tau_tracer_ratio" and not np.isfinite(metrics[value_name]):
+                continue  # positions only: no tracer
             print(f"  {value_name} = {float(metrics[value_name]):.4g} at "
                   f"{time_name} = {float(metrics[time_name]):.4g} s")
         print(f"  mean cluster size over the window: "
