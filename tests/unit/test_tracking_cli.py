@@ -191,3 +191,15 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
     assert main(["compare", str(tmp_path / "big_tank.nc"), str(out),
                  "--out", str(tmp_path / "c.nc")]) == 2
     assert "the tank's 3 m differ from" in one_line_error(capsys, "compare")
+
+
+def test_the_papers_runs_keep_the_papers_settings():
+    from jelly_analysis_node.analysis_defaults import AnalysisSettings, DataShape
+
+    for size, animals in ((30.0, 256), (90.0, 1024)):
+        chosen = AnalysisSettings().resolved(DataShape(size, animals, 0.0, 300.0))
+        assert chosen.warnings == []
+        assert (chosen.n_nearest, chosen.m_nearest) == (6, 24)
+        assert chosen.cluster_radius == (0.5 if size < 60 else 1.0)
+        assert chosen.csd_window == (30.0, 200.0)
+        assert (chosen.smoothing_window, chosen.normalisation_span) == (20.0, 5.0)
