@@ -27,7 +27,7 @@ def test_every_subcommand_has_a_description_and_the_shared_names():
         text = p.format_help()
         assert "--no-progress" not in text and "--out-dir" not in text, name
         options = {s for a in p._actions for s in a.option_strings if a.help != argparse.SUPPRESS}
-        assert "--out" in options or name in ("config", "transition", "csd-fit"), name
+        assert "--out" in options or name in ("config", "transition", "csd-fit", "inflow"), name
         for action in p._actions:
             if action.type is int and action.metavar:
                 assert action.metavar == "N", f"{name} {action.option_strings}"

@@ -12,6 +12,7 @@ import xarray as xr
 from matplotlib.image import imread
 from paths import REPO
 
+from jelly_analysis_node import inflow
 from jelly_analysis_node.figures import analysis, canvas, panels, results
 from jelly_analysis_node.figures.maps import fig_clusters
 from jelly_analysis_node.statistics import cluster_labels
@@ -213,7 +214,7 @@ def jet_fed_from_one_side(direction: float = 1.0):
 
 def test_turning_shock_is_the_inflow_edge_of_the_counter_current_region():
     centres, u, v, solid, edge = jet_fed_from_one_side()
-    shock = analysis.turning_shock(centres, centres, u, v, solid, 0.03)
+    shock = inflow.turning_shock(centres, centres, u, v, solid, 0.03)
     assert len(shock) == 1
     line = shock[0]
     np.testing.assert_allclose(line[:, 0], edge, atol=0.02)  # on |U| = S_U2, inflow side
@@ -221,12 +222,12 @@ def test_turning_shock_is_the_inflow_edge_of_the_counter_current_region():
     # the same contour on the outflow side (x = 10 - edge) carries no shock
     assert not any((abs(part[:, 0] - (10 - edge)) < 0.5).any() for part in shock)
     # reversed flow: the jet is entered from the right, the shock moves there
-    reversed_shock = analysis.turning_shock(centres, centres, -u, v, solid, 0.03)
+    reversed_shock = inflow.turning_shock(centres, centres, -u, v, solid, 0.03)
     assert len(reversed_shock) == 1
     np.testing.assert_allclose(reversed_shock[0][:, 0], 10 - edge, atol=0.02)
     # no counter-current region (or no flow): no contour, no shock
-    assert analysis.turning_shock(centres, centres, u, v, solid, 0.5) == []
-    assert analysis.turning_shock(centres, centres, 0 * u, v, solid, 0.03) == []
+    assert inflow.turning_shock(centres, centres, u, v, solid, 0.5) == []
+    assert inflow.turning_shock(centres, centres, 0 * u, v, solid, 0.03) == []
 
 
 def test_turning_shock_on_a_closed_contour_keeps_only_the_upstream_arc():
@@ -238,7 +239,7 @@ def test_turning_shock_on_a_closed_contour_keeps_only_the_upstream_arc():
     r = np.hypot(x - 7.5, y - 7.5)
     u = 0.01 + 0.09 * np.exp(-(r / 2.0) ** 2)
     solid = np.zeros((n, n), dtype=bool)
-    shock = analysis.turning_shock(centres, centres, u, 0 * u, solid, 0.03)
+    shock = inflow.turning_shock(centres, centres, u, 0 * u, solid, 0.03)
     assert len(shock) == 1
     arc = shock[0]
     radius = 2.0 * np.sqrt(np.log(0.09 / 0.02))

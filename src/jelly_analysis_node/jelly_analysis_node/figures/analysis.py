@@ -1,7 +1,8 @@
 """Numbers the figure panels show, as plain functions on arrays (no drawing): the analytic
 tracer rise J and Gamma_crit, the run-to-run spread, the recruitment region, |C| and the
-capped arrows of a flow, the turning shock, and the edges of the time-binned CSD (the CSD's
-log-normal fit is ``jelly_analysis_node.statistics.size_distribution``).
+capped arrows of a flow, and the edges of the time-binned CSD (the CSD's log-normal fit is
+``jelly_analysis_node.statistics.size_distribution``, the turning shock
+``jelly_analysis_node.inflow``).
 """
 
 from __future__ import annotations
@@ -69,47 +70,6 @@ def capped_flow(u: np.ndarray, v: np.ndarray, solid: np.ndarray):
     cap = cap if cap > 0 else float(fluid.max()) if fluid.size and fluid.max() > 0 else 1.0
     factor = np.minimum(1.0, cap / np.maximum(speed, 1e-30))
     return u * factor, v * factor, cap
-
-
-def turning_shock(x: np.ndarray, y: np.ndarray, u: np.ndarray, v: np.ndarray,
-                  solid: np.ndarray, s_u2: float) -> list[np.ndarray]:
-    """The turning shock (paper Fig. 10b, green line), defined operationally: the parts of
-    the contour |U| = S_U2, the edge of the counter-current region |U| > S_U2, where the
-    flow carries agents into that region, U . grad|U| > 0.
-
-    ``x`` (nx,), ``y`` (ny,) cell centres [m], ``u``, ``v`` (ny, nx) [m/s]. The contour is
-    matplotlib's (contourpy) on the cell-centre speeds with the walls masked; U . grad|U|
-    (central differences, U = 0 in the walls as in :func:`abs_vorticity`) is interpolated
-    bilinearly onto the contour's vertices and every contour line is cut into its runs of
-    vertices where it is positive. Returns (P, 2) polylines [m], none if the contour is
-    empty."""
-    import contourpy
-    from scipy.interpolate import RegularGridInterpolator
-
-    u = np.where(solid, 0.0, u)
-    v = np.where(solid, 0.0, v)
-    speed = np.hypot(u, v)
-    grad_y, grad_x = np.gradient(speed, y, x)
-    inflow = np.where(solid, np.nan, u * grad_x + v * grad_y)
-    lines = contourpy.contour_generator(x, y, np.ma.masked_where(solid, speed),
-                                        line_type="Separate").lines(s_u2)
-    at_vertices = RegularGridInterpolator((y, x), inflow, bounds_error=False, fill_value=np.nan)
-    shock = []
-    for line in lines:
-        into = at_vertices(line[:, ::-1]) > 0
-        closed = line.shape[0] > 2 and np.allclose(line[0], line[-1])
-        if closed and into.all():
-            shock.append(line)
-            continue
-        if closed and into[0]:  # start the loop at a vertex outside, so no run wraps around
-            shift = int(np.argmin(into))
-            line, into = np.roll(line[:-1], -shift, axis=0), np.roll(into[:-1], -shift)
-            line, into = np.vstack([line, line[:1]]), np.append(into, into[0])
-        edges = np.diff(np.concatenate([[0], into.astype(np.int8), [0]]))
-        for start, stop in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
-            if stop - start >= 2:
-                shock.append(line[start:stop])
-    return shock
 
 
 def csd_time_edges(csd_time) -> np.ndarray:

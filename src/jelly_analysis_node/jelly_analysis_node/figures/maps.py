@@ -14,7 +14,6 @@ from jelly_analysis_node.figures.analysis import (
     abs_vorticity,
     capped_flow,
     recruitment_region,
-    turning_shock,
 )
 from jelly_analysis_node.figures.canvas import new_figure, suptitle
 from jelly_analysis_node.figures.results import (
@@ -28,6 +27,7 @@ from jelly_analysis_node.figures.results import (
     snapshot_of,
     sweep_title,
 )
+from jelly_analysis_node.inflow import turning_shock
 from jelly_analysis_node.statistics import cluster_labels
 from jelly_analysis_node.viz.palette import (
     CLUSTER_COLOURS,

@@ -26,7 +26,7 @@ panel (file suffix)       content (paper figure)
                           moves (Figs. 6a-d, 8, 9a-d, 11, 12a-f)
 ``flow``                  |C| with the flow, and the decision regions |U| > S_U2
                           (counter-current) and |C| > S_C2 (turbulence avoidance) with the
-                          turning shock (``analysis.turning_shock``) (Fig. 10)
+                          turning shock (``inflow.turning_shock``) (Fig. 10)
 ``density``               time-averaged density maps rho-bar (Fig. 12g-l)
 ``timeseries``            R, Hex, Phi and N against time for every point (overview)
 ========================  ==============================================================

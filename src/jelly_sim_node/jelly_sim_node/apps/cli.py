@@ -15,6 +15,7 @@ from jelly_sim_node.apps import (
     csd_fit_command,
     fit_command,
     flow_command,
+    inflow_command,
     sweep,
     transition_command,
 )
@@ -182,6 +183,7 @@ def build_parser() -> argparse.ArgumentParser:
     fit_command.register_cli(sub)
     transition_command.register_cli(sub)
     csd_fit_command.register_cli(sub)
+    inflow_command.register_cli(sub)
     return parser
 
 
