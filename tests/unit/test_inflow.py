@@ -166,7 +166,7 @@ def test_summary_over_runs_gives_mean_sd_and_pooled_distances():
     assert inflow.summarise(runs[:1])["near_outlet"]["sd"] is None  # one run: no spread
 
 
-def test_bad_input_is_named(tmp_path):
+def test_bad_input_is_named(tmp_path, capsys):
     ds = tank_run()
     with pytest.raises(RunFileError, match="'u'.*no flow"):
         inflow.measure_run(ds.drop_vars(["u"]))
@@ -183,14 +183,23 @@ def test_bad_input_is_named(tmp_path):
     text.write_text("not a run\n")
     folder = tmp_path / "empty"
     folder.mkdir()
-    for argv, culprit in (([str(text)], "notes.nc: not a readable NetCDF run file"),
-                          ([str(folder)], "empty: a folder without sweep.json"),
-                          ([str(tmp_path / "gone.nc")], "gone.nc: no such run file")):
-        done = subprocess.run([sys.executable, "-m", "jelly_sim_node.apps.cli", "inflow",
-                               *argv], capture_output=True, text=True, check=False)
-        assert done.returncode == 2, done.stderr
-        assert done.stderr.startswith("jelly-sim inflow: ") and culprit in done.stderr
-        assert len(done.stderr.strip().splitlines()) == 1, done.stderr
+    done = subprocess.run([sys.executable, "-m", "jelly_sim_node.apps.cli", "inflow",
+                           str(text)], capture_output=True, text=True, check=False)
+    assert done.returncode == 2, done.stderr  # the entry point: no traceback
+    assert done.stderr.startswith("jelly-sim inflow: ")
+    assert "notes.nc: not a readable NetCDF run file" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1, done.stderr
+    short = tmp_path / "short.nc"
+    tank_run().to_netcdf(short)
+    for argv, culprit in (([str(folder)], "empty: a folder without sweep.json"),
+                          ([str(tmp_path / "gone.nc")], "gone.nc: no such run file"),
+                          ([str(short), "--window", "9", "1"], "9-1 s: its end must come"),
+                          ([str(short)], "window 3600-7200 s holds no frame (the run spans "
+                                         "0-20 s)")):
+        assert cli.main(["inflow", *argv]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("jelly-sim inflow: ") and culprit in err
+        assert len(err.strip().splitlines()) == 1, err
 
 
 def test_the_command_groups_a_sweep_by_point(tmp_path, capsys):
