@@ -356,7 +356,8 @@ def measure_run(ds: xr.Dataset, *, source: str = "run", window: tuple[float, flo
     density_sum = np.zeros(tank.solid.shape)
     flow_sum = np.zeros((2, *tank.solid.shape))
     for begin in range(0, picked.size, FRAME_CHUNK):
-        chunk = picked[begin:begin + FRAME_CHUNK]
+        last = picked[min(begin + FRAME_CHUNK, picked.size) - 1]
+        chunk = slice(int(picked[begin]), int(last) + 1, int(stride))  # a slice reads fast
         xs = np.asarray(x[chunk].values, dtype=np.float64)
         ys = np.asarray(y[chunk].values, dtype=np.float64)
         if shock_time is None:
