@@ -109,3 +109,12 @@ def test_the_command_refuses_a_file_that_is_not_results(tmp_path, capsys):
     bad.write_text("not netcdf")
     assert cli.main(["transition", str(bad), "--over", "gamma"]) == 2
     assert "not a readable results file" in capsys.readouterr().err
+
+
+def test_a_log_spaced_scan_is_interpolated_in_log_x():
+    x = np.array([0.01, 0.04, 0.16, 0.64])
+    runs = np.array([[1.0, 1.0], [1.0, 1.0], [0.0, 0.0], [0.0, 0.0]])
+    assert locate(x, runs, samples=10).at == pytest.approx(0.1)  # half way in x
+    assert locate(x, runs, samples=10, log_axis=True).at == pytest.approx(0.08)  # in log x
+    with pytest.raises(ValueError, match="positive"):
+        locate(x - 0.01, runs, log_axis=True)

@@ -50,10 +50,16 @@ def crossing(x: np.ndarray, means: np.ndarray, level: float = LEVEL) -> float:
 
 
 def locate(x, per_run, *, level: float = LEVEL, samples: int = BOOTSTRAP_SAMPLES,
-           seed: int = 0) -> Transition:
+           seed: int = 0, log_axis: bool = False) -> Transition:
     """The transition of ``per_run`` (points, runs; NaN for a missing run) over the
-    increasing abscissa ``x`` (points,)."""
+    increasing abscissa ``x`` (points,); with ``log_axis`` interpolated in log x (for scans
+    spaced by factors)."""
     x = np.asarray(x, dtype=float)
+    if log_axis:
+        if np.any(x <= 0):
+            raise ValueError("a log axis needs positive values")
+        found = locate(np.log10(x), per_run, level=level, samples=samples, seed=seed)
+        return found._replace(at=10**found.at, low=10**found.low, high=10**found.high)
     values = np.asarray(per_run, dtype=float)
     if values.ndim != 2 or values.shape[0] != x.size or x.size < 3:
         raise ValueError(f"per-run values must be (points >= 3, runs) matching x; "

@@ -22,7 +22,7 @@ class TransitionError(ValueError):
 
 
 def transitions(results: Path, metric: str, over: str, level: float = LEVEL,
-                samples: int = BOOTSTRAP_SAMPLES) -> list[dict]:
+                samples: int = BOOTSTRAP_SAMPLES, log_axis: bool = False) -> list[dict]:
     """One entry per combination of the other axes: the crossing of ``metric`` along
     ``over``, with its interval and the ensemble means."""
     try:
@@ -48,13 +48,15 @@ def transitions(results: Path, metric: str, over: str, level: float = LEVEL,
             cut = values.sel(where).transpose(over, "run")
             x = cut[over].values.astype(float)
             try:
-                found = locate(x, cut.values, level=level, samples=samples)
+                found = locate(x, cut.values, level=level, samples=samples,
+                               log_axis=log_axis)
             except ValueError as err:
                 at = f" at {where}" if where else ""
                 raise TransitionError(f"{metric}{at}: {err}") from None
             out.append({**{k: _plain(v) for k, v in where.items()}, "metric": metric,
-                        "over": over, "level": level, "at": found.at, "low": found.low,
-                        "high": found.high, "resolved": found.resolved,
+                        "over": over, "level": level, "log_axis": log_axis,
+                        "at": found.at, "low": found.low, "high": found.high,
+                        "resolved": found.resolved,
                         "first_value": found.first_value, "last_value": found.last_value,
                         over + "_values": x.tolist(), "means": found.means.tolist(),
                         "spreads": found.spreads.tolist(),
@@ -82,7 +84,7 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-_FIELDS = {"metric", "over", "level", "at", "low", "high", "resolved", "first_value",
+_FIELDS = {"metric", "over", "level", "log_axis", "at", "low", "high", "resolved", "first_value",
            "last_value", "means", "spreads", "runs"}
 
 
@@ -94,7 +96,8 @@ def cmd_transition(args: argparse.Namespace) -> int:
     out = check_outputs({"--json": args.json}, {"results": args.results},
                         overwrite=args.overwrite).get("--json")
     try:
-        rows = transitions(Path(args.results), args.metric, args.over, args.level)
+        rows = transitions(Path(args.results), args.metric, args.over, args.level,
+                           log_axis=args.log_axis)
     except TransitionError as err:
         print(f"jelly-sim transition: {err}", file=sys.stderr)
         return 2
@@ -119,6 +122,9 @@ def register_cli(sub) -> None:
                    help="the sweep axis to locate the change along (e.g. gamma)")
     p.add_argument("--level", type=float, default=LEVEL,
                    help=f"fraction of the way from the first to the last value (default {LEVEL})")
+    p.add_argument("--log-axis", action="store_true",
+                   help="interpolate between the points in log of the axis (scans spaced by "
+                        "factors)")
     p.add_argument("--json", metavar="OUT.json", help="also write the crossings as JSON")
     p.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     p.set_defaults(func=cmd_transition)
