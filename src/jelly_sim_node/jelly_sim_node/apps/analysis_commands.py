@@ -176,7 +176,9 @@ def cmd_figures(args: argparse.Namespace) -> int:
     def draw(folder):
         return [path for results in args.results
                 for path in make_figures(results, folder, args.panels, dpi=args.dpi,
-                                         log=lambda line: print(line, file=sys.stderr))]
+                                         log=lambda line: print(
+                                             line.replace(str(folder), str(args.out)),
+                                             file=sys.stderr))]
 
     return _report_pictures("figures", Path(args.out), args.overwrite, draw, (FigureError,))
 
