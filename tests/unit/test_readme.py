@@ -29,3 +29,12 @@ def test_the_python_example_runs(repo_root, tmp_path):
     assert len(lines) == 14  # (time, R) at 0, 5, ..., 30 s
     assert [float(t) for t in lines[::2]] == [0.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0]
     assert all(0.0 < float(r) < 30.0 for r in lines[1::2])
+
+
+def test_the_readme_lists_every_bridge_parameter_as_the_node_declares_it(repo_root):
+    from jelly_analysis_node.ros.bridge_node import PARAMETERS
+    from jelly_msgs_py.parameters import markdown_table
+
+    readme = (repo_root / "README.md").read_text()
+    table = "\n".join("  " + line for line in markdown_table(PARAMETERS).splitlines())
+    assert table in readme, "README's bridge table: regenerate it from parameters.markdown_table"

@@ -127,3 +127,14 @@ def help_text(prog: str, summary: str, specs: Sequence[Spec]) -> str:
                      f"{', ' + allowed if allowed else ''}{flags}")
         lines.append(f"      {d.description}")
     return "\n".join(lines)
+
+
+def markdown_table(specs: Sequence[Spec]) -> str:
+    """Every parameter of a node as a markdown table (the README's), from the same table as
+    its declaration and ``--help``."""
+    lines = ["| parameter | type | default | allowed | description |",
+             "| --- | --- | --- | --- | --- |"]
+    for name, default, d in specs:
+        lines.append(f"| `{name}` | {_TYPE_NAMES.get(d.type, '?')} | `{default!r}` | "
+                     f"{_range(d)} | {d.description.replace('|', '/')} |")
+    return "\n".join(lines)
