@@ -93,6 +93,18 @@ def test_the_command_gives_one_crossing_per_value_of_the_other_axes(results, tmp
     assert "exists" in capsys.readouterr().err
 
 
+def test_a_sweep_still_running_gives_the_combinations_it_has(results, capsys):
+    with xr.open_dataset(results) as ds:
+        partial = ds.load()
+    partial["done"][1] = 0  # the second cut has not started
+    path = results.with_name("partial.nc")
+    partial.to_netcdf(path)
+    assert cli.main(["transition", str(path), "--over", "gamma"]) == 0
+    captured = capsys.readouterr()
+    assert captured.out.count("\n") == 3 and "| 1 |" in captured.out
+    assert "deposit_cutoff=4: no finished run yet, left out" in captured.err
+
+
 @pytest.mark.parametrize("flags, message", [
     (["--over", "eps_phi0"], "it needs 'eps_phi0' and 'run'"),
     (["--over", "gamma", "--metric", "R_mean"], "no variable 'R_mean'; per-run measures along"),

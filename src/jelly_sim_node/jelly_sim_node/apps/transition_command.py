@@ -46,6 +46,11 @@ def transitions(results: Path, metric: str, over: str, level: float = LEVEL,
         for combo in itertools.product(*(values[d].values for d in others)):
             where = dict(zip(others, combo))
             cut = values.sel(where).transpose(over, "run")
+            if not np.isfinite(cut.values).any():  # a sweep still running: not reached yet
+                named = ", ".join(f"{k}={_plain(v):g}" for k, v in where.items())
+                print(f"jelly-sim transition: {named}: no finished run yet, left out",
+                      file=sys.stderr)
+                continue
             x = cut[over].values.astype(float)
             try:
                 found = locate(x, cut.values, level=level, samples=samples,
