@@ -445,3 +445,15 @@ def test_the_analysis_states_the_simulators_tank_convention():
         tank = TankGeometry.walled(size, cells)
         np.testing.assert_array_equal(tank.solid, grid.solid)
         assert tank.dx == grid.dx
+
+
+def test_frames_beyond_voronoi_max_agents_skip_only_the_voronoi_variants():
+    rng = np.random.default_rng(8)
+    tank = TankGeometry.walled(30.0, 41)
+    small, large = rng.uniform(2, 28, (80, 2)), rng.uniform(2, 28, (200, 2))
+    limited = SwarmStatistics(tank, cluster_radius=0.5, voronoi_max_agents=100)
+    full = SwarmStatistics(tank, cluster_radius=0.5)
+    assert np.isfinite(limited.compute(small).R_voronoi)
+    big, reference = limited.compute(large), full.compute(large)
+    assert np.isnan(big.R_voronoi) and np.isnan(big.hex_voronoi)
+    assert big.R == reference.R and big.hex == reference.hex and np.isfinite(reference.R_voronoi)

@@ -26,7 +26,8 @@ Publishes
 Parameters
     ``streams`` (["sim", "observed"]), ``cluster_radius`` [m] (0: 0.5 m for tanks up to 60 m,
     else 1 m, the paper's R_c), ``n_nearest`` (6), ``m_nearest`` (24), ``voronoi`` (true),
-    ``tank_size`` [m] and ``tank_cells`` (used instead of /jelly/tank when tank_size > 0),
+    ``voronoi_max_agents`` (20000: larger frames skip the Voronoi variants, which would cost
+    most of the analysis of 10^5 agents), ``tank_size`` [m] and ``tank_cells`` (used instead of /jelly/tank when tank_size > 0),
     ``max_rate`` (frames analysed per second of stamp time and stream; 0 = every frame),
     ``comparison_window`` [s] (60), ``comparison_rate`` [Hz of stamp time] (1; 0 = with every
     frame). A frame that cannot be read is counted (malformed) and skipped, never fatal.
@@ -67,6 +68,7 @@ STREAMS = ("sim", "observed")
 #: Names published on the metrics topics, in order.
 METRIC_NAMES = (*SERIES, "mean_nearest_distance", "tracer_time")
 TRACER_BUFFER = 8
+VORONOI_MAX_AGENTS = 20_000
 
 
 def frame_metrics(statistics: SwarmStatistics, positions: np.ndarray,
@@ -103,6 +105,9 @@ PARAMETERS = (
         "m of Hex_m (nearest neighbours)", _I, 1, 1000, integer=True)),
     ("voronoi", True, descriptor(
         "also R and Hex over the Delaunay (Voronoi) neighbours", ParameterType.PARAMETER_BOOL)),
+    ("voronoi_max_agents", VORONOI_MAX_AGENTS, descriptor(
+        "frames of more agents skip the Voronoi variants (NaN): their triangulation costs "
+        "several times the rest", _I, 0, 100_000_000, integer=True)),
     ("tank_size", 0.0, descriptor(
         "tank edge [m] used instead of /jelly/tank when > 0", _D, 0.0, 1e6)),
     ("tank_cells", 41, descriptor(
@@ -165,8 +170,10 @@ class AnalysisNode(Node):
             self.tank.size if self.tank is not None else 30.0)
         self.statistics = SwarmStatistics(self.tank, n_nearest=int(get("n_nearest")),
                                           m_nearest=int(get("m_nearest")),
-                                          cluster_radius=radius, voronoi=bool(get("voronoi")))
+                                          cluster_radius=radius, voronoi=bool(get("voronoi")),
+                                          voronoi_max_agents=int(get("voronoi_max_agents")))
         self.max_rate = float(get("max_rate"))
+        self._said_big = False
         self.comparison_rate = float(get("comparison_rate"))
         window = float(get("comparison_window"))
         self.windows = {s: comparison.MetricsWindow(window) for s in STREAMS}
@@ -218,6 +225,12 @@ class AnalysisNode(Node):
                                else (None, math.nan))
         if tracer is not None and tracer.shape != self.tank.solid.shape:
             tracer, tracer_time = None, math.nan  # a tracer of another tank (before a reset)
+        n = len(agents.positions)
+        if self.statistics.voronoi and not self.statistics.voronoi_for(n) and not self._said_big:
+            self._said_big = True
+            self.get_logger().info(
+                f"{stream}: frames of {n} agents, more than voronoi_max_agents = "
+                f"{self.statistics.voronoi_max_agents}: the Voronoi variants are skipped (NaN)")
         t0 = time.perf_counter()
         try:
             values, metrics = frame_metrics(self.statistics, agents.positions, tracer,

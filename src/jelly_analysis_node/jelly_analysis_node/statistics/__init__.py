@@ -141,6 +141,8 @@ class SwarmStatistics:
         voronoi: also compute R and Hex over the Delaunay neighbours (one triangulation).
         overlap: triangulate on a helper thread during the nearest-neighbour query (see
             `FrameNeighbours`); False keeps every frame on the calling thread.
+        voronoi_max_agents: frames of more agents skip the Voronoi variants (NaN); None =
+            no limit.
 
     Example::
 
@@ -151,7 +153,8 @@ class SwarmStatistics:
 
     def __init__(self, tank: TankGeometry | None = None, *, n_nearest: int = N_NEAREST,
                  m_nearest: int = M_NEAREST, cluster_radius: float = GRID1_CLUSTER_RADIUS,
-                 voronoi: bool = True, overlap: bool = True) -> None:
+                 voronoi: bool = True, overlap: bool = True,
+                 voronoi_max_agents: int | None = None) -> None:
         if n_nearest < 1 or m_nearest < 1:
             raise ValueError(f"n_nearest and m_nearest must be >= 1, got {n_nearest}, "
                              f"{m_nearest}")
@@ -163,11 +166,18 @@ class SwarmStatistics:
         self.cluster_radius = float(cluster_radius)
         self.voronoi = bool(voronoi)
         self.overlap = bool(overlap)
+        self.voronoi_max_agents = voronoi_max_agents
+
+    def voronoi_for(self, n_agents: int) -> bool:
+        """Whether a frame of ``n_agents`` gets the Voronoi variants: asked for, and not
+        beyond ``voronoi_max_agents`` (the triangulation costs several times the rest)."""
+        return self.voronoi and (self.voronoi_max_agents is None
+                                 or n_agents <= self.voronoi_max_agents)
 
     def neighbours(self, positions: np.ndarray) -> FrameNeighbours:
         """The shared neighbour query for one frame."""
         return FrameNeighbours(positions, k_nearest=max(self.n_nearest, self.m_nearest),
-                               triangulate=self.voronoi and self.overlap)
+                               triangulate=self.voronoi_for(len(positions)) and self.overlap)
 
     def compute(self, positions: np.ndarray, tracer: np.ndarray | None = None) -> FrameMetrics:
         """All measures for one frame.
@@ -181,7 +191,7 @@ class SwarmStatistics:
         hex_m, psi = hexatic_order(nb, self.m_nearest)
         R_vor = hex_vor = np.nan
         r2_vor = psi_vor = None
-        if self.voronoi:
+        if self.voronoi_for(len(positions)):
             R_vor, r2_vor = mean_square_distance(nb, "voronoi")
             hex_vor, psi_vor = hexatic_order(nb, "voronoi")
             r2_vor = nb.to_agents(r2_vor)
