@@ -52,6 +52,7 @@ from jelly_msgs_py.spin import call_service
 DOMAIN_BLOCKS = {
     "test_ros_bag": 20,
     "test_ros_web_viewer": 30,
+    "bench_soak": 40,
     "test_installed_package": 100,
     "test_ros_sim_node": 110,
     "test_ros_analysis_node": 120,
