@@ -4,6 +4,9 @@ reads them or refuses with its own one-line error, never another exception."""
 
 from __future__ import annotations
 
+import time
+import tracemalloc
+
 import numpy as np
 import pytest
 from geometry_msgs.msg import PoseArray
@@ -80,19 +83,29 @@ def test_an_image_carries_the_grid_row_for_row(ny, nx, data):
     np.testing.assert_array_equal(got, grid)
 
 
+MEMORY_BOUND = 64 << 20  # bytes a reader may allocate for a file of a few hundred bytes
+TIME_BOUND = 10.0  # s: far above a healthy read, far below a resource bomb's
+
+
 @SETTINGS
 @given(st.binary(max_size=400))
 @pytest.mark.parametrize("suffix", [".csv", ".txt", ".npz", ".h5"])
 def test_a_reader_given_any_bytes_reads_them_or_says_why(tmp_path_factory, suffix, content):
     path = tmp_path_factory.mktemp("junk") / f"tracks{suffix}"
     path.write_bytes(content)
+    tracemalloc.start()
+    started = time.perf_counter()
     try:
         tracks = load_tracks(path, fps=10.0)
     except (TrackingFileError, ValueError) as err:  # the readers' own refusal
         message = str(err)
         assert message and "\n" not in message.strip() and str(path.name) in message
-        return
-    assert tracks.positions.shape[-1] == 2
+        tracks = None
+    finally:
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+    assert peak < MEMORY_BOUND and time.perf_counter() - started < TIME_BOUND
+    assert tracks is None or tracks.positions.shape[-1] == 2
 
 
 @SETTINGS
