@@ -113,7 +113,7 @@ NODE_PARAMETERS = (
     ("grid_rate", 2.0, descriptor(
         "tracer and flow images per second of simulated time [Hz]", _DBL, 0.001, 1000.0)),
     ("publish_poses", True, descriptor(
-        "also publish /jelly/sim/poses (PoseArray, one object per agent)", _BOOL)),
+        "also publish /jelly/sim/poses (PoseArray for viewers, written from the arrays)", _BOOL)),
     ("stop_time", 0.0, descriptor(
         "pause when /clock reaches this time [s]; 0 = run on", _DBL, 0.0, _FLOAT_MAX)),
     ("start_paused", False, descriptor(
