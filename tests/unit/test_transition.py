@@ -103,6 +103,12 @@ def test_a_sweep_still_running_gives_the_combinations_it_has(results, capsys):
     captured = capsys.readouterr()
     assert captured.out.count("\n") == 3 and "| 1 |" in captured.out
     assert "deposit_cutoff=4: no finished run yet, left out" in captured.err
+    partial["done"][0, -2:] = 0  # nor the first cut's last two points
+    partial.to_netcdf(path)
+    assert cli.main(["transition", str(path), "--over", "gamma"]) == 0
+    captured = capsys.readouterr()
+    assert "gamma = 0.003, 0.0032: no finished run yet, left out" in captured.err
+    assert "| 1 |" in captured.out
 
 
 @pytest.mark.parametrize("flags, message", [

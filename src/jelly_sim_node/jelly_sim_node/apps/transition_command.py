@@ -51,6 +51,12 @@ def transitions(results: Path, metric: str, over: str, level: float = LEVEL,
                 print(f"jelly-sim transition: {named}: no finished run yet, left out",
                       file=sys.stderr)
                 continue
+            reached = np.isfinite(cut.values).any(axis=1)
+            if not reached.all():  # a sweep still running: its last points not yet
+                named = ", ".join(f"{v:g}" for v in cut[over].values[~reached])
+                print(f"jelly-sim transition: {over} = {named}: no finished run yet, left out",
+                      file=sys.stderr)
+                cut = cut[reached]
             x = cut[over].values.astype(float)
             try:
                 found = locate(x, cut.values, level=level, samples=samples,
