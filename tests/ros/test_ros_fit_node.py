@@ -109,7 +109,9 @@ def calibrated(recording, tmp_path_factory):
 
 def test_the_estimates_hold_the_truth(calibrated):
     fits, status = calibrated["fits"], calibrated["status"]
-    assert len(fits) >= 2 and int(status["fits_done"]) == len(fits), calibrated["output"]
+    # /diagnostics (1 Hz) may not yet count the last fit published
+    assert len(fits) >= 2 and len(fits) - 1 <= int(status["fits_done"]) <= len(fits), \
+        calibrated["output"]
     for fit in fits:
         keys = [k for k in fit if not k.endswith(("_lo", "_hi"))]
         assert list(fit) == [n for k in keys for n in (k, f"{k}_lo", f"{k}_hi")]
