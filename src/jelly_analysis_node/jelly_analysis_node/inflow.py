@@ -30,7 +30,6 @@ deviation of each fraction, and every cluster's shock distance pooled (median, r
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,6 +42,7 @@ from jelly_analysis_node import timeseries as ts
 from jelly_analysis_node.run_files import (
     RunFileError,
     open_run,
+    run_config,
     run_tank,
     run_times,
     run_variable,
@@ -128,19 +128,6 @@ def opening_faces(wall: str, start: float, end: float, tank: TankGeometry) -> np
         elif wall == "north" and not tank.solid[n - 2, k]:
             faces.append(((low, size - dx), (high, size - dx)))
     return np.asarray(faces, dtype=np.float64).reshape(-1, 2, 2)
-
-
-def run_config(ds: xr.Dataset, source: str = "run") -> dict[str, Any]:
-    """The run's ``config`` attribute as a dict ({} if the file has none)."""
-    if "config" not in ds.attrs:
-        return {}
-    try:
-        config = json.loads(ds.attrs["config"])
-    except ValueError as err:
-        raise RunFileError(f"{source}: attribute 'config' is not JSON ({err})") from err
-    if not isinstance(config, dict):
-        raise RunFileError(f"{source}: attribute 'config' is not a JSON object")
-    return config
 
 
 def openings(config: dict[str, Any], tank: TankGeometry, source: str = "run"

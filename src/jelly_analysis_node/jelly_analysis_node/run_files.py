@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import xarray as xr
@@ -196,6 +197,19 @@ def run_times(ds: xr.Dataset, source: str = "run") -> np.ndarray:
     if times.size > 1 and not np.all(np.diff(times) > 0):
         raise RunFileError(f"{source}: 'time' is not strictly increasing")
     return times
+
+
+def run_config(ds: xr.Dataset, source: str = "run") -> dict[str, Any]:
+    """The run's ``config`` attribute as a dict ({} if the file has none)."""
+    if "config" not in ds.attrs:
+        return {}
+    try:
+        config = json.loads(ds.attrs["config"])
+    except ValueError as err:
+        raise RunFileError(f"{source}: attribute 'config' is not JSON ({err})") from err
+    if not isinstance(config, dict):
+        raise RunFileError(f"{source}: attribute 'config' is not a JSON object")
+    return config
 
 
 def run_tank(ds: xr.Dataset, source: str = "run", need_solid: bool = True
