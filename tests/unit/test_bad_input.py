@@ -135,7 +135,7 @@ def test_sigint_during_a_run_is_one_line_and_keeps_the_frames_written(tmp_path):
          "100000", "--set", "agents.n=16", "--set", "output.interval=0.05", "--out", str(out)],
         env=env, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 300  # a fresh install compiles first
         while not (partial.exists() and partial.stat().st_size > 0) and time.monotonic() < deadline:
             time.sleep(0.2)
         time.sleep(1.0)  # some frames past the first
@@ -150,6 +150,27 @@ def test_sigint_during_a_run_is_one_line_and_keeps_the_frames_written(tmp_path):
     assert not out.exists()
     with xr.open_dataset(partial) as ds:
         assert ds.sizes["time"] >= 1 and np.isfinite(ds["x"].values).all()
+
+
+def test_a_ctrl_c_while_numba_compiles_waits_for_the_compiler_and_leaves_it_working():
+    import numba
+    from numba.core.compiler_lock import global_compiler_lock
+
+    from jelly_sim_node.apps.interrupts import interrupts_held_while_compiling
+
+    before = signal.getsignal(signal.SIGINT)
+    waited = False
+    with interrupts_held_while_compiling():
+        with pytest.raises(KeyboardInterrupt):
+            with global_compiler_lock:  # what numba holds while it compiles
+                signal.raise_signal(signal.SIGINT)
+                add_one = numba.njit(lambda x: x + 1)
+                assert add_one(1) == 2  # compiled with the interrupt waiting
+                waited = True
+        assert waited and add_one(2) == 3
+        with pytest.raises(KeyboardInterrupt):  # outside the compiler, at once
+            signal.raise_signal(signal.SIGINT)
+    assert signal.getsignal(signal.SIGINT) is before
 
 
 def test_analyze_of_a_run_file_without_frames_is_a_clear_error(tmp_path, capsys):

@@ -14,7 +14,7 @@ import os
 import time as wall_clock
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, Protocol, Self
 
 import numpy as np
 
@@ -258,15 +258,24 @@ class Simulation:
             self._advance_compiled(chunk, a, b)
             done += chunk
 
+    def compile(self) -> Self:
+        """Compile the step kernel now rather than in the first `advance` (numba compiles on
+        first use, tens of seconds on a fresh install), e.g. before opening output files."""
+        a, b = self.flow.bracket(self.time)
+        self._call_step_kernel(0, stepper.flow_pair(self.flow.moving, a, b))
+        return self
+
+    def _call_step_kernel(self, n_steps: int, flow) -> tuple[int, int]:
+        state = stepper.plain_tuples(self.coefficients, self.tank, self.swarm, self.fields,
+                                     flow, self.neighbors, self.scratch)
+        return stepper.advance_for(self.n_agents)(n_steps, self.dt, self.time,
+                                                  self.step_count, *state, self.counters)
+
     def _advance_compiled(self, n_steps: int, a, b) -> None:
-        advance = stepper.advance_for(self.n_agents)
         flow = stepper.flow_pair(self.flow.moving, a, b)
         done = 0
         while done < n_steps:
-            state = stepper.plain_tuples(self.coefficients, self.tank, self.swarm,
-                                         self.fields, flow, self.neighbors, self.scratch)
-            steps, needed = advance(n_steps - done, self.dt, self.time, self.step_count,
-                                    *state, self.counters)
+            steps, needed = self._call_step_kernel(n_steps - done, flow)
             done += steps
             self.step_count += steps
             if needed:

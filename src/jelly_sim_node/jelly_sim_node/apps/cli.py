@@ -20,6 +20,7 @@ from jelly_sim_node.apps import (
     tracking_commands,
     transition_command,
 )
+from jelly_sim_node.apps.interrupts import interrupts_held_while_compiling
 from jelly_sim_node.apps.options import add_quiet
 from jelly_sim_node.apps.run import run_to_file
 from jelly_sim_node.io.output_files import (
@@ -192,7 +193,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return args.func(args)
+        with interrupts_held_while_compiling():
+            return args.func(args)
     except params.ConfigError as err:
         print(f"jelly-sim: {err}", file=sys.stderr)
         return 2

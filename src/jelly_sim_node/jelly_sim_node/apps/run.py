@@ -29,7 +29,7 @@ def run_to_file(cfg: params.Config, out: Path, png: Path | None = None, progress
     """Run ``cfg`` for ``run.duration`` writing NetCDF to ``out`` (and a final PNG, and a
     rerun recording ``rrd`` in the dashboard's layout). ``command`` is kept in the file's
     ``history``. Returns ``out``."""
-    sim = Simulation(cfg)
+    sim = Simulation(cfg).compile()  # before the files open: a Ctrl-C there leaves none
     bar, update = _progress(cfg.run.duration, out.name, progress)
     try:
         with ExitStack() as stack:
