@@ -161,12 +161,12 @@ def test_a_ctrl_c_while_numba_compiles_waits_for_the_compiler_and_leaves_it_work
     before = signal.getsignal(signal.SIGINT)
     waited = False
     with interrupts_held_while_compiling():
-        with pytest.raises(KeyboardInterrupt):
-            with global_compiler_lock:  # what numba holds while it compiles
-                signal.raise_signal(signal.SIGINT)
-                add_one = numba.njit(lambda x: x + 1)
-                assert add_one(1) == 2  # compiled with the interrupt waiting
-                waited = True
+        # global_compiler_lock: what numba holds while it compiles
+        with pytest.raises(KeyboardInterrupt), global_compiler_lock:
+            signal.raise_signal(signal.SIGINT)
+            add_one = numba.njit(lambda x: x + 1)
+            assert add_one(1) == 2  # compiled with the interrupt waiting
+            waited = True
         assert waited and add_one(2) == 3
         with pytest.raises(KeyboardInterrupt):  # outside the compiler, at once
             signal.raise_signal(signal.SIGINT)

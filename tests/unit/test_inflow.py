@@ -194,8 +194,8 @@ def test_bad_input_is_named(tmp_path, capsys):
     for argv, culprit in (([str(folder)], "empty: a folder without sweep.json"),
                           ([str(tmp_path / "gone.nc")], "gone.nc: no such run file"),
                           ([str(short), "--window", "9", "1"], "9-1 s: its end must come"),
-                          ([str(short)], "window 3600-7200 s holds no frame (the run spans "
-                                         "0-20 s)")):
+                          ([str(short)], ("window 3600-7200 s holds no frame (the run spans "
+                                          "0-20 s)"))):
         assert cli.main(["inflow", *argv]) == 2
         err = capsys.readouterr().err
         assert err.startswith("jelly-sim inflow: ") and culprit in err
