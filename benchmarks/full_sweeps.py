@@ -25,7 +25,8 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-SWEEPS = ("exp2_gamma", "exp1_eps_phi0", "exp3_behaviours", "exp3_eps_phi0", "exp1_sphi2_dphi")
+SWEEPS = ("exp2_gamma", "exp1_eps_phi0", "exp3_behaviours", "exp3_eps_phi0", "exp3_causes",
+          "exp1_sphi2_dphi")
 TARGET_S = 3600.0
 
 

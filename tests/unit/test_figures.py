@@ -29,12 +29,13 @@ EXPECTED = {  # panels each quick variant must yield (the sweep file's figures.p
     "exp2_gamma": {"summary", "snapshots", "timeseries", "csd_time", "csd"},
     "exp3_behaviours": {"snapshots", "flow", "density", "timeseries"},
     "exp3_eps_phi0": {"snapshots", "density", "timeseries"},
+    "exp3_causes": {"snapshots", "flow", "density"},
 }
 
 
 @pytest.fixture(scope="module")
 def quick_results(tmp_path_factory):
-    """All five --quick sweeps, one LocalCluster: {sweep name: (results.nc, report)}."""
+    """Every --quick sweep, one LocalCluster: {sweep name: (results.nc, report)}."""
     from distributed import Client, LocalCluster
 
     out = tmp_path_factory.mktemp("quick")
