@@ -63,6 +63,18 @@ def test_total_tracer_equals_total_deposited_to_round_off(cutoff):
     assert np.all(sim.tracer[sim.grid.solid] == 0.0)
 
 
+def test_without_tracer_steering_the_deposit_cut_changes_the_tracer_and_no_agent():
+    def run(cutoff):
+        sim = Simulation(params.Config().updated({"signaling.eps_phi0": 0.0,
+                                                  "tracer.deposit_cutoff": cutoff}))
+        sim.advance(3000)
+        return sim.state.copy(), sim.tracer.copy()
+
+    (agents_1, tracer_1), (agents_4, tracer_4) = run(1.0), run(4.0)
+    assert np.array_equal(agents_1, agents_4)  # eps_phi0 = 0: phi steers nobody
+    assert np.abs(tracer_1 - tracer_4).max() > 1e-3 * tracer_1.max()
+
+
 def test_saturation_keeps_tracer_at_most_one():
     sim = Simulation(params.Config().updated({"tracer.c_phi": 0.5, "agents.init_box": 2.0}))
     sim.advance(500)
