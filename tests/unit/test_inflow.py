@@ -67,7 +67,7 @@ def tank_run() -> xr.Dataset:
     return ds
 
 
-def test_fractions_near_the_openings_and_in_the_quiet_quarter_are_exact():
+def test_fractions_near_the_openings_and_in_the_quarters_are_exact():
     places = inflow.measure_run(tank_run(), window=(5.0, 20.0), near=3.0)
     assert places.frames == 2 and (places.first_time, places.last_time) == (10.0, 20.0)
     (_, out_a, in_a, quarter_a), (_, out_b, in_b, quarter_b) = SINGLES["A"], SINGLES["B"]
@@ -76,6 +76,10 @@ def test_fractions_near_the_openings_and_in_the_quiet_quarter_are_exact():
     assert places.near_inlet == pytest.approx((in_a / N + in_b / (N - 1)) / 2, abs=1e-15)
     assert places.quiet_quarter == pytest.approx((quarter_a / N + quarter_b / (N - 1)) / 2,
                                                  abs=1e-15)
+    lower_right = [BLOBS[(14, 4)] + sum(x > SIZE / 2 and y < SIZE / 2
+                                        for x, y in SINGLES[f][0]) for f in "AB"]
+    assert places.lower_right_quarter == pytest.approx(
+        (lower_right[0] / N + lower_right[1] / (N - 1)) / 2, abs=1e-15)
     assert places.n_agents == (2 * N - 1) / 2
     assert places.mean_density == pytest.approx((2 * N - 1) / 2 / 18 ** 2)
     # the frame at 0 s, everyone at the outlet, is outside the window

@@ -13,6 +13,8 @@ Per run file, over a time window (default 3600-7200 s, every ``stride``-th frame
   south, y = L - dx on the north).
 - ``quiet_quarter``: the fraction in the upper-right quarter, x > L/2 and y > L/2 (L the
   tank edge, walls included): the paper's quiescent region.
+- ``lower_right_quarter``: the fraction with x > L/2 and y < L/2, where the paper's passive
+  agents are carried (its outlet lies in the lower right).
 - persistent clusters: the time-averaged density over the window, on the tank's cells, is
   searched for peaks: cells above ``density_factor`` (default 5) times the tank's mean
   density N / A_fluid that are maxima of their 3 x 3 neighbourhood; peaks closer than
@@ -54,7 +56,7 @@ WINDOW = (3600.0, 7200.0)  # [s]
 NEAR = 5.0  # [m]
 DENSITY_FACTOR = 5.0  # threshold of a persistent cluster, in units of the mean density
 SEPARATION = 5.0  # [m] peaks closer than this are one cluster
-FRACTIONS = ("near_outlet", "near_inlet", "quiet_quarter")
+FRACTIONS = ("near_outlet", "near_inlet", "quiet_quarter", "lower_right_quarter")
 FRAME_CHUNK = 256
 WALLS = ("west", "east", "south", "north")
 
@@ -263,6 +265,7 @@ class RunPlaces:
     near_outlet: float
     near_inlet: float
     quiet_quarter: float
+    lower_right_quarter: float
     mean_density: float  # N / A_fluid [1/m^2]
     threshold: float  # [1/m^2]
     shock_flow: str  # "mean over the window" or "frame at T s"
@@ -362,8 +365,9 @@ def measure_run(ds: xr.Dataset, *, source: str = "run", window: tuple[float, flo
                 if group:
                     d = np.min([o.distance(points) for o in group], axis=0)
                     sums[name] += float((d <= near).sum()) / n
-            sums["quiet_quarter"] += float(((points[:, 0] > half)
-                                            & (points[:, 1] > half)).sum()) / n
+            right = points[:, 0] > half
+            sums["quiet_quarter"] += float((right & (points[:, 1] > half)).sum()) / n
+            sums["lower_right_quarter"] += float((right & (points[:, 1] < half)).sum()) / n
             density_sum += density_map(points, tank)
     if counted == 0:
         raise InflowError(f"{source}: no agent has a finite position in the window "
@@ -405,7 +409,8 @@ def measure_run(ds: xr.Dataset, *, source: str = "run", window: tuple[float, flo
                     for c, d in zip(clusters, distances)]
     return RunPlaces(source, (t0, t1), float(times[picked[0]]), float(times[picked[-1]]),
                      counted, agents / counted, fractions["near_outlet"],
-                     fractions["near_inlet"], fractions["quiet_quarter"], mean_density,
+                     fractions["near_inlet"], fractions["quiet_quarter"],
+                     fractions["lower_right_quarter"], mean_density,
                      threshold, shock_flow, clusters, shock, places, density, notes)
 
 

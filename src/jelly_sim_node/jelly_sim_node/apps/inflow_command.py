@@ -1,6 +1,6 @@
 """``jelly-sim inflow``: where the swarm sits in the inflow tank (experiment 3), in numbers
-with their spread over runs: the fractions of agents near the outlet, near the inlet and in
-the quiescent upper-right quarter, and the distance of each persistent cluster's centre from
+with their spread over runs: the fractions of agents near the outlet, near the inlet, in
+the quiescent upper-right quarter and in the lower-right one, and the distance of each persistent cluster's centre from
 the turning shock (library: ``jelly_analysis_node.inflow``).
 
 Inputs are run files (one ensemble, "runs given") or sweep folders, whose sweep.json lists
@@ -80,7 +80,8 @@ def markdown_tables(summaries: dict[str, dict[str, Any]],
     """The ensembles (mean ± sd over runs; distances: median [range] over every cluster of
     every run) and then every run."""
     head = ["ensemble", "runs", f"near outlet (<= {near:g} m)", f"near inlet (<= {near:g} m)",
-            "upper-right quarter", "clusters per run", "cluster to shock [m]"]
+            "upper-right quarter", "lower-right quarter", "clusters per run",
+            "cluster to shock [m]"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for label, s in summaries.items():
         lines.append("| " + " | ".join([
@@ -88,7 +89,8 @@ def markdown_tables(summaries: dict[str, dict[str, Any]],
             " ".join(str(n) for n in s["clusters_per_run"]),
             _distance(s["shock_distance"])]) + " |")
     head = ["ensemble", "run file", "frames", "near outlet", "near inlet",
-            "upper-right quarter", "clusters: centre (x, y) [m], share, to shock [m]"]
+            "upper-right quarter", "lower-right quarter",
+            "clusters: centre (x, y) [m], share, to shock [m]"]
     lines += ["", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for label, group in runs.items():
         for r in group:
@@ -141,6 +143,7 @@ _DEFINITIONS = {
     "near_outlet, near_inlet": "fraction of agents within NEAR of an outlet (inlet): the "
                                "inner faces of the wall cells it opens",
     "quiet_quarter": "fraction of agents with x > L/2 and y > L/2",
+    "lower_right_quarter": "fraction of agents with x > L/2 and y < L/2",
     "clusters": "peaks of the window's mean density above DENSITY_FACTOR x N / A_fluid, "
                 "3 x 3 maxima at least SEPARATION apart; centre: density-weighted centroid "
                 "of the cells nearest the peak; share: fraction of the agents in them",
@@ -156,10 +159,10 @@ def register_cli(subparsers) -> None:
     p = subparsers.add_parser(
         "inflow", help="occupancy of the inflow tank's places over runs -> table",
         description="Measure run files of the inflow tank (experiment 3) over a time "
-                    "window: the fraction of agents near the outlets, near the inlets and "
-                    "in the upper-right quarter, and each persistent cluster's distance "
-                    "from the turning shock; print markdown tables of every ensemble (mean "
-                    "± sd over its runs) and every run.")
+                    "window: the fraction of agents near the outlets, near the inlets, in "
+                    "the upper-right and in the lower-right quarter, and each persistent "
+                    "cluster's distance from the turning shock; print markdown tables of "
+                    "every ensemble (mean ± sd over its runs) and every run.")
     p.add_argument("runs", nargs="+", metavar="RUN",
                    help="run files (one ensemble) or sweep folders (one ensemble per point)")
     p.add_argument("--window", nargs=2, type=float, default=list(inflow.WINDOW),
