@@ -9,13 +9,15 @@ tank scaled with sqrt N), on every core: ns per agent-step of each WINDOW_S wind
 worst, first) and of the first steps in STEP_WINDOW blocks, with what the neighbour search
 saw in each window (listed pairs per agent, list builds per step), which tells the cost's
 rise after the start from its causes; and N = 1024 on one core, the reference of the target
-(131072 on both cores within 1.5x of it). `run()` returns the figures as a dict.
+(131072 on both cores within 1.5x of it); and N = 16384 beside one busy process of its own,
+for each step kernel (`under_load`). `run()` returns the figures as a dict.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -73,6 +75,39 @@ def sustained(cfg, threads: int) -> dict:
             "builds_per_step": [round(float(b), 4) for b in builds]}
 
 
+LOAD_STEPS = 300  # steps timed per kernel beside the busy process
+
+
+def under_load(cfg) -> dict:
+    """ns per agent-step of the serial, the threaded and the chosen kernel (`StepKernels`,
+    "auto") while one busy process of the same priority holds a core, and of the threaded
+    one without it: the cost of the threads' joins when the machine is shared."""
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    sim = Simulation(cfg).compile()
+    sim.advance(1)
+    n = sim.n_agents
+
+    def cost(mode: str) -> float:
+        sim.step_kernels.mode = mode
+        t0 = time.perf_counter()
+        sim.advance(LOAD_STEPS)
+        return round((time.perf_counter() - t0) / LOAD_STEPS / n * 1e9, 1)
+
+    out = {"n": n, "threads": numba.get_num_threads(), "steps": LOAD_STEPS,
+           "threaded_alone_ns": cost("threaded")}
+    busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.5)
+        for mode in ("serial", "threaded", "auto"):
+            out[f"{mode}_beside_a_busy_process_ns"] = cost(mode)
+    finally:
+        busy.kill()
+        busy.wait()
+        numba.set_num_threads(1)
+    out["auto_ran"] = sim.step_kernels.in_use()
+    return out
+
+
 def run() -> dict:
     cores = numba.config.NUMBA_NUM_THREADS
     out = {"simulated_s": SIMULATED_S, "window_s": WINDOW_S, "step_window": STEP_WINDOW,
@@ -80,6 +115,7 @@ def run() -> dict:
     for n in (16384, 131072):
         out[f"grid2_{n}"] = sustained(grid2_config(n), cores)
         out[f"fixed_density_{n}"] = sustained(fixed_density_config(n), cores)
+    out["under_load_16384"] = under_load(fixed_density_config(16384))
     reference = out["reference_1024_one_core"]["median_ns_per_agent_step"]
     for key in ("grid2_131072", "fixed_density_131072"):
         out[f"{key}_over_reference"] = round(

@@ -163,23 +163,25 @@ flowing = {"agents.n": stepper.THREADED_FROM, "tank.size": 40.0, "tank.cells": 1
 for case in (crowded, flowing):
     cfg = params.Config().updated(case)
     runs = []
-    for threads in (1, 2):
+    # serial; threaded; the two taking turns call by call, as the choice of kernel may
+    for threads, modes in ((1, ["serial"]), (2, ["threaded"]), (2, ["threaded", "serial"])):
         numba.set_num_threads(threads)
-        chosen = stepper.advance_for(stepper.THREADED_FROM)
-        assert chosen is (stepper.advance_threaded if threads > 1 else stepper.advance)
         sim = Simulation(cfg)
-        for steps in (1, 120, 37, 142):  # odd and even starts: the noise drawn ahead or not
+        # odd and even starts: the noise drawn ahead or not
+        for call, steps in enumerate((1, 120, 37, 142)):
+            sim.step_kernels.mode = modes[call % len(modes)]
             sim.advance(steps)
         runs.append(sim)
-    one, two = runs
+    one, *others = runs
     print(*(int(c) for c in one.counters), one.neighbors.count[1] == one.n_agents)
-    assert np.array_equal(one.state, two.state)
-    assert np.array_equal(one.tracer, two.tracer)
-    assert np.array_equal(one.counters, two.counters)
+    for other in others:
+        assert np.array_equal(one.state, other.state)
+        assert np.array_equal(one.tracer, other.tracer)
+        assert np.array_equal(one.counters, other.counters)
 """
 
 
-def test_the_threaded_step_gives_the_serial_steps_bits():
+def test_the_threaded_step_and_the_switching_between_the_two_give_the_serial_steps_bits():
     # Its own process, so that numba has two threads whatever the machine.
     env = {**os.environ, "NUMBA_NUM_THREADS": "2"}
     result = subprocess.run([sys.executable, "-c", THREADED_RUN], capture_output=True,

@@ -23,6 +23,7 @@ from jelly_sim_node.params import Config, ConfigError
 from jelly_sim_node.physics import kernel_cache, model, stepper
 from jelly_sim_node.physics.grid import Grid, gradient
 from jelly_sim_node.physics.neighbors import NeighborList
+from jelly_sim_node.step_kernels import StepKernels
 
 #: Config sections a running simulation can take over (`Simulation.update_config`): the model
 #: coefficients. Every other section (agents, tank, run, flow, output) shapes the state, the grid
@@ -179,6 +180,7 @@ class Simulation:
             init = np.array(state, dtype=np.float64)
         self.swarm, self.fields, self.neighbors, self.scratch = stepper.allocate(
             init, g, self.coefficients)
+        self.step_kernels = StepKernels(self.n_agents)
         self.step_count = 0
         self.counters = np.zeros(3, np.int64)
         for entry in (self._nan_check, *self.writers.values(), *self.callbacks.values()):
@@ -259,23 +261,25 @@ class Simulation:
             done += chunk
 
     def compile(self) -> Self:
-        """Compile the step kernel now rather than in the first `advance` (numba compiles on
+        """Compile the step kernels now rather than in the first `advance` (numba compiles on
         first use, tens of seconds on a fresh install), e.g. before opening output files."""
         a, b = self.flow.bracket(self.time)
-        self._call_step_kernel(0, stepper.flow_pair(self.flow.moving, a, b))
+        args = self._step_arguments(stepper.flow_pair(self.flow.moving, a, b))
+        for name in self.step_kernels.candidates():
+            self.step_kernels.costs[name].kernel(0, *args)
         return self
 
-    def _call_step_kernel(self, n_steps: int, flow) -> tuple[int, int]:
+    def _step_arguments(self, flow) -> tuple:
+        """The step kernels' arguments after their step count."""
         state = stepper.plain_tuples(self.coefficients, self.tank, self.swarm, self.fields,
                                      flow, self.neighbors, self.scratch)
-        return stepper.advance_for(self.n_agents)(n_steps, self.dt, self.time,
-                                                  self.step_count, *state, self.counters)
+        return (self.dt, self.time, self.step_count, *state, self.counters)
 
     def _advance_compiled(self, n_steps: int, a, b) -> None:
         flow = stepper.flow_pair(self.flow.moving, a, b)
         done = 0
         while done < n_steps:
-            steps, needed = self._call_step_kernel(n_steps - done, flow)
+            steps, needed = self.step_kernels.run(n_steps - done, *self._step_arguments(flow))
             done += steps
             self.step_count += steps
             if needed:

@@ -434,18 +434,11 @@ def _threaded_copy(func):
 # The same loop twice: ``advance`` runs the chunks one after the other (nb.prange is range
 # there), ``advance_threaded`` shares them out to numba's threads. Each step launches the
 # threads twice, some microseconds: below THREADED_FROM agents one core is as fast (the
-# benchmark's both-cores series).
+# benchmark's both-cores series). Which one runs is `jelly_sim_node.step_kernels`' choice.
 THREADED_FROM = 8192
 advance = nb.njit(cache=True, error_model="numpy", fastmath=False)(_advance)
 advance_threaded = nb.njit(cache=True, error_model="numpy", fastmath=False,
                            parallel=True)(_threaded_copy(_advance))
-
-
-def advance_for(n_agents: int):
-    """`advance_threaded` for THREADED_FROM agents or more if numba has more than one thread,
-    else `advance`. The two give the same bits."""
-    return advance_threaded if n_agents >= THREADED_FROM and nb.get_num_threads() > 1 \
-        else advance
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
