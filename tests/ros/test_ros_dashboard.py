@@ -4,6 +4,7 @@ and the live jelly-dashboard node hold the expected entities with the run's valu
 from __future__ import annotations
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from ros_helpers import NodeProcess, Probe
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, PointCloud2
@@ -122,6 +123,45 @@ def test_dashboard_node_records_the_live_twin(tmp_path, ros_domain):
     p = np.array(recorded[common[-1]])
     np.testing.assert_array_equal(p[:, 0], a["x"])
     np.testing.assert_array_equal(p[:, 1], a["y"])
+
+
+def test_dashboard_diagnostics_count_the_agent_frames_it_logged(tmp_path, ros_domain):
+    with NodeProcess("jelly_analysis_node.ros.dashboard_node", ros_domain,
+                     args=["--save", str(tmp_path / "count.rrd")]) as dash, \
+            Probe(ros_domain) as probe:
+        diag = probe.collect(DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS_QOS)
+        sim = probe.publisher(PointCloud2, topics.SIM_AGENTS, qos.SENSOR_QOS)
+        assert probe.wait_for_subscribers(sim, timeout=STARTUP), dash.output()
+
+        def latest(stream: str) -> dict[str, str]:
+            found = [reports.diagnostic_values(s) for _, m in diag for s in m.status
+                     if s.name == f"jelly_dashboard: {stream} agents"]
+            return found[-1] if found else {}
+
+        rng = np.random.default_rng(3)
+        cloud = lambda t, n: cv.agents_to_cloud(rng.uniform(1, 29, (n, 2)), stamp=t)
+        # one frame until the dashboard has one (best effort loses samples while matching)
+        assert probe.publish_until([(sim, cloud(0.5, 10))],
+                                   lambda: int(latest("sim").get("frames_logged", 0)) >= 1,
+                                   timeout=STARTUP), dash.output()
+        probe.spin_for(1.5)  # a status after the last of those
+        before = int(latest("sim")["frames_logged"])
+        k = 7
+        for i in range(k):
+            sim.publish(cloud(1.0 + i, 50 + 10 * i))
+            probe.spin_for(0.1)
+        bad = PointCloud2(height=1, width=1, point_step=4, row_step=4)  # no fields: unreadable
+        sim.publish(bad)
+        assert probe.spin_until(lambda: int(latest("sim").get("frames_malformed", 0)) >= 1,
+                                10.0), dash.output()
+        values = latest("sim")
+        assert int(values["frames_logged"]) - before == k
+        assert int(values["frames_received"]) == int(values["frames_logged"]) + 1
+        assert 0.0 < float(values["log_ms_mean"]) < 1e4
+        assert latest("observed")["frames_logged"] == "0"
+        recording = [reports.diagnostic_values(s) for _, m in diag for s in m.status
+                     if s.name == "jelly_dashboard: recording"][-1]
+        assert recording["errors"] == "1" and "sim agents" in recording["last_error"]
 
 
 def test_many_agents_keep_every_point_and_every_kth_heading(tmp_path):

@@ -19,6 +19,11 @@ arrows, coloured by cluster), /jelly/sim/tracer (heat map), /jelly/sim/flow (arr
 valid time), /jelly/forecast/skill (time series), /jelly/twin/events (syncs, calibrations,
 forecasts) and /diagnostics (status changes), both to the event log.
 
+Publishes /diagnostics (1 Hz wall time): per agent stream (sim, observed) the frames received,
+logged and skipped by ``max_rate``, the clouds that could not be read, and ``log_ms_mean``, the
+mean wall time of logging one agent frame; and the messages logged of every other topic, with
+all the errors.
+
 Parameters: ``cluster_radius`` [m] (0: 0.5 m up to a 60 m tank, else 1 m), ``tracer_scale``
 (phi at the top of the colour map, 1), ``flow_scale`` [s] (arrow length per speed; 0 = ten
 cells per m/s), ``max_rate`` (agent frames logged per second of stamp time and stream; 0 =
@@ -34,6 +39,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -44,6 +50,7 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     ParameterType,
 )
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import Image, JointState, PointCloud2
@@ -56,6 +63,7 @@ from jelly_msgs_py.parameters import StartupError
 from jelly_msgs_py.spin import spin_until_shutdown
 
 NODE_NAME = "jelly_dashboard"
+STREAMS = ("sim", "observed")
 _LEVEL_NAMES = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 _TEXT_LEVELS = {"OK": "INFO", "WARN": "WARN", "ERROR": "ERROR", "STALE": "WARN"}
 
@@ -99,6 +107,9 @@ class DashboardNode(Node):
                        "metrics": 0, "comparison": 0, "forecasts": 0, "skills": 0,
                        "events": 0, "errors": 0}
         self._last_agents = {"sim": -math.inf, "observed": -math.inf}
+        self.agent_counts = {s: {"received": 0, "skipped": 0, "malformed": 0, "log_s": 0.0}
+                             for s in STREAMS}
+        self._last_error = ""
         self._diag_levels: dict[str, int] = {}
 
         sensor = qos.SENSOR_QOS
@@ -124,9 +135,14 @@ class DashboardNode(Node):
         self.create_subscription(String, topics.TWIN_EVENTS, self._on_event, qos.METRICS_QOS)
         self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics,
                                  qos.DIAGNOSTICS_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                              qos.DIAGNOSTICS_QOS)
+        self.create_timer(1.0, self._publish_diagnostics,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _failed(self, what: str, err: Exception) -> None:
         self.counts["errors"] += 1
+        self._last_error = f"{what}: {err}"
         self.get_logger().warning(f"{what}: {err}", throttle_duration_sec=5.0)
 
     def _on_tank(self, msg: OccupancyGrid) -> None:
@@ -138,15 +154,21 @@ class DashboardNode(Node):
         self.counts["tank"] += 1
 
     def _on_agents(self, stream: str, msg: PointCloud2) -> None:
+        c = self.agent_counts[stream]
+        c["received"] += 1
         t = cv.stamp_to_sec(msg.header.stamp)
         last = self._last_agents[stream]
         if self.max_rate > 0 and last <= t < last + 1.0 / self.max_rate - 1e-9:
+            c["skipped"] += 1
             return
         try:
             a = cv.cloud_to_agents(msg)
         except ValueError as err:
+            c["malformed"] += 1
             return self._failed(f"{stream} agents", err)
+        t0 = time.perf_counter()
         self.rerun.log_agents(stream, t, a.positions, a.theta, a.ids)
+        c["log_s"] += time.perf_counter() - t0
         self._last_agents[stream] = t
         self.counts[stream] += 1
 
@@ -205,6 +227,31 @@ class DashboardNode(Node):
                 self.rerun.log_event(t, f"{status.name}: {name}: {status.message}",
                                      _TEXT_LEVELS.get(name, "INFO"))
             self._diag_levels[status.name] = level
+
+    def _publish_diagnostics(self) -> None:
+        statuses = []
+        for stream in STREAMS:
+            c, logged = self.agent_counts[stream], self.counts[stream]
+            level, message = "OK", f"{logged} frames logged"
+            if c["malformed"]:
+                level, message = "WARN", f"{message}; {c['malformed']} clouds unreadable"
+            elif c["received"] == 0:
+                message = "no frame received yet"
+            statuses.append(reports.diagnostic_status(
+                f"{self.get_name()}: {stream} agents", level, message, {
+                    "frames_received": c["received"], "frames_logged": logged,
+                    "frames_skipped_max_rate": c["skipped"], "frames_malformed": c["malformed"],
+                    "log_ms_mean": 1e3 * c["log_s"] / logged if logged else math.nan,
+                }, hardware_id="jelly_twin"))
+        others = {k: v for k, v in self.counts.items() if k not in (*STREAMS, "errors")}
+        errors = self.counts["errors"]
+        statuses.append(reports.diagnostic_status(
+            f"{self.get_name()}: recording", "WARN" if errors else "OK",
+            f"{errors} messages not logged: {self._last_error}" if errors
+            else f"{sum(others.values())} other messages logged",
+            {**{f"{k}_logged": v for k, v in others.items()}, "errors": errors,
+             "last_error": self._last_error}, hardware_id="jelly_twin"))
+        self.pub_diag.publish(reports.diagnostic_array(statuses, stamp=self.get_clock().now()))
 
 
 class _Parser(argparse.ArgumentParser):
