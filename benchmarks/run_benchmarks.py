@@ -112,13 +112,18 @@ def cost_exponent(costs: dict) -> float:
     return round(1.0 + math.log(costs["131072"] / costs["1024"]) / math.log(128.0), 3)
 
 
-def fixed_density_config(n: int) -> params.Config:
-    """Grid 2's N = 1024 swarm density and cells per agent, the tank and its grid scaled with
-    sqrt(N): what N alone costs, without the neighbours that crowding one tank adds."""
+def fixed_density_overrides(n: int) -> dict:
+    """The keys over grid 2 that keep its N = 1024 swarm density and cells per agent at N, the
+    tank and its grid scaled with sqrt(N)."""
     cells = round(41 * math.sqrt(n / 1024)) | 1
-    size = 90.0 * cells / 41
-    return params.load_config(GRID2, {"agents.n": n, "agents.init_box": 72.0 * cells / 41,
-                               "tank.size": size, "tank.cells": cells})
+    return {"agents.n": n, "agents.init_box": 72.0 * cells / 41,
+            "tank.size": 90.0 * cells / 41, "tank.cells": cells}
+
+
+def fixed_density_config(n: int) -> params.Config:
+    """Grid 2's density at N (`fixed_density_overrides`): what N alone costs, without the
+    neighbours that crowding one tank adds."""
+    return params.load_config(GRID2, fixed_density_overrides(n))
 
 
 def sink_run_wall_time(quick: bool) -> dict:
