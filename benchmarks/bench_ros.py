@@ -156,7 +156,7 @@ def twin_window(domain: int, duration: float, overrides: dict | None = None,
     analysis node, with ``dashboard`` the dashboard saving to a temporary .rrd too, each on its
     defaults; what a probe receives in ``duration`` s of wall time after ``warmup`` s: /clock
     (wall, sim), sim frames and metrics (stamp -> arrival), the /diagnostics statuses (arrival,
-    name, values) and each node's CPU seconds per wall second."""
+    name, values) and each node's (and the probe's) CPU seconds per wall second."""
     from diagnostic_msgs.msg import DiagnosticArray
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState, PointCloud2
@@ -201,7 +201,8 @@ def twin_window(domain: int, duration: float, overrides: dict | None = None,
         probe.call(SetBool, "/jelly_sim_node/pause", SetBool.Request(data=False))
         probe.spin_for(warmup)  # first numba calls, discovery of late readers, the start
         c0, a0, m0, d0 = len(clock), len(agents), len(metrics), len(diag)
-        cpu0 = {k: _cpu_seconds(p.proc.pid) for k, p in nodes.items()}
+        pids = {**{k: p.proc.pid for k, p in nodes.items()}, "probe": os.getpid()}
+        cpu0 = {k: _cpu_seconds(pid) for k, pid in pids.items()}
         w0 = time.monotonic()
         probe.spin_for(duration)
         wall = time.monotonic() - w0
@@ -209,7 +210,7 @@ def twin_window(domain: int, duration: float, overrides: dict | None = None,
         if dead:
             raise RuntimeError(f"{', '.join(dead)} node died:\n"
                                + "\n".join(nodes[k].output() for k in dead))
-        cpu = {k: (_cpu_seconds(p.proc.pid) - cpu0[k]) / wall for k, p in nodes.items()}
+        cpu = {k: (_cpu_seconds(pid) - cpu0[k]) / wall for k, pid in pids.items()}
     return {"clock": clock[c0:], "frames": {s: t for t, s in agents[a0:]},
             "metrics": {s: t for t, s in metrics[m0:]},
             "statuses": [(t, name, v) for t, m in diag[d0:] for name, v in m],
