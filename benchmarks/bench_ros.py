@@ -156,7 +156,8 @@ def twin_window(domain: int, duration: float, overrides: dict | None = None,
     analysis node, with ``dashboard`` the dashboard saving to a temporary .rrd too, each on its
     defaults; what a probe receives in ``duration`` s of wall time after ``warmup`` s: /clock
     (wall, sim), sim frames and metrics (stamp -> arrival), the /diagnostics statuses (arrival,
-    name, values) and each node's (and the probe's) CPU seconds per wall second."""
+    name, values) and each node's (and the probe's) CPU seconds per wall second. The clock
+    list starts with the last time received before the window."""
     from diagnostic_msgs.msg import DiagnosticArray
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState, PointCloud2
@@ -199,7 +200,17 @@ def twin_window(domain: int, duration: float, overrides: dict | None = None,
         if not ready:
             raise RuntimeError("nodes not up:\n" + "\n".join(p.output() for p in nodes.values()))
         probe.call(SetBool, "/jelly_sim_node/pause", SetBool.Request(data=False))
-        probe.spin_for(warmup)  # first numba calls, discovery of late readers, the start
+        # The first steps compile the kernel where the cache has none for this N's path:
+        # the warm-up starts once sim time moves, metrics come and the dashboard logs.
+        logged = lambda: any(name.startswith("jelly_dashboard: sim")
+                             and int(v.get("frames_logged", 0)) > 0 for _, m in diag[-3:]
+                             for name, v in m)
+        running = probe.spin_until(lambda: clock and clock[-1][1] >= 0.2 and metrics
+                                   and (logged() or not dashboard), startup + 600.0)
+        if not running:
+            raise RuntimeError("the twin does not run:\n"
+                               + "\n".join(p.output() for p in nodes.values()))
+        probe.spin_for(warmup)  # discovery of late readers, the start's transient
         c0, a0, m0, d0 = len(clock), len(agents), len(metrics), len(diag)
         pids = {**{k: p.proc.pid for k, p in nodes.items()}, "probe": os.getpid()}
         cpu0 = {k: _cpu_seconds(pid) for k, pid in pids.items()}
@@ -211,7 +222,7 @@ def twin_window(domain: int, duration: float, overrides: dict | None = None,
             raise RuntimeError(f"{', '.join(dead)} node died:\n"
                                + "\n".join(nodes[k].output() for k in dead))
         cpu = {k: (_cpu_seconds(pid) - cpu0[k]) / wall for k, pid in pids.items()}
-    return {"clock": clock[c0:], "frames": {s: t for t, s in agents[a0:]},
+    return {"clock": clock[c0 - 1:], "frames": {s: t for t, s in agents[a0:]},
             "metrics": {s: t for t, s in metrics[m0:]},
             "statuses": [(t, name, v) for t, m in diag[d0:] for name, v in m],
             "wall_s": wall, "cpu_per_wall_s": cpu}
@@ -237,7 +248,8 @@ def _median(values: list[float]) -> float:
 
 
 def sim_figures(window: dict) -> dict:
-    """Simulated time over wall time on /clock, and the sim node's own diagnostics."""
+    """Simulated time over wall time on /clock (arrivals from the last time before the window
+    to the last in it), and the sim node's own diagnostics."""
     clock = window["clock"]
     wall = clock[-1][0] - clock[0][0]
     achieved = _values(window, "jelly_sim_node", "achieved_real_time_factor")
