@@ -13,7 +13,8 @@
    real-time factor on /clock, agent clouds and metrics per wall second at the probe, the
    dashboard's agent frames logged per wall second (its /diagnostics), the sim node's publish
    cost and achieved real-time factor, the analysis node's compute_ms, each node's CPU seconds
-   per wall second and the load average; issue 22's targets beside them as checks.
+   per wall second, the machine's CPU time by state (niced runs, steal) and the load average;
+   issue 22's targets beside them as checks.
 
     python benchmarks/bench_ros.py [--duration 8]   # prints, writes benchmarks/ros.json
     python benchmarks/bench_ros.py --only twin_at_scale   # one measurement (merged into --out)
@@ -150,13 +151,23 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+_CPU_STATES = ("user", "nice", "system", "idle", "iowait", "irq", "softirq", "steal")
+
+
+def _machine_ticks() -> np.ndarray:
+    """The machine's CPU ticks so far in each of _CPU_STATES (/proc/stat)."""
+    line = Path("/proc/stat").read_text().splitlines()[0].split()
+    return np.array([int(x) for x in line[1:1 + len(_CPU_STATES)]], dtype=float)
+
+
 def twin_window(domain: int, duration: float, overrides: dict | None = None,
                 dashboard: bool = False, warmup: float = 1.0, startup: float = 60.0) -> dict:
     """The sim node on grid 2 (``overrides`` as its ROS parameters) at real time with the
     analysis node, with ``dashboard`` the dashboard saving to a temporary .rrd too, each on its
     defaults; what a probe receives in ``duration`` s of wall time after ``warmup`` s: /clock
     (wall, sim), sim frames and metrics (stamp -> arrival), the /diagnostics statuses (arrival,
-    name, values) and each node's (and the probe's) CPU seconds per wall second. The clock
+    name, values), each node's (and the probe's) CPU seconds per wall second and the machine's
+    CPU time by state. The clock
     list starts with the last time received before the window."""
     from diagnostic_msgs.msg import DiagnosticArray
     from rosgraph_msgs.msg import Clock
@@ -214,6 +225,7 @@ def twin_window(domain: int, duration: float, overrides: dict | None = None,
         c0, a0, m0, d0 = len(clock), len(agents), len(metrics), len(diag)
         pids = {**{k: p.proc.pid for k, p in nodes.items()}, "probe": os.getpid()}
         cpu0 = {k: _cpu_seconds(pid) for k, pid in pids.items()}
+        ticks = _machine_ticks()
         w0 = time.monotonic()
         probe.spin_for(duration)
         wall = time.monotonic() - w0
@@ -222,10 +234,15 @@ def twin_window(domain: int, duration: float, overrides: dict | None = None,
             raise RuntimeError(f"{', '.join(dead)} node died:\n"
                                + "\n".join(nodes[k].output() for k in dead))
         cpu = {k: (_cpu_seconds(pid) - cpu0[k]) / wall for k, pid in pids.items()}
+        ticks = _machine_ticks() - ticks
     return {"clock": clock[c0 - 1:], "frames": {s: t for t, s in agents[a0:]},
             "metrics": {s: t for t, s in metrics[m0:]},
             "statuses": [(t, name, v) for t, m in diag[d0:] for name, v in m],
-            "wall_s": wall, "cpu_per_wall_s": cpu}
+            "wall_s": wall, "cpu_per_wall_s": cpu,
+            # where the machine's cores went meanwhile: niced runs ("nice") share them, and
+            # "steal" is time the hypervisor gave to other guests
+            "machine_cpu_shares": {k: round(float(v), 3) for k, v in
+                                   zip(_CPU_STATES, ticks / max(ticks.sum(), 1.0))}}
 
 
 def _values(window: dict, prefix: str, key: str) -> list[float]:
@@ -311,6 +328,7 @@ def bench_twin_at_scale(domains: DomainIds, window_s: float = SCALE_WINDOW) -> d
             "dashboard_log_ms_mean": (_values(w, "jelly_dashboard: sim", "log_ms_mean")
                                       or [float("nan")])[-1],
             "cpu_per_wall_s": {k: round(v, 2) for k, v in w["cpu_per_wall_s"].items()},
+            "machine_cpu_shares": w["machine_cpu_shares"],
             "load_average_before": [round(x, 2) for x in load_before],
             "load_average_after": [round(x, 2) for x in os.getloadavg()],
             "target_real_time_factor": rtf, "target_clouds_hz": clouds,
