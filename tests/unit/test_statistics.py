@@ -189,10 +189,10 @@ def test_delaunay_and_nearest_lists_give_the_same_clusters(r_c):
     centres = rng.uniform(20, 70, (30, 2))
     points = np.concatenate([rng.normal(c, 0.5, (25, 2)) for c in centres])
     parts = []
-    for method in ("nearest", "delaunay"):
-        labels = find_clusters(FrameNeighbours(points), r_c, method).labels
+    for method, k in (("nearest", 24), ("nearest", 1), ("delaunay", 24)):
+        labels = find_clusters(FrameNeighbours(points, k_nearest=k), r_c, method).labels
         parts.append({frozenset(np.flatnonzero(labels == k)) for k in np.unique(labels)})
-    assert parts[0] == parts[1]
+    assert parts[0] == parts[1] == parts[2]
 
 
 def test_triangulating_on_the_helper_thread_gives_the_same_measures():

@@ -71,8 +71,6 @@ class FrameNeighbours:
         if triangulate:
             self._triangulation = _triangulator().submit(self._triangulate)
         self.agent_of_point = valid_rows[order]
-        self._point_of_valid = np.empty(self.n_agents, dtype=np.intp)
-        self._point_of_valid[order] = np.arange(self.n_agents)
         self.k_nearest = int(min(k_nearest, max(self.n_agents - 1, 0)))
         self._nearest_distance, self._nearest_index = self._query_nearest()
 
@@ -148,17 +146,16 @@ class FrameNeighbours:
         Euclidean minimum spanning tree is a subgraph of the Delaunay triangulation, and two
         agents joined by a chain of links < R_c are joined on that tree by edges no longer
         than the chain's longest. ``"nearest"``: all pairs, from the shared k-nearest lists
-        where they are complete (the k-th neighbour at least ``radius`` away) and from a
-        radius query around the denser points. ``"auto"`` takes the triangulation if it is
-        already made or if more than 5 % of the points are dense (where radius queries
-        would cost more), the nearest lists otherwise."""
+        and, between two dense points (whose k-th neighbour is closer than ``radius``, so
+        that their lists may be incomplete), from a pair query on a tree of the dense points
+        alone: a pair with one point not dense is in that point's list. ``"auto"`` takes the
+        triangulation if it is already made, the nearest lists otherwise."""
         distance, index = self._nearest_distance, self._nearest_index
         complete = self.k_nearest == 0 or self.k_nearest >= self.n_agents - 1
         dense = (np.empty(0, dtype=np.intp) if complete
                  else np.flatnonzero(distance[:, -1] < radius))
         if method == "auto":
-            method = ("delaunay" if self._triangulation is not None
-                      or dense.size > 0.05 * self.n_agents else "nearest")
+            method = "delaunay" if self._triangulation is not None else "nearest"
         if method == "delaunay":
             edges = self.delaunay_edges()
             bond = self.points[edges[:, 1]] - self.points[edges[:, 0]]
@@ -169,14 +166,11 @@ class FrameNeighbours:
         close = distance < radius
         src = [np.nonzero(close)[0]]
         dst = [index[close]]
-        if dense.size:
-            lists = self._tree.query_ball_point(self.points[dense], radius, return_sorted=False)
-            lengths = np.fromiter((len(x) for x in lists), dtype=np.intp, count=dense.size)
-            j = self._point_of_valid[np.fromiter(
-                (v for x in lists for v in x), dtype=np.intp, count=lengths.sum())]
-            i = np.repeat(dense, lengths)
+        if dense.size > 1:
+            pairs = cKDTree(self.points[dense]).query_pairs(radius, output_type="ndarray")
+            i, j = dense[pairs[:, 0]], dense[pairs[:, 1]]
             bond = self.points[i] - self.points[j]
-            keep = (np.einsum("ij,ij->i", bond, bond) < radius * radius) & (i != j)
+            keep = np.einsum("ij,ij->i", bond, bond) < radius * radius  # the pair query has <=
             src.append(i[keep])
             dst.append(j[keep])
         return np.concatenate(src), np.concatenate(dst)
