@@ -170,7 +170,8 @@ def fig_transients(drawing: Drawing) -> list[Path]:
             taus.append(tau)
     first = lines[0][1]
     j = tracer_rate(point_config(first), fluid_area(ds))
-    top = np.nanmax([np.nanmax(s["phi_agents_smooth"].values) for _, s in lines] + [1e-9])
+    values = np.concatenate([s["phi_agents_smooth"].values.ravel() for _, s in lines])
+    top = max(float(np.nanmax(values)) if np.isfinite(values).any() else 0.0, 1e-9)
     t_line = t[t * j <= 1.05 * top]
     ax.plot(t_line, j * t_line, color="limegreen", lw=2.5, alpha=0.8,
             label=f"J t, J = {j:.2g} 1/s (analytic)")
