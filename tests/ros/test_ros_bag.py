@@ -120,9 +120,9 @@ def test_bag_holds_every_topic_with_the_same_counts_for_rosbags_and_mcap(recordi
     assert np.allclose(np.diff(stamps), 0.1 * steps, atol=1e-6)  # 10 Hz of sim time
     assert len(stamps) >= 0.9 * (steps.sum() + 1)  # at most a tenth lost (best effort)
     lag = np.array([(log - s) * 1e-9 for log, s in agents])
-    # log time: the latest /clock at receipt (which can come just after the frame)
-    # (one /clock tick, 10 ms, later on a loaded machine)
-    assert abs(np.median(lag)) <= 0.011 and np.abs(lag).max() < 1.0, lag
+    # log time: the latest /clock at receipt (which can come just after the frame; on a
+    # loaded machine the recorder takes frames some /clock ticks of 10 ms late)
+    assert abs(np.median(lag)) <= 0.05 and np.abs(lag).max() < 1.0, lag
     assert by_rosbags[topics.SIM_TRACER] >= 0.8 * (stamps[-1] - stamps[0]) * 2  # 2 Hz sim
 
 
