@@ -264,9 +264,8 @@ class Simulation:
         """Compile the step kernels now rather than in the first `advance` (numba compiles on
         first use, tens of seconds on a fresh install), e.g. before opening output files."""
         a, b = self.flow.bracket(self.time)
-        args = self._step_arguments(stepper.flow_pair(self.flow.moving, a, b))
-        for name in self.step_kernels.candidates():
-            self.step_kernels.costs[name].kernel(0, *args)
+        self.step_kernels.compile(*self._step_arguments(stepper.flow_pair(self.flow.moving,
+                                                                          a, b)))
         return self
 
     def _step_arguments(self, flow) -> tuple:

@@ -90,6 +90,11 @@ class StepKernels:
             return next(n for n in names if n != best), min(n_steps, PROBE_STEPS)
         return best, n_steps
 
+    def compile(self, *args) -> None:
+        """Compile every candidate kernel: a call of no steps on ``args`` (as `run`'s)."""
+        for name in self.candidates():
+            self.costs[name].kernel(0, *args)
+
     def run(self, n_steps: int, *args) -> tuple[int, int]:
         """One call of the chosen kernel on ``args`` (`stepper.advance`'s after n_steps);
         returns its (steps done, pairs needed)."""
