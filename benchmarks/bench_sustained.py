@@ -44,8 +44,8 @@ def sustained(cfg, threads: int) -> dict:
     """Step ``cfg`` from its random start for SIMULATED_S, timing every window."""
     numba.set_num_threads(threads)
     try:
-        sim = Simulation(cfg)
-        sim.advance(1)  # compiles (or loads the cache); the start is otherwise untouched
+        sim = Simulation(cfg).compile()  # both kernels, not inside a timed window
+        sim.advance(1)  # each kernel's first, untimed call of the choice; the start untouched
         n = sim.n_agents
         per_window = round(WINDOW_S / sim.dt)
         start = []
