@@ -45,7 +45,7 @@ def sustained(cfg, threads: int) -> dict:
     numba.set_num_threads(threads)
     try:
         sim = Simulation(cfg).compile()  # both kernels, not inside a timed window
-        sim.advance(1)  # each kernel's first, untimed call of the choice; the start untouched
+        sim.advance(1)  # one step; the start is otherwise untouched
         n = sim.n_agents
         per_window = round(WINDOW_S / sim.dt)
         start = []
